@@ -9,6 +9,7 @@ References written here, independently of the kernels:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -220,7 +221,9 @@ def test_max_error_matches_delay_differential_solution(preset, freq, tau):
     """tau > 0: RTHS MAX error within 2 % (relative) of the DDE reference."""
     ag = synthetic_motion(duration=10.0, dt=DT, pga_g=0.4 * freq, seed=7)
     structure = Structure(freq, 0.02)
-    uy = 0.3 * ag.max() / structure.omega**2
+    # u_y = elastic-spectral scale of the motion: ductility 1.3-7 with the Table-2 presets
+    # (alpha = 0.01 drifts far past yield at the deeper u_y = 0.3 * ag.max() / omega**2)
+    uy = ag.max() / structure.omega**2
     spec = Specimen(preset, yield_displacement=None if preset == "linear" else uy)
     ours = simulate_acceleration(ag, DT, structure, spec, Actuator(tau)).summary.max_error_pct
     ref = dde_max_error(ag, DT, structure, preset, uy, tau)
@@ -295,10 +298,39 @@ def _random_path(rng, zu, steps=400):
     return np.concatenate([[0.0], np.cumsum(increments)])
 
 
+def _dissipation_steps(params, seed):
+    """Increments of E_d = int z dx - z**2 / (2 A) along a random path (model units)."""
+    P = boucwen.pack(params, 1.0, 2 * math.pi, params.ultimate_displacement)
+    rng = np.random.default_rng(seed)
+    path = _random_path(rng, params.ultimate_displacement)
+    z = eps = 0.0
+    dissipated = []
+    for x_old, x_new in zip(path[:-1], path[1:], strict=True):
+        _, z, eps = boucwen.specimen_step(P, z, eps, x_old, x_new)
+        dissipated.append(eps / P[15] - z * z / (2 * params.A))
+    return np.diff(dissipated)
+
+
+def test_table2_shape_is_not_passive_on_unloading():
+    """Table 2 has beta = 45 < gamma = 55: E_d's rate |x'||z|**(n+1) (beta + gamma sgn(x' z)) / A
+    is negative while unloading, so the hysteretic spring returns energy there
+    (documented in docs/physics.md); beta and gamma swapped it never does."""
+    table2 = PRESETS["none"]
+    assert table2.beta < table2.gamma
+    assert min(_dissipation_steps(table2, s).min() for s in range(5)) < -1e-6
+    swapped = dataclasses.replace(table2, beta=table2.gamma, gamma=table2.beta)
+    assert min(_dissipation_steps(swapped, s).min() for s in range(5)) > -1e-12
+
+
 @pytest.mark.parametrize("seed", range(5))
 def test_dissipated_energy_never_decreases(seed):
-    """Without degradation, E_d = int z dx - z**2 / (2 A) is non-decreasing (beta >= |gamma|)."""
-    params = PRESETS["none"]
+    """Without degradation, E_d = int z dx - z**2 / (2 A) is non-decreasing (beta >= |gamma|).
+
+    Table 2's beta < gamma breaks the premise (see above), so the check runs
+    on the Table-2 shape with beta and gamma swapped (the same z_u).
+    """
+    table2 = PRESETS["none"]
+    params = dataclasses.replace(table2, beta=table2.gamma, gamma=table2.beta)
     P = boucwen.pack(params, 1.0, 2 * math.pi, params.ultimate_displacement)
     rng = np.random.default_rng(seed)
     path = _random_path(rng, params.ultimate_displacement)
@@ -314,16 +346,32 @@ def test_dissipated_energy_never_decreases(seed):
     assert dissipated[-1] > 0.0
 
 
-def test_large_increment_matches_monotonic_closed_form():
-    """One step through yielding: z = z_u (1 - exp(-x / z_u)) for n = 1, beta = gamma."""
-    params = PRESETS["none"]
+def _monotonic_n1(x, zu):
+    """n = 1, beta = gamma: dz/dx = A - 2 beta z, z = z_u (1 - exp(-x / z_u)), int z dx."""
+    z = zu * (1 - math.exp(-x / zu))
+    return z, zu * (x - z)
+
+
+def _monotonic_n2(x, zu):
+    """n = 2 (Table 2): dz/dx = A (1 - (z / z_u)**2), z = z_u tanh(x / z_u), int z dx."""
+    return zu * math.tanh(x / zu), zu * zu * math.log(math.cosh(x / zu))
+
+
+@pytest.mark.parametrize(
+    ("overrides", "closed_form"),
+    [({}, _monotonic_n2), ({"n": 1.0, "beta": 5.0, "gamma": 5.0}, _monotonic_n1)],
+    ids=["table2-n2", "n1"],
+)
+def test_large_increment_matches_monotonic_closed_form(overrides, closed_form):
+    """One step through yielding against the closed form of monotonic loading (A = 1)."""
+    params = boucwen.preset_parameters("none", overrides)
     zu = params.ultimate_displacement
     w = 2 * math.pi
     P = boucwen.pack(params, w * w, w, zu)  # u_y = z_u: model units are metres
     for x in (0.3 * zu, 2.0 * zu, 10.0 * zu):
         _, z, eps = boucwen.specimen_step(P, 0.0, 0.0, 0.0, x)
-        z_closed = zu * (1 - math.exp(-x / zu))
-        eps_closed = (1 - params.alpha) * w * w * zu * (x - z_closed)
+        z_closed, int_z_dx = closed_form(x, zu)
+        eps_closed = (1 - params.alpha) * w * w * int_z_dx
         assert abs(z - z_closed) < 1e-9 * zu
         assert abs(eps - eps_closed) < 1e-8 * abs(eps_closed)
 

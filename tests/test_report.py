@@ -32,6 +32,10 @@ def _two_scale_results() -> pd.DataFrame:
     rng = np.random.default_rng(3)
     for d_ms in (2, 5):
         df[f"max_error_pct_at_{d_ms}ms"] = 2.0 * d_ms * df["scale"] * rng.uniform(0.5, 1.5, len(df))
+        # the delayed run's ductility: a little above the exact run's, more at 5 ms
+        df[f"ductility_at_{d_ms}ms"] = df["ductility"] * (
+            1.0 + 0.02 * d_ms * rng.uniform(size=len(df))
+        )
     return df
 
 
@@ -163,15 +167,31 @@ def test_table4_probabilities_from_regression(fitted, capsys):
     b0, b1 = reg["coefficients"]["intercept"], reg["coefficients"]["ln_ductility"]
     for s in (1.0, 2.0):
         sub = df[df["scale"] == s]
-        D = float(sub["ductility"].median())
         col = f"scale_{s:g}"
         for d_ms in (2, 5):
+            # the seed's way: the ductility observed in the run with that delay
+            D = float(sub[f"ductility_at_{d_ms}ms"].median())
+            assert D != pytest.approx(float(sub["ductility"].median()), rel=1e-3)
             blk = t4[t4["delay_ms"] == d_ms].set_index("quantity")[col]
             assert blk["ductility demand"] == pytest.approx(D, rel=1e-12)
             want_p = sps.norm.cdf((math.log(d_ms * 1e-3) - (b0 + b1 * math.log(D))) / reg["sigma"])
             assert blk["probability of exceedance"] == pytest.approx(want_p, rel=1e-10)
             want_e = float(sub[f"max_error_pct_at_{d_ms}ms"].median())
             assert blk["MAX error [%]"] == pytest.approx(want_e, rel=1e-12)
+
+
+def test_table4_falls_back_to_the_exact_runs_ductility():
+    """Results without delayed-run ductility columns (older studies) use the exact run's."""
+    df = _two_scale_results()
+    df = df.drop(columns=[c for c in df.columns if c.startswith("ductility_at_")])
+    doc = stats.fit_results(stats.select_usable_rows(df)[0], n_resamples=200, replicates=False)
+    t4 = table4(df, doc, [0.002, 0.005])
+    assert t4.attrs["ductility_source"] == "exact run"
+    duct = t4[t4["quantity"] == "ductility demand"]
+    want = float(df.loc[df["scale"] == 2.0, "ductility"].median())
+    np.testing.assert_allclose(duct["scale_2"], [want, want], rtol=1e-12)
+    with_delayed = table4(_two_scale_results(), doc, [0.002, 0.005])
+    assert with_delayed.attrs["ductility_source"] == "delayed run"
 
 
 def test_table4_without_regression_uses_pooled_group():

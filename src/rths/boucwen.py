@@ -107,17 +107,18 @@ class BoucWenParameters:
         spread to slip.
     """
 
-    alpha: float = 0.1
+    # defaults: the values the seed's Table 2 shares across all its cases
+    alpha: float = 0.01
     A: float = 1.0
-    beta: float = 5.0
-    gamma: float = 5.0
-    n: float = 1.0
+    beta: float = 45.0
+    gamma: float = 55.0
+    n: float = 2.0
     delta_nu: float = 0.0
     delta_eta: float = 0.0
-    p: float = 1.0
-    q: float = 0.25
-    zeta_s: float = 0.0
-    psi: float = 0.05
+    p: float = 0.0
+    q: float = 0.15
+    zeta_s: float = 0.9
+    psi: float = 0.1
     delta_psi: float = 0.005
     lambda_: float = 0.5
 
@@ -175,19 +176,25 @@ class BoucWenParameters:
         return self
 
 
-_BASE = BoucWenParameters()
+_TABLE2 = BoucWenParameters()
 
-#: The degradation cases of the seed's Table 2 (model units, z_u = 0.1).
-#: ``linear`` is not a Bouc-Wen case: the specimen is the elastic spring k*x_m.
+#: The seven cases of the seed's Table 2, exactly (model units):
+#: A = 1, beta = 45, gamma = 55, n = 2 (so z_u = (A / (beta + gamma)) ** (1 / n)
+#: = 0.1), alpha = 0.01, p = 0, q = 0.15, zeta_s = 0.9, psi = 0.1,
+#: delta_psi = 0.005, lambda = 0.5 in every case; stiffness degradation
+#: delta_eta = 2 / 6 / 9 and strength degradation delta_nu = 1 / 4 / 7 for
+#: slight / moderate / significant. With p = 0 the slip zeta_1 stays 0, so no
+#: Table-2 case pinches. ``linear`` is not a Bouc-Wen case: the specimen is the
+#: elastic spring k*x_m.
 PRESETS: dict[str, BoucWenParameters | None] = {
     "linear": None,
-    "none": _BASE,
-    "stiffness-slight": replace(_BASE, delta_eta=0.02),
-    "stiffness-moderate": replace(_BASE, delta_eta=0.05),
-    "stiffness-significant": replace(_BASE, delta_eta=0.10),
-    "strength-slight": replace(_BASE, delta_nu=0.02),
-    "strength-moderate": replace(_BASE, delta_nu=0.05),
-    "strength-significant": replace(_BASE, delta_nu=0.10),
+    "none": _TABLE2,
+    "stiffness-slight": replace(_TABLE2, delta_eta=2.0),
+    "stiffness-moderate": replace(_TABLE2, delta_eta=6.0),
+    "stiffness-significant": replace(_TABLE2, delta_eta=9.0),
+    "strength-slight": replace(_TABLE2, delta_nu=1.0),
+    "strength-moderate": replace(_TABLE2, delta_nu=4.0),
+    "strength-significant": replace(_TABLE2, delta_nu=7.0),
 }
 
 ENERGY_NORMALISATIONS = ("model", "dimensionless")
@@ -272,13 +279,21 @@ def rates(P, z, eps, sgn):
     n = P[4]
     nu = 1.0 + P[5] * eps
     eta = 1.0 + P[6] * eps
-    # pow() is half the cost of a step; every preset has n = 1 and pow(x, 1) == x
-    zabs_n = abs(z) if n == 1.0 else abs(z) ** n
+    # pow() is half the cost of a step; n = 2 (every Table-2 preset) and n = 1
+    # have exact cheap forms
+    za = abs(z)
+    if n == 2.0:
+        zabs_n = za * za
+    elif n == 1.0:
+        zabs_n = za
+    else:
+        zabs_n = za**n
     # beta*|x'|*|z|^(n-1)*z written as sgn*beta*sign(z)*|z|^n: no 0**(n-1) for n < 1
     zsigned_n = zabs_n if z >= 0.0 else -zabs_n
     dzdx = A - nu * (beta * sgn * zsigned_n + gamma * zabs_n)
     zeta_s = P[9]
-    if zeta_s > 0.0:
+    # p = 0 (every Table-2 preset) keeps the slip zeta_1 = 0, so h(z) = 1 exactly
+    if zeta_s > 0.0 and P[7] != 0.0:
         zeta1 = zeta_s * (1.0 - math.exp(-P[7] * eps))
         zeta2 = (P[10] + P[11] * eps) * (P[12] + zeta1)
         zu = (A / (nu * (beta + gamma))) ** (1.0 / n)

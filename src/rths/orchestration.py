@@ -78,7 +78,7 @@ import pyarrow.parquet as pq
 from . import __version__
 from .errors import RthsInputError
 from .motions import G, Motion, fema_normalized, load_motion, scale_to_pga
-from .study import Study, Task, probe_column
+from .study import Study, Task, probe_column, probe_ductility_column
 
 __all__ = [
     "MANIFEST_FORMAT",
@@ -177,8 +177,16 @@ def results_schema(probe_delays: Iterable[float] = ()) -> pa.Schema:
         The study's probe delays [s]; each adds a float column
         ``max_error_pct_at_<N>ms`` (:func:`rths.study.probe_column`) after ``n_runs``.
     """
+    probe_delays = list(probe_delays)
     probes = [
         (probe_column(d), pa.float64(), f"MAX error at a delay of {d * 1e3:g} ms [%]")
+        for d in probe_delays
+    ] + [
+        (
+            probe_ductility_column(d),
+            pa.float64(),
+            f"ductility demand of the run with a delay of {d * 1e3:g} ms [-]",
+        )
         for d in probe_delays
     ]
     cols = _COLUMNS_BEFORE_PROBES + probes + _COLUMNS_AFTER_PROBES
@@ -282,7 +290,7 @@ def run_task(task: Task) -> list[dict[str, Any]]:
 
     t0 = time.perf_counter()
     base = _task_row_base(task)
-    probes = {probe_column(d): None for d in task.probe_delays}
+    probes = _empty_probes(task)
     try:
         loaded, motion = _scaled_motion(task)
         meta = loaded.metadata
@@ -318,6 +326,8 @@ def run_task(task: Task) -> list[dict[str, Any]]:
         for d in task.probe_delays:
             summary, _ = prepared.run(replace(actuator, delay=d))
             probes[probe_column(d)] = float(summary.max_error_pct)
+            if summary.ductility is not None:
+                probes[probe_ductility_column(d)] = float(summary.ductility)
         base["resolved_yield_displacement"] = prepared.yield_displacement
         base["exact_peak_displacement"] = float(prepared.exact.summary["peak_displacement"])
         del prepared, ag  # nothing of the runs outlives the task but the summaries
@@ -343,6 +353,13 @@ def run_task(task: Task) -> list[dict[str, Any]]:
         return error_rows(task, f"{type(exc).__name__}: {exc}", time.perf_counter() - t0, base)
 
 
+def _empty_probes(task: Task) -> dict[str, None]:
+    """The probe columns of a task's rows, not yet measured."""
+    cols = [probe_column(d) for d in task.probe_delays]
+    cols += [probe_ductility_column(d) for d in task.probe_delays]
+    return dict.fromkeys(cols)
+
+
 def error_rows(
     task: Task, message: str, elapsed_s: float = 0.0, base: dict[str, Any] | None = None
 ) -> list[dict[str, Any]]:
@@ -352,7 +369,7 @@ def error_rows(
         {
             **base,
             "target_pct": float(t),
-            **{probe_column(d): None for d in task.probe_delays},
+            **_empty_probes(task),
             "status": "error",
             "error": message,
             "elapsed_s": elapsed_s,

@@ -502,9 +502,13 @@ def table4(
 
     For every value ``s`` of the ``scale`` column and every delay ``d``:
 
-    * ductility demand ``D(s)``: median of the ``ductility`` column over the
-      runs at scale ``s`` (the median, because ductility demands over a suite
-      are skewed, and it is what the lognormal regression is centred on);
+    * ductility demand ``D(s, d)``: median over the runs at scale ``s`` of the
+      ductility of the run *with delay d* (probe column ``ductility_at_<d>ms``),
+      the ductility a laboratory observes after its test, as the seed's Table 4
+      gives it; results without that column fall back to the exact run's
+      ``ductility`` (``attrs["ductility_source"]`` says which). The median,
+      because ductility demands over a suite are skewed, and it is what the
+      lognormal regression is centred on;
     * probability of exceedance ``Phi((ln d - mu(D)) / sigma(D))`` with
       ``mu(D)``, ``sigma(D)`` from the fits' ductility regression
       (:func:`rths.reliability.regression_parameters`, at the median natural
@@ -534,6 +538,7 @@ def table4(
         ``"probability of exceedance"``, ``"MAX error [%]"``) and one column
         ``scale_<s>`` per scale (ascending); three rows per delay. ``attrs``
         holds ``p_source`` (``"ductility_regression"`` or ``"pooled group"``),
+        ``ductility_source`` (``"delayed run"`` or ``"exact run"``),
         ``target_pct`` and ``scales``.
 
     Raises
@@ -571,48 +576,57 @@ def table4(
                 "the fits document has neither a ductility regression nor a pooled group"
             )
 
-    duct, mu_s, sg_s, by_scale = {}, {}, {}, {}
-    for s in scales:
-        sub = df.loc[np.isclose(pd.to_numeric(df["scale"]), s)]
-        by_scale[s] = sub
-        dd = pd.to_numeric(sub["ductility"], errors="coerce")
+    by_scale = {s: df.loc[np.isclose(pd.to_numeric(df["scale"]), s)] for s in scales}
+
+    def median_ductility(sub: pd.DataFrame, column: str) -> float:
+        dd = pd.to_numeric(sub[column], errors="coerce")
         dd = dd[dd > 0]
-        duct[s] = float(dd.median()) if dd.size else math.nan
-        if reg:
-            if not math.isfinite(duct[s]):
-                mu_s[s] = sg_s[s] = math.nan
-                continue
-            freq = None
-            if "ln_natural_frequency" in (reg.get("covariates") or []):
-                freq = float(pd.to_numeric(sub["natural_frequency"], errors="coerce").median())
-            par = reliability.regression_parameters(reg, duct[s], freq)
-            mu_s[s], sg_s[s] = par["mu"], par["sigma"]
-        else:
-            mu_s[s], sg_s[s] = float(pooled["mu"]), float(pooled["sigma"])
+        return float(dd.median()) if dd.size else math.nan
+
+    def law(sub: pd.DataFrame, ductility: float) -> tuple[float, float]:
+        """(mu, sigma) of ln(critical delay) at ``ductility``."""
+        if not reg:
+            return float(pooled["mu"]), float(pooled["sigma"])
+        if not math.isfinite(ductility):
+            return math.nan, math.nan
+        freq = None
+        if "ln_natural_frequency" in (reg.get("covariates") or []):
+            freq = float(pd.to_numeric(sub["natural_frequency"], errors="coerce").median())
+        par = reliability.regression_parameters(reg, ductility, freq)
+        return par["mu"], par["sigma"]
 
     recs = []
+    delayed_ductility = True
     for d in delays:
         col = probes.get(next((p for p in probes if math.isclose(p, d, rel_tol=1e-9)), -1.0))
+        # the ductility of the run with this delay (what a laboratory observes), as the
+        # seed's Table 4 gives it; results without it fall back to the exact run's
+        dcol = None if col is None else col.replace("max_error_pct_at_", "ductility_at_")
+        if dcol not in df.columns or pd.to_numeric(df[dcol], errors="coerce").notna().sum() == 0:
+            dcol, delayed_ductility = "ductility", False
         r_d: dict[str, Any] = {"delay_ms": d * _MS, "quantity": "ductility demand"}
         r_p: dict[str, Any] = {"delay_ms": d * _MS, "quantity": "probability of exceedance"}
         r_e: dict[str, Any] = {"delay_ms": d * _MS, "quantity": "MAX error [%]"}
         for s in scales:
             key = _scale_label(s)
-            r_d[key] = duct[s]
+            sub = by_scale[s]
+            r_d[key] = median_ductility(sub, dcol)
+            mu, sigma = law(sub, r_d[key])
             r_p[key] = (
-                reliability.probability_of_exceedance(d, mu_s[s], sg_s[s])
-                if math.isfinite(mu_s[s])
+                reliability.probability_of_exceedance(d, mu, sigma)
+                if math.isfinite(mu)
                 else math.nan
             )
             if col is None:
                 r_e[key] = math.nan
             else:
-                e = pd.to_numeric(by_scale[s][col], errors="coerce").dropna()
+                e = pd.to_numeric(sub[col], errors="coerce").dropna()
                 r_e[key] = float(e.median()) if e.size else math.nan
         recs += [r_d, r_p, r_e]
     out = pd.DataFrame(recs, columns=["delay_ms", "quantity", *map(_scale_label, scales)])
     out.attrs.update(
         p_source="ductility_regression" if reg else "pooled group",
+        ductility_source="delayed run" if delayed_ductility else "exact run",
         target_pct=target,
         scales=scales,
     )
@@ -650,8 +664,13 @@ def table4_table(t4: pd.DataFrame) -> Table:
         *[scale_column(s) for s in scales],
     ]
     src = t4.attrs.get("p_source", "")
+    duct_txt = (
+        "the runs with delay d"
+        if t4.attrs.get("ductility_source", "delayed run") == "delayed run"
+        else "the exact (zero-delay) runs"
+    )
     note = (
-        "Per ground-motion scale: median ductility demand of the runs, P from "
+        f"Per ground-motion scale: median ductility demand of {duct_txt}, P from "
         + (
             "the ductility regression at that ductility (μ(D), σ(D))"
             if src == "ductility_regression"

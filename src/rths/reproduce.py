@@ -15,7 +15,7 @@ through :func:`rths.orchestration.run_study` (so a re-run resumes), fits them
   regression of the Fig. 12 study;
 * a convention sweep of Table 4 (energy normalisation, damping, actuator
   model, zero padding, post-yield stiffness, degradation rate), each with
-  its own u_y solved for the seed's ductility 1.11 at scale 1;
+  its own u_y solved for the seed's ductility 1.111 at scale 1;
 * a structure scan of Table 4 (4 rad/s, 1-4 Hz, 10 and 20 % damping) beside
   the closed-form stability limit of the delay
   (:func:`rths.criticaldelay.stability_limit_delay`).
@@ -69,14 +69,92 @@ __all__ = [
     "studies_dir",
 ]
 
-#: What we know of the seed's numbers (nothing else is quoted as the paper's).
+#: The seed's numbers (Fig. 1 from its text, Table 4 in full: ductility demand,
+#: probability of exceedance [%] and MAX error [%] per delay [ms], at scales 1-4).
 PAPER: dict[str, Any] = {
     "fig1": {"max_difference_mm": 45.5, "max_error_pct": 54.1},
     "table4": {
-        "ductility": {"1": 1.11, "2": 2.62, "3": 4.75, "4": 8.43},
-        "max_error_range_pct": [2.4, 31.0],
+        "scales": [1, 2, 3, 4],
+        "delays_ms": [2, 4, 8],
+        "ductility": {
+            "2": [1.111, 2.620, 4.751, 8.430],
+            "4": [1.142, 2.675, 4.827, 8.532],
+            "8": [1.209, 2.785, 5.035, 8.712],
+        },
+        "p_exceedance_pct": {
+            "2": [26.00, 15.47, 5.80, 0.003],
+            "4": [97.0, 74.80, 46.27, 4.15],
+            "8": [99.99, 98.90, 91.33, 69.01],
+        },
+        "max_error_pct": {
+            "2": [5.94, 4.08, 5.42, 2.41],
+            "4": [12.99, 8.71, 11.54, 4.84],
+            "8": [30.69, 18.92, 23.78, 9.63],
+        },
+        "max_error_range_pct": [2.41, 30.69],
     },
 }
+
+#: When a Table 4 cell of ours counts as the paper's: ductility within 15 %
+#: (relative), MAX error within 30 % (relative) or 1.5 points, probability of
+#: exceedance within 15 points.
+TABLE4_TOLERANCE = {
+    "ductility_rel": 0.15,
+    "max_error_rel": 0.30,
+    "max_error_abs": 1.5,
+    "p_abs": 15.0,
+}
+
+
+def table4_agreement(cells: dict[str, dict[str, float | None]]) -> dict[str, Any]:
+    """How many Table 4 cells of ours are within :data:`TABLE4_TOLERANCE` of the seed's.
+
+    Parameters
+    ----------
+    cells : dict
+        ``{"<scale>@<delay>ms": {"ductility": D, "max_error_pct": E,
+        "p_exceedance_pct": P}}``; a missing or None quantity is not counted
+        (and not compared).
+
+    Returns
+    -------
+    dict
+        ``within`` (per quantity, the count), ``compared`` (per quantity) and
+        ``cells`` (per cell and quantity: the paper's value and whether ours is
+        within tolerance).
+    """
+    paper, tol = PAPER["table4"], TABLE4_TOLERANCE
+    keys = {
+        "ductility": "ductility",
+        "max_error_pct": "max_error_pct",
+        "p_exceedance_pct": "p_exceedance_pct",
+    }
+    within = dict.fromkeys(keys, 0)
+    compared = dict.fromkeys(keys, 0)
+    detail: dict[str, Any] = {}
+    for d in paper["delays_ms"]:
+        for i, sc in enumerate(paper["scales"]):
+            key = f"{sc:g}@{d:g}ms"
+            ours = cells.get(key, {})
+            detail[key] = {}
+            for q in keys:
+                ref = paper[q][f"{d:g}"][i]
+                val = ours.get(q)
+                if val is None or not math.isfinite(float(val)):
+                    detail[key][q] = {"paper": ref, "ours": None, "within": None}
+                    continue
+                val = float(val)
+                if q == "ductility":
+                    ok = abs(val / ref - 1.0) <= tol["ductility_rel"]
+                elif q == "max_error_pct":
+                    ok = abs(val - ref) <= max(tol["max_error_abs"], tol["max_error_rel"] * ref)
+                else:
+                    ok = abs(val - ref) <= tol["p_abs"]
+                compared[q] += 1
+                within[q] += int(ok)
+                detail[key][q] = {"paper": ref, "ours": _r(val, 4), "within": bool(ok)}
+    return {"within": within, "compared": compared, "cells": detail}
+
 
 #: Quick variant: 8 far-field components instead of 44.
 QUICK_MOTIONS = "farfield/1,farfield/2,farfield/3,farfield/4"
@@ -272,7 +350,7 @@ def _fit_summary(g: dict[str, Any]) -> dict[str, Any]:
 
 
 def solve_yield_displacement(
-    ductility: float = 1.11,
+    ductility: float = 1.111,
     *,
     motion: str = _T4_MOTION,
     natural_frequency: float = 4.0,
@@ -404,7 +482,8 @@ FIG2_SPECIMENS = (
     ("no degradation (none)", "none", {}),
     ("stiffness-significant", "stiffness-significant", {}),
     ("strength-significant", "strength-significant", {}),
-    ("pinching (none, zeta_s = 0.8)", "none", {"zeta_s": 0.8}),
+    # no Table-2 case pinches (p = 0 keeps the slip at 0): p = 1 switches it on
+    ("pinching (none, p = 1)", "none", {"p": 1.0}),
 )
 
 
@@ -488,48 +567,46 @@ def _fig6_numbers(rows: pd.DataFrame, out: Path) -> dict[str, Any]:
 
 
 def _convention_sweep(out: Path, quick: bool) -> list[dict[str, Any]]:
-    """Table 4 under other conventions, each with u_y re-solved for ductility 1.11.
+    """Table 4 under other conventions, each with u_y re-solved for ductility 1.111.
 
-    Measures how far each choice moves our Table 4 towards the seed's
-    (ductility 2.62/4.75/8.43 at scales 2-4, MAX errors 2.4-31 %).
+    Measures how far each choice moves our Table 4 towards the seed's (its
+    36 cells, :data:`PAPER`): the energy normalisation of eq. (3), the
+    damping, the delay model, the record's duration and component, and the
+    stiffness degradation level.
     """
     base = {"energy_normalisation": "model", "damping": 0.02, "actuator": "pure-delay"}
     configs: list[dict[str, Any]] = []
     for norm in ("model", "dimensionless"):
         for zeta in (0.02, 0.05):
             for act in ("pure-delay", "first-order-lag"):
-                configs.append(
-                    {"energy_normalisation": norm, "damping": zeta, "actuator": act, "pad_s": 0.0}
-                )
+                configs.append({"energy_normalisation": norm, "damping": zeta, "actuator": act})
     configs.append({**base, "pad_s": 10.0})
-    configs.append({**base, "pad_s": 0.0, "duration_s": 5.0})  # the strong motion only
-    alphas = (0.3, 0.5) if not quick else (0.5,)
-    for a in alphas:
-        configs.append({**base, "pad_s": 0.0, "alpha": a})
-        configs.append(
-            {"energy_normalisation": "dimensionless", "damping": 0.05, "actuator": "pure-delay"}
-            | {"pad_s": 0.0, "alpha": a}
-        )
-    # the preset's stiffness degradation rate (0.10 in stiffness-significant)
-    for de in (0.01, 0.0):
-        configs.append({**base, "pad_s": 0.0, "delta_eta": de})
+    configs.append({**base, "duration_s": 5.0})  # the strong motion only
+    # the other horizontal component of Gazli-Karakyr (PGA 0.60 g; GAZ_267 has 0.71 g)
+    configs.append({**base, "motion": "nearfield/15/a"})
+    # Table 2's slight and moderate stiffness degradation rates (significant is 9)
+    levels = (2.0, 6.0) if not quick else (2.0,)
+    for de in (0.0, *levels):
+        configs.append({**base, "delta_eta": de})
     rows = []
     for c in configs:
-        ov = {k: c[k] for k in ("alpha", "delta_eta") if k in c} or None
+        ov = {"delta_eta": c["delta_eta"]} if "delta_eta" in c else None
         cells = _table4_cells(
             damping=c["damping"],
             energy_normalisation=c["energy_normalisation"],
             actuator=c["actuator"],
             overrides=ov,
-            pad_s=c["pad_s"],
+            pad_s=c.get("pad_s", 0.0),
             duration_s=c.get("duration_s"),
+            motion=c.get("motion", _T4_MOTION),
         )
         rows.append(
             {
-                **{k: c.get(k) for k in ("energy_normalisation", "damping", "actuator", "pad_s")},
+                **{k: c[k] for k in ("energy_normalisation", "damping", "actuator")},
+                "pad_s": c.get("pad_s", 0.0),
                 "duration_s": c.get("duration_s"),
-                "alpha": c.get("alpha", 0.1),
-                "delta_eta": c.get("delta_eta", 0.1),
+                "motion": c.get("motion", _T4_MOTION),
+                "delta_eta": c.get("delta_eta", 9.0),
                 **cells,
             }
         )
@@ -538,41 +615,64 @@ def _convention_sweep(out: Path, quick: bool) -> list[dict[str, Any]]:
         "conventions",
         [
             {
-                **{k: r[k] for k in ("energy_normalisation", "damping", "actuator", "pad_s")},
+                "energy normalisation": r["energy_normalisation"],
+                "damping ratio [%]": 100 * r["damping"],
+                "actuator": r["actuator"],
+                "record": r["motion"],
+                "zero padding [s]": r["pad_s"],
                 "duration [s]": "record" if r["duration_s"] is None else r["duration_s"],
-                "alpha": r["alpha"],
                 "delta_eta": r["delta_eta"],
                 **_cells_columns(r, scale1_errors_only=True),
             }
             for r in rows
         ],
+        title="Table 4 under other conventions (4 Hz, Gazli-Karakyr, Table-2 significant "
+        "stiffness degradation unless a column says otherwise)",
+        note=_TABLE4_SCAN_NOTE,
     )
     return rows
 
 
+_TABLE4_SCAN_NOTE = (
+    "Each row re-solves the yield displacement u_y so that the exact run at scale 1 has the "
+    "seed's ductility demand 1.111. Ductility demands are of the exact (zero-delay) run; the "
+    "MAX errors are of the runs with 2, 4 and 8 ms of pure delay. The doubling exponent is the "
+    "mean log2 ratio of the MAX error per doubling of the delay (1: proportional to the delay). "
+    "The last two columns count the seed's Table 4 cells matched, read from the delayed runs: "
+    "ductility within 15 %, MAX error within 30 % or 1.5 points."
+)
+
+
 def _cells_columns(r: dict[str, Any], scale1_errors_only: bool = False) -> dict[str, Any]:
-    """The table columns of one :func:`_table4_cells` result."""
+    """The table columns of one :func:`_table4_cells` result, with readable names."""
     errors = {
         k: v for k, v in r["max_error_pct"].items() if not scale1_errors_only or k.startswith("1@")
     }
     return {
         "u_y [mm]": round(1e3 * r["yield_displacement_m"], 3),
-        **{f"mu@{k}": v for k, v in r["ductility"].items()},
-        **{f"eta_end@{k}": v for k, v in r["eta_end"].items()},
-        **{f"err {k}": v for k, v in errors.items()},
-        "MAX err min [%]": r["max_error_min_pct"],
-        "MAX err max [%]": r["max_error_max_pct"],
+        **{f"ductility, scale {k}, no delay": v for k, v in r["ductility"].items()},
+        **{f"stiffness divisor eta at the end, scale {k}": v for k, v in r["eta_end"].items()},
+        **{
+            f"MAX error [%], scale {k.split('@')[0]}, {k.split('@')[1].replace('ms', ' ms')}": v
+            for k, v in errors.items()
+        },
+        "MAX error min [%]": r["max_error_min_pct"],
+        "MAX error max [%]": r["max_error_max_pct"],
         "doubling exponent": r["doubling_exponent"],
-        "duct. log-dev": r["ductility_log_dev"],
-        "err log-dev": r["max_error_log_dev"],
+        "ductility cells within 15 % (of 12)": r["ductility_within"],
+        "MAX error cells within tolerance (of 12)": r["max_error_within"],
     }
 
 
-def _write_table(out: Path, stem: str, records: list[dict[str, Any]]) -> None:
-    """``out/<stem>.csv`` and ``out/<stem>.md`` of the same records."""
+def _write_table(
+    out: Path, stem: str, records: list[dict[str, Any]], title: str = "", note: str = ""
+) -> None:
+    """``out/<stem>.csv`` and ``out/<stem>.md`` (with a title and a note) of the same records."""
     df = pd.DataFrame(records)
     df.to_csv(out / f"{stem}.csv", index=False)
-    (out / f"{stem}.md").write_text(_md_table(df), encoding="utf-8")
+    head = f"# {title}\n\n" if title else ""
+    tail = f"\n{note}\n" if note else ""
+    (out / f"{stem}.md").write_text(head + _md_table(df) + tail, encoding="utf-8")
 
 
 def _table4_cells(
@@ -583,18 +683,21 @@ def _table4_cells(
     overrides: dict[str, float] | None = None,
     pad_s: float = 0.0,
     duration_s: float | None = None,
+    motion: str = _T4_MOTION,
 ) -> dict[str, Any]:
     """Table 4 (Gazli x 1-4, stiffness-significant) of one convention, native engine.
 
-    u_y is re-solved so that scale 1 gives the seed's ductility 1.11; the
-    result carries the ductility per scale, the MAX error per cell and how far
-    both are from the seed's numbers.
+    u_y is re-solved so that the exact run at scale 1 gives the seed's
+    ductility 1.111. Each cell is then read the seed's way, from the run with
+    that delay: its ductility demand and its MAX error, and both are compared
+    with the seed's (:func:`table4_agreement`).
     """
     from .boucwen import preset_parameters
     from .simulation import Actuator
 
-    paper = PAPER["table4"]
     uy = solve_yield_displacement(
+        PAPER["table4"]["ductility"]["2"][0],
+        motion=motion,
         natural_frequency=natural_frequency,
         damping=damping,
         energy_normalisation=energy_normalisation,
@@ -603,9 +706,9 @@ def _table4_cells(
         duration_s=duration_s,
     )
     delta_eta = preset_parameters("stiffness-significant", overrides).delta_eta
-    duct, err, eta = {}, {}, {}
+    duct, err, eta, cells = {}, {}, {}, {}
     for s in _T4_SCALES:
-        ag = _acceleration(_T4_MOTION, s, _FIG1_DT, pad_s, duration_s)
+        ag = _acceleration(motion, s, _FIG1_DT, pad_s, duration_s)
         p = _prepared(
             ag, _FIG1_DT, natural_frequency, damping, "stiffness-significant", uy,
             energy_normalisation, overrides,
@@ -615,42 +718,42 @@ def _table4_cells(
         eta[f"{s:g}"] = 1.0 + delta_eta * p.exact.summary["energy_state"]
         for d in _T4_DELAYS_S:
             summ, _ = p.run(Actuator(delay=d, model=actuator))
-            err[f"{s:g}@{1e3 * d:g}ms"] = summ.max_error_pct
+            key = f"{s:g}@{1e3 * d:g}ms"
+            err[key] = summ.max_error_pct
+            cells[key] = {"ductility": summ.ductility, "max_error_pct": summ.max_error_pct}
     e = np.array(list(err.values()))
-    dev = [abs(math.log(duct[k] / paper["ductility"][k])) for k in ("2", "3", "4")]
     # log2 of the error ratio per doubling of the delay (1 = proportional to the delay)
     growth = [
         math.log2(err[f"{s:g}@{2 * a:g}ms"] / err[f"{s:g}@{a:g}ms"])
         for s in _T4_SCALES
         for a in (2, 4)
     ]
+    agreement = table4_agreement(cells)
+    lo, hi = PAPER["table4"]["max_error_range_pct"]
     return {
         "yield_displacement_m": _r(uy, 6),
         "ductility": {k: _r(v, 2) for k, v in duct.items()},
+        "ductility_delayed": {k: _r(c["ductility"], 2) for k, c in cells.items()},
         "eta_end": {k: _r(v, 2) for k, v in eta.items()},
         "max_error_pct": {k: _r(v, 1) for k, v in err.items()},
         "max_error_min_pct": _r(e.min(), 1),
         "max_error_max_pct": _r(e.max(), 1),
         "doubling_exponent": _r(float(np.mean(growth)), 2),
-        # mean |ln(ours / seed)| of the ductilities at scales 2-4
-        "ductility_log_dev": _r(np.mean(dev), 3),
-        # mean |ln| distance of our [min, max] MAX error to the seed's [2.4, 31] %
+        "ductility_within": agreement["within"]["ductility"],
+        "max_error_within": agreement["within"]["max_error_pct"],
+        # mean |ln| distance of our [min, max] MAX error to the seed's [2.41, 30.69] %
         "max_error_log_dev": _r(
-            0.5
-            * (
-                abs(math.log(max(e.min(), 1e-9) / paper["max_error_range_pct"][0]))
-                + abs(math.log(e.max() / paper["max_error_range_pct"][1]))
-            ),
-            3,
+            0.5 * (abs(math.log(max(e.min(), 1e-9) / lo)) + abs(math.log(e.max() / hi))), 3
         ),
     }
 
 
 #: (natural frequency [Hz], damping ratio) of the Table 4 structure scan:
-#: 4 rad/s (the seed's "4" read as a circular frequency), 1-4 Hz at the seed's
-#: 2 % damping, then 4 Hz with 10 and 20 % damping.
+#: 4 rad/s (the seed's "4" read as a circular frequency) at 2 and 5 %, 1-4 Hz
+#: at the seed's 2 % damping, then 4 Hz with 10 and 20 % damping.
 T4_SCAN = (
     (4.0 / (2.0 * math.pi), 0.02),
+    (4.0 / (2.0 * math.pi), 0.05),
     (1.0, 0.02),
     (1.5, 0.02),
     (2.0, 0.02),
@@ -693,14 +796,19 @@ def _structure_scan(out: Path) -> list[dict[str, Any]]:
         "table4_structure",
         [
             {
-                "f [Hz]": r["natural_frequency_hz"],
+                "natural frequency [Hz]": r["natural_frequency_hz"],
                 "omega [rad/s]": r["omega_rad_s"],
-                "zeta": r["damping"],
+                "damping ratio [%]": 100 * r["damping"],
                 "tau* [ms]": r["stability_limit_delay_ms"],
                 **_cells_columns(r),
             }
             for r in rows
         ],
+        title="Table 4 for other structures (Gazli-Karakyr x 1-4, Table-2 significant "
+        "stiffness degradation), beside each structure's delay stability limit tau*",
+        note="tau* is the smallest pure delay at which the delayed linear SDOF of that "
+        "frequency and damping loses stability (rths.criticaldelay.stability_limit_delay). "
+        + _TABLE4_SCAN_NOTE,
     )
     return rows
 
@@ -720,27 +828,79 @@ def _cell(v: Any) -> str:
 
 
 def _table4(rows: pd.DataFrame, fits_doc: dict[str, Any], out: Path) -> dict[str, Any]:
+    """Our Table 4 from the Gazli study, cell by cell against the seed's.
+
+    Writes ``table4.csv`` (ours) and ``table4.md`` (ours, then the 36 cells
+    beside the seed's with the count within :data:`TABLE4_TOLERANCE`).
+    """
     from .report import table4, table4_table
 
     t4 = table4(rows, fits_doc, list(_T4_DELAYS_S))
     t4.to_csv(out / "table4.csv", index=False)
     tab = table4_table(t4)
-    (out / "table4.md").write_text(
-        f"# {tab.title}\n\n{tab.to_markdown()}\n{tab.note}\n", encoding="utf-8"
-    )
     scales = t4.attrs["scales"]
-    doc: dict[str, Any] = {"p_source": t4.attrs["p_source"], "ductility": {}, "cells": {}}
-    for s in scales:
-        doc["ductility"][f"{s:g}"] = _r(t4.loc[0, f"scale_{s:g}"], 2)
+    doc: dict[str, Any] = {
+        "p_source": t4.attrs["p_source"],
+        "ductility_source": t4.attrs["ductility_source"],
+        "cells": {},
+    }
+    names = {
+        "ductility demand": "ductility",
+        "probability of exceedance": "p_exceedance_pct",
+        "MAX error [%]": "max_error_pct",
+    }
     for _, r in t4.iterrows():
-        if r["quantity"] == "ductility demand":
-            continue
-        q = "p_exceedance" if r["quantity"].startswith("probability") else "max_error_pct"
+        q = names[r["quantity"]]
         for s in scales:
+            v = r[f"scale_{s:g}"]
+            if q == "p_exceedance_pct":
+                v = 100.0 * v
             key = f"{s:g}@{r['delay_ms']:g}ms"
-            doc["cells"].setdefault(key, {})[q] = _r(r[f"scale_{s:g}"], 4 if q[0] == "p" else 2)
+            doc["cells"].setdefault(key, {})[q] = _r(v, 4 if q == "p_exceedance_pct" else 3)
+    agreement = table4_agreement(doc["cells"])
+    doc["within"] = agreement["within"]
+    doc["compared"] = agreement["compared"]
     doc["paper"] = PAPER["table4"]
+    (out / "table4.md").write_text(
+        f"# {tab.title}\n\n{tab.to_markdown()}\n{tab.note}\n\n" + _table4_side_by_side(agreement),
+        encoding="utf-8",
+    )
     return doc
+
+
+def _table4_side_by_side(agreement: dict[str, Any]) -> str:
+    """The 36 cells of the seed's Table 4 beside ours, with the counts within tolerance."""
+    tol = TABLE4_TOLERANCE
+    label = {
+        "ductility": "ductility demand [-]",
+        "p_exceedance_pct": "P(MAX error > 10 %) [%]",
+        "max_error_pct": "MAX error [%]",
+    }
+    w, c = agreement["within"], agreement["compared"]
+    total = sum(w.values())
+    lines = [
+        "## The seed's Table 4 beside ours, cell by cell",
+        "",
+        f"**{total} of 36 cells within tolerance**: ductility {w['ductility']} of "
+        f"{c['ductility']} (within {100 * tol['ductility_rel']:g} %), MAX error "
+        f"{w['max_error_pct']} of {c['max_error_pct']} (within {100 * tol['max_error_rel']:g} % "
+        f"or {tol['max_error_abs']:g} points), probability of exceedance "
+        f"{w['p_exceedance_pct']} of {c['p_exceedance_pct']} (within {tol['p_abs']:g} points).",
+        "",
+        "| delay [ms] | scale | quantity | seed | rths | within |",
+        "|---|---|---|---|---|---|",
+    ]
+    for key, cell in agreement["cells"].items():
+        scale, delay = key.split("@")
+        for q in ("ductility", "p_exceedance_pct", "max_error_pct"):
+            v = cell[q]
+            ours = "–" if v["ours"] is None else f"{v['ours']:.4g}"
+            mark = {True: "yes", False: "no", None: "–"}[v["within"]]
+            lines.append(
+                f"| {delay.removesuffix('ms')} | {scale} | {label[q]} | {v['paper']:g} | "
+                f"{ours} | {mark} |"
+            )
+    return "\n".join(lines) + "\n"
 
 
 def _increasing_by_bin(values: dict[str, float]) -> bool:
@@ -1070,9 +1230,10 @@ def quick_numbers(doc: dict[str, Any]) -> dict[str, Any]:
         out["fig12_regression"] = doc["fig12"]["regression"]["coefficients"]
     if "table4" in doc:
         t = doc["table4"]
-        out["table4_ductility"] = t["ductility"]
+        out["table4_ductility"] = {k: v["ductility"] for k, v in t["cells"].items()}
         out["table4_max_error_pct"] = {k: v["max_error_pct"] for k, v in t["cells"].items()}
-        out["table4_p_exceedance"] = {k: v["p_exceedance"] for k, v in t["cells"].items()}
+        out["table4_p_exceedance_pct"] = {k: v["p_exceedance_pct"] for k, v in t["cells"].items()}
+        out["table4_within"] = t["within"]
     if "table4_structure" in doc:
         out["table4_structure"] = {
             _structure_label(r): {
@@ -1081,6 +1242,7 @@ def quick_numbers(doc: dict[str, Any]) -> dict[str, Any]:
                 "eta_end": r["eta_end"],
                 "max_error_range_pct": [r["max_error_min_pct"], r["max_error_max_pct"]],
                 "doubling_exponent": r["doubling_exponent"],
+                "cells_within": [r["ductility_within"], r["max_error_within"]],
             }
             for r in doc["table4_structure"]
         }

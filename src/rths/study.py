@@ -492,6 +492,16 @@ def probe_column(delay: float) -> str:
     return f"max_error_pct_at_{delay * 1e3:g}ms".replace(".", "p").replace("-", "m")
 
 
+def probe_ductility_column(delay: float) -> str:
+    """Results column of the ductility demand of the delayed run at a probe delay [s].
+
+    ``ductility_at_5ms``: the peak displacement of the run with that delay over
+    u_y, the ductility a laboratory observes after its test (the seed's
+    Table 4 rows). Named like :func:`probe_column`.
+    """
+    return f"ductility_at_{delay * 1e3:g}ms".replace(".", "p").replace("-", "m")
+
+
 # --------------------------------------------------------------------------
 # Validation
 # --------------------------------------------------------------------------
