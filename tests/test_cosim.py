@@ -365,9 +365,13 @@ def test_wrong_communication_step_is_an_error(fmu_paths):
     system = get_system(fmu_paths)
     params = fmus.system_parameters(Structure(1.0), Specimen("linear"), Actuator(), None, "CR", DT)
     system.configure(params)
-    system.dt = 2 * DT  # a master stepping with another step than the FMUs'
-    with pytest.raises(CosimError, match="differs from this FMU's fixed step step_size"):
+    system.dt = 1.5 * DT  # a master stepping with no whole multiple of the FMUs' step
+    with pytest.raises(CosimError, match="not a whole multiple of this FMU's fixed step step_size"):
         system.run(np.zeros(8))
+    # the refusal is fmi2Fatal: the master replaces the instance and runs again
+    system.dt = DT
+    system.configure(params)
+    assert system.run(np.zeros(8)).stable
 
 
 # --------------------------------------------------------------------------- exit

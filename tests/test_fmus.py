@@ -256,22 +256,118 @@ def test_groundmotion_plays_the_samples_exactly(motion_fmu):
     gm.free()
 
 
-def test_fixed_step_fmus_reject_another_step(fmu_paths):
-    act = _instance(fmu_paths["Actuator"], "act")
-    act.initialize({"delay": 0.01})
-    with pytest.raises(FMICallException) as info:
-        act.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=2 * DT)
-    assert info.value.status == 2  # fmi2Discard
-    message = act._error("fmi2DoStep", 2, 0.0)
-    assert "step_size" in str(message) and "Actuator" in str(message)
+def test_fixed_step_fmus_reject_a_step_that_is_not_a_whole_multiple(fmu_paths):
+    for model, h in (("Actuator", 1.5 * DT), ("Structure", 0.001), ("Actuator", 0.5 * DT)):
+        inst = _instance(fmu_paths[model], model.lower())
+        inst.initialize({})
+        with pytest.raises(FMICallException) as info:
+            inst.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=h)
+        # pythonfmu cannot return fmi2Error: fmi2Fatal, not fmi2Discard (which fmpy ignores)
+        assert info.value.status == 4
+        err = inst._error("fmi2DoStep", 4, 0.0)
+        assert err.fmu == model and "not a whole multiple" in str(err) and "step_size" in str(err)
+        inst.free()
     # a time jump is refused too
-    act.replace()
+    act = _instance(fmu_paths["Actuator"], "act")
     act.initialize({})
     act.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=DT)
-    with pytest.raises(FMICallException):
+    with pytest.raises(FMICallException) as info:
         act.fmu.doStep(currentCommunicationPoint=5 * DT, communicationStepSize=DT)
-    assert "does not follow" in str(act._error("fmi2DoStep", 2, 5 * DT))
+    assert "does not follow" in str(act._error("fmi2DoStep", info.value.status, 5 * DT))
     act.free()
+
+
+def _fmpy_simulate(path, output_interval, stop_time, start_values=None, inputs=None):
+    """``fmpy.simulate_fmu`` in a subprocess (fmpy loads its own copy of the FMU's
+    library; two pythonfmu interpreters in one process is asking for trouble).
+
+    Returns (exit code, {column: list}, stderr).
+    """
+    script = f"""
+import json, sys
+import numpy as np
+import fmpy
+inputs = {inputs!r}
+signals = None
+if inputs:
+    names = sorted(inputs)
+    signals = np.array(
+        [(0.0, *[inputs[n] for n in names]), ({stop_time!r} + 1.0, *[inputs[n] for n in names])],
+        dtype=[("time", float)] + [(n, float) for n in names],
+    )
+result = fmpy.simulate_fmu(
+    {str(path)!r}, stop_time={stop_time!r}, output_interval={output_interval!r},
+    start_values={start_values or {}!r}, input=signals,
+)
+json.dump({{n: result[n].tolist() for n in result.dtype.names}}, sys.stdout)
+"""
+    out = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, check=False
+    )
+    data = json.loads(out.stdout) if out.returncode == 0 else None
+    return out.returncode, data, out.stderr
+
+
+def test_structure_substeps_a_multiple_of_its_step(fmu_paths):
+    # alone, under held inputs, 2 dt per communication step is the same run as dt
+    path = fmu_paths["Structure"]
+    inputs = {"ground_acceleration": 1.5, "restoring_force": 0.25}
+    params = {"natural_frequency": 2.0, "damping_ratio": 0.05}
+    rc1, fine, err1 = _fmpy_simulate(path, DT, 0.25, params, inputs)
+    rc2, coarse, err2 = _fmpy_simulate(path, 2 * DT, 0.25, params, inputs)
+    assert rc1 == 0 and rc2 == 0, err1 + err2
+    assert len(coarse["time"]) == 0.25 / (2 * DT) + 1
+    assert coarse["time"] == fine["time"][::2]
+    assert coarse["displacement"] == fine["displacement"][::2]  # bit for bit
+    x = np.array(coarse["displacement"])
+    # the structure moves against the net load -(a_g + r / m) and has not diverged
+    assert x[-1] < 0.0 and np.all(np.isfinite(x))
+
+
+def test_actuator_substeps_with_the_command_held(fmu_paths):
+    path = fmu_paths["Actuator"]
+    params = {"delay": 0.01}
+    rc1, fine, err1 = _fmpy_simulate(path, DT, 0.05, params, {"command": 0.02})
+    rc4, coarse, err4 = _fmpy_simulate(path, 4 * DT, 0.05, params, {"command": 0.02})
+    assert rc1 == 0 and rc4 == 0, err1 + err4
+    assert coarse["measured_displacement"] == fine["measured_displacement"][::4]
+    measured = np.array(coarse["measured_displacement"])
+    t = np.array(coarse["time"])
+    # a pure delay of 10 ms: nothing before it, the held command after it
+    assert np.all(measured[t < 0.01 - 1e-9] < 0.02)
+    assert measured[-1] == 0.02
+
+
+def test_groundmotion_substeps_to_the_sample_of_the_new_point(motion_fmu):
+    path, acc = motion_fmu
+    rc, out, err = _fmpy_simulate(path, 2 * DT, 8 * DT)
+    assert rc == 0, err
+    assert out["ground_acceleration"] == acc[::2].tolist()
+
+
+def test_fmpy_default_step_and_the_reason_of_a_refusal(fmu_paths, tmp_path):
+    # `fmpy simulate Structure.fmu --stop-time 1`: fmpy's default step is 2 dt
+    csv_path = tmp_path / "out.csv"
+    cmd = [sys.executable, "-m", "fmpy.cli", "simulate", str(fmu_paths["Structure"])]
+    out = subprocess.run(
+        [*cmd, "--stop-time", "1", "--output-file", str(csv_path)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert out.returncode == 0, out.stderr
+    rows = csv_path.read_text().splitlines()
+    assert len(rows) == 1 + 1 + 512  # header, t = 0, 512 steps of 2 dt
+    # a step that is no multiple fails, and says why without --debug-logging
+    out = subprocess.run(
+        [*cmd, "--stop-time", "1", "--output-interval", "0.0015", "--output-file", str(csv_path)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert out.returncode != 0
+    assert "communication step 0.0015 s is not a whole multiple" in out.stderr
+    assert "step_size = 0.0009765625 s" in out.stderr
 
 
 def test_specimen_accepts_any_step(fmu_paths):

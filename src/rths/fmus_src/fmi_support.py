@@ -19,22 +19,26 @@ What it adds to pythonfmu
   calls are the co-simulation's hot path).
 * Fixed parameters that refuse to change after initialisation (the kernels
   pack them once, at ``exitInitializationMode``).
-* A step clock that rejects a communication step different from the FMU's
-  fixed integration step, or a jump in time, instead of silently running.
+* A step clock that accepts a communication step that is a whole multiple of
+  the FMU's fixed integration step (the FMU sub-steps, inputs held) and
+  refuses any other step, or a jump in time, instead of silently running.
 * Failures reported through the FMU logger with the FMU, the instance, the
   variable or step and the simulation time.
 
 Status mapping (pythonfmu 0.7): ``do_step`` returning False gives
 ``fmi2Discard``; any Python exception escaping a slave method gives
 ``fmi2Fatal`` with ``repr(exception)`` in the log. The slaves therefore
-return False (after logging) for every failure inside a step, and raise only
-in ``exit_initialization_mode`` (invalid parameters: there is no other way to
-make that call fail).
+return False (after logging) for every failure of the physics inside a step,
+and raise in ``exit_initialization_mode`` (invalid parameters: there is no
+other way to make that call fail) and for a communication step or point the
+FMU cannot take (:func:`refuse_step`: a master error that fmi2Discard would
+hide from fmpy).
 """
 
 from __future__ import annotations
 
 import math
+import sys
 from functools import partial
 from xml.etree.ElementTree import Element, SubElement
 
@@ -294,6 +298,10 @@ def to_xml(self, model_options=None) -> Element:
 class StepClock:
     """Checks the communication points a master sends to a fixed-step FMU.
 
+    A communication step ``h`` is accepted when it is a whole number ``N >= 1``
+    of the FMU's fixed step ``dt`` (to :data:`STEP_TOLERANCE` of ``dt``); the
+    FMU then takes ``N`` internal steps with its inputs held (zero-order hold).
+
     Parameters
     ----------
     dt : float or None
@@ -312,17 +320,29 @@ class StepClock:
         self.expected = float(start_time)
         self.steps = 0
 
-    def advance(self, time: float, step: float) -> str | None:
-        """Accept the step ``time`` -> ``time + step``, or say what is wrong with it."""
+    def substeps(self, step: float) -> int | str:
+        """Number of internal steps in the communication step ``step``, or what is wrong."""
+        if not step > 0.0 or step == math.inf:
+            return f"communication step {step!r} s must be finite and > 0"
         dt = self.dt
-        if dt is not None and abs(step - dt) > STEP_TOLERANCE * dt:
+        if dt is None:
+            return 1
+        n = round(step / dt)
+        if n < 1 or abs(step - n * dt) > STEP_TOLERANCE * dt:
             return (
-                f"communication step {step!r} s differs from this FMU's fixed step "
-                f"step_size = {dt!r} s (it integrates with a fixed step; it cannot handle "
-                "a variable communication step size)"
+                f"communication step {step!r} s is not a whole multiple of this FMU's fixed "
+                f"step step_size = {dt!r} s (it integrates with a fixed step and takes "
+                f"N internal steps per communication step; use {dt!r} s x N, e.g. "
+                f"{max(n, 1) * dt!r} s)"
             )
-        if step <= 0.0 or step != step:
-            return f"communication step {step!r} s must be > 0"
+        return n
+
+    def advance(self, time: float, step: float) -> int | str:
+        """Accept the step ``time`` -> ``time + step``: its number of internal steps,
+        or a message saying what is wrong with it."""
+        n = self.substeps(step)
+        if isinstance(n, str):
+            return n
         expected = self.expected
         if expected is not None and abs(time - expected) > STEP_TOLERANCE * step + 1e-12 * abs(
             expected
@@ -332,8 +352,29 @@ class StepClock:
                 f"({expected!r} s): this FMU cannot go back or skip time (reset it instead)"
             )
         self.expected = time + step
-        self.steps += 1
-        return None
+        self.steps += n
+        return n
+
+
+def refuse_step(slave, time: float, message: str) -> None:
+    """Refuse a communication step the master should not have sent: raise.
+
+    pythonfmu (0.7) cannot make ``do_step`` return fmi2Error: returning False
+    gives fmi2Discard, which fmpy's ``simulate_fmu`` takes for "try again" and
+    then ends the run silently with exit code 0; an exception gives fmi2Fatal,
+    which every master reports. The message travels in the exception (pythonfmu
+    logs its repr); pythonfmu forwards log messages only when the master turned
+    logging on, so it is also written to stderr, where a master that did not
+    (``fmpy simulate`` without ``--debug-logging``) still shows it.
+    """
+    text = f"{slave._fmi_model} '{slave.instance_name}' at t = {time:.10g} s: {message}"
+    slave._fmi_failed = text
+    try:
+        sys.stderr.write(f"[ERROR] {text}\n")
+        sys.stderr.flush()
+    except Exception:  # stderr may be closed in an embedding host
+        pass
+    raise RthsInputError(text)
 
 
 def fail(slave, time: float, message: str) -> bool:

@@ -9,6 +9,10 @@ does, so that ``measured_displacement`` at t_0 is the actuator's response to it.
 
 ``measured_displacement`` does not depend directly on ``command``: it is
 computed in doStep.
+
+A communication step of N whole ``step_size`` takes N internal steps with the
+command held at the value set for the step (zero-order hold: the command
+history then steps once per communication step); any other step is refused.
 """
 
 from __future__ import annotations
@@ -67,7 +71,7 @@ class Actuator(fs.RthsSlaveAccessors, Fmi2Slave):
             "step_size",
             DEFAULT_DT,
             "s",
-            "Fixed step of the command history; the communication step must equal it",
+            "Fixed step of the command history; the communication step must be a whole multiple of it",
         )
         fs.input(self, "command", 0.0, "m", "Command displacement x_c at the end of the step")
         fs.output(
@@ -111,17 +115,20 @@ class Actuator(fs.RthsSlaveAccessors, Fmi2Slave):
     def do_step(self, current_time, step_size):
         if self._fmi_failed is not None:
             return fs.refuse(self, current_time)
-        problem = self._clock.advance(current_time, step_size)
-        if problem is not None:
-            return fs.fail(self, current_time, problem)
+        n = self._clock.advance(current_time, step_size)
+        if n.__class__ is str:
+            fs.refuse_step(self, current_time, n)
         command = self.command
         if not _isfinite(command):
             return fs.not_finite(self, current_time, "command", command)
+        A, sent, raw = self._A, self._sent, self._raw
+        count, lag = self._count, self._lag
         try:
-            measured, self._count, self._lag = _step(
-                self._A, self._sent, self._raw, self._count, self._lag, command
-            )
+            # N internal steps with the command held (zero-order hold)
+            for _ in range(n):
+                measured, count, lag = _step(A, sent, raw, count, lag, command)
         except Exception as exc:
             return fs.fail(self, current_time, fs.describe(exc))
+        self._count, self._lag = count, lag
         self.measured_displacement = measured
         return True

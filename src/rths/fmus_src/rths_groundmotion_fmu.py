@@ -3,8 +3,8 @@
 The motion is the CSV file ``ground_motion.csv`` in the FMU's resources
 (``time [s], ground_acceleration [m/s2]``, uniformly sampled, comment lines
 starting with ``#``; the first comment is the motion's description). The
-communication step must equal the sampling interval; after the k-th step the
-output is the k-th sample, exactly (no interpolation, so a master whose clock
+communication step must be a whole multiple N of the sampling interval; after
+steps totalling k intervals the output is the k-th sample, exactly (no interpolation, so a master whose clock
 rounds times, such as libcosim's integer nanoseconds, still gets the samples
 themselves). Past the end of the record the ground is at rest (0).
 """
@@ -100,10 +100,11 @@ class GroundMotion(fs.RthsSlaveAccessors, Fmi2Slave):
     def do_step(self, current_time, step_size):
         if self._fmi_failed is not None:
             return fs.refuse(self, current_time)
-        problem = self._clock.advance(current_time, step_size)
-        if problem is not None:
-            return fs.fail(self, current_time, problem)
-        k = self._k + 1
+        n = self._clock.advance(current_time, step_size)
+        if n.__class__ is str:
+            fs.refuse_step(self, current_time, n)
+        # N samples on: the output is the record's sample at the new point, exactly
+        k = self._k + n
         self._k = k
         values = self._values
         self.ground_acceleration = values[k] if k < len(values) else 0.0

@@ -155,8 +155,8 @@ class Specimen(fs.RthsSlaveAccessors, Fmi2Slave):
         if self._fmi_failed is not None:
             return fs.refuse(self, current_time)
         problem = self._clock.advance(current_time, step_size)
-        if problem is not None:
-            return fs.fail(self, current_time, problem)
+        if problem.__class__ is str:
+            fs.refuse_step(self, current_time, problem)
         xm = self.displacement
         if not _isfinite(xm):
             return fs.not_finite(self, current_time, "displacement", xm)

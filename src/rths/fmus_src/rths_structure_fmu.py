@@ -3,7 +3,7 @@
 Equation of motion ``m a + c v + r = -m a_g``, integrated by rths's per-step
 kernels (:mod:`integrators`, bundled as ``rths_structure_physics``) with a
 fixed step ``step_size``. Gauss-Seidel split of one communication step
-t_i -> t_{i+1}:
+t_i -> t_{i+1} equal to ``step_size``:
 
 1. apply the inputs at t_i: on the first step ``structure_start`` with
    r_0 and a_g,0, afterwards ``structure_correct`` with r_i and a_g,i (this
@@ -15,6 +15,11 @@ t_i -> t_{i+1}:
 (no direct feedthrough), while ``velocity`` (for the Newmark-explicit and
 central-difference integrators) and ``acceleration`` are evaluated from the
 state and the current inputs, i.e. they are direct-feedthrough outputs.
+
+A communication step of N whole ``step_size`` repeats 1.-2. N times with the
+inputs held at their values of t_i (zero-order hold: the FMI meaning of an
+input between communication points); ``displacement`` is then x at
+t_i + N step_size. Any other step is refused (:func:`fmi_support.refuse_step`).
 """
 
 from __future__ import annotations
@@ -70,7 +75,7 @@ class Structure(fs.RthsSlaveAccessors, Fmi2Slave):
             "step_size",
             integrators.DEFAULT_DT,
             "s",
-            "Fixed integration step; the communication step must equal it",
+            "Fixed integration step; the communication step must be a whole multiple of it",
         )
         fs.input(
             self,
@@ -138,9 +143,9 @@ class Structure(fs.RthsSlaveAccessors, Fmi2Slave):
     def do_step(self, current_time, step_size):
         if self._fmi_failed is not None:
             return fs.refuse(self, current_time)
-        problem = self._clock.advance(current_time, step_size)
-        if problem is not None:
-            return fs.fail(self, current_time, problem)
+        n = self._clock.advance(current_time, step_size)
+        if n.__class__ is str:
+            fs.refuse_step(self, current_time, n)
         r = self.restoring_force
         ag = self.ground_acceleration
         if not _isfinite(r):
@@ -148,20 +153,25 @@ class Structure(fs.RthsSlaveAccessors, Fmi2Slave):
         if not _isfinite(ag):
             return fs.not_finite(self, current_time, "ground_acceleration", ag)
         S = self._S
+        state = self._state
+        t = current_time
         try:
-            state = self._state
-            state = _start(S, 0.0, 0.0, r, ag) if state is None else _correct(S, state, r, ag)
-            if not _isfinite(state[2]):
-                # keep the uncorrected state: `acceleration` still shows the culprit
-                return fs.fail(
-                    self,
-                    current_time,
-                    f"the acceleration {state[2]!r} is not finite: the structure has diverged",
-                )
-            state = _predict(S, state)
+            # N internal steps with the inputs held (zero-order hold); N = 1 is
+            # the master stepping at step_size, exactly as before
+            for k in range(n):
+                state = _start(S, 0.0, 0.0, r, ag) if state is None else _correct(S, state, r, ag)
+                if not _isfinite(state[2]):
+                    # keep the uncorrected state: `acceleration` still shows the culprit
+                    return fs.fail(
+                        self,
+                        t,
+                        f"the acceleration {state[2]!r} is not finite: the structure has diverged",
+                    )
+                state = _predict(S, state)
+                self._state = state
+                t = current_time + (k + 1) * S[1]
         except Exception as exc:  # an FMU must report, never raise, inside a step
-            return fs.fail(self, current_time, fs.describe(exc))
-        self._state = state
+            return fs.fail(self, t, fs.describe(exc))
         self.displacement = state[0]
         return True
 
