@@ -154,6 +154,7 @@ def test_assess_errors(fitted, capsys, tmp_path):
     fit = ["assess", "--fit", str(fitted)]
     _fails(capsys, [*fit, "--delay", "0"], "--delay must be > 0")
     _fails(capsys, [*fit, "--delay=-4ms"], "--delay must be > 0")
+    _fails(capsys, [*fit, "--delay", "1e9"], "--delay = 1e+09 s is longer than 1 s")
     _fails(capsys, [*fit, "--delay", "four"], "cannot read 'four' as a time")
     _fails(capsys, [*fit, "--delay", "4ms", "--group", "preset=p9"], "no fit group preset=p9")
     _fails(capsys, [*fit, "--delay", "4ms", "--group", "preset"], "KEY=VALUE")

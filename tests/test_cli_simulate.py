@@ -81,7 +81,7 @@ def test_history_and_plot(tmp_path, capsys):
         (["--case", "none"], "needs a strength"),
         (["--case", "linear", "--delay", "2 parsecs"], "cannot read '2 parsecs' as a time"),
         (["--case", "linear", "--damping", "-0.1"], "damping ratio must be >= 0"),
-        (["--case", "linear", "--delay", "5"], "delay 5 s is longer than 1 s"),
+        (["--case", "linear", "--delay", "5"], "--delay = 5 s is longer than 1 s"),
         (
             ["--case", "none", "--yield-disp", "0.01", "--param", "A=1e10", "--param", "n=0.01"],
             "z_u = (A / (beta + gamma)) ** (1 / n) is not a finite positive number",

@@ -362,9 +362,10 @@ def test_at2_round_trip(values, dt, style, per_line):
 # --------------------------------------------------------------------------
 # Text files
 # --------------------------------------------------------------------------
+# values within the 100 g rths accepts (rths.motions.MAX_PGA_G), whatever the units
 @settings(max_examples=40, deadline=None)
 @given(
-    values=st.lists(st.floats(-1e3, 1e3, allow_subnormal=False), min_size=2, max_size=60),
+    values=st.lists(st.floats(-100.0, 100.0, allow_subnormal=False), min_size=2, max_size=60),
     dt=st.floats(1e-4, 0.1),
     sep=st.sampled_from([",", " ", "\t", ", ", "  "]),
     header=st.booleans(),

@@ -35,7 +35,7 @@ import math
 from dataclasses import dataclass
 
 from ._kernel import kernel
-from .errors import RthsInputError, require_nonnegative, require_positive
+from .errors import RthsInputError, require_delay, require_positive
 
 PURE_DELAY = 0
 FIRST_ORDER_LAG = 1
@@ -45,11 +45,6 @@ COMP_NONE = 0
 COMP_POLYNOMIAL = 1
 COMP_INVERSE = 2
 COMPENSATIONS = ("none", "polynomial-0", "polynomial-1", "polynomial-2", "polynomial-3", "inverse")
-
-#: Longest actuator delay rths accepts [s]: servo-hydraulic delays are
-#: milliseconds; a longer one is a unit mistake (and its history buffer
-#: would grow with it).
-MAX_DELAY = 1.0
 
 #: Length of the ring buffer of raw commands read by the compensators.
 RAW_LENGTH = 4
@@ -80,12 +75,7 @@ class Actuator:
 
     def validate(self) -> Actuator:
         """Raise :class:`RthsInputError` naming what is wrong."""
-        require_nonnegative("delay", self.delay)
-        if self.delay > MAX_DELAY:
-            raise RthsInputError(
-                f"delay {self.delay:g} s is longer than {MAX_DELAY:g} s: actuator delays are "
-                "milliseconds (write 2ms or 0.002)"
-            )
+        require_delay("delay", self.delay)
         if self.model not in MODELS:
             raise RthsInputError(
                 f"unknown actuator model {self.model!r}; known: {', '.join(MODELS)}"
@@ -95,12 +85,7 @@ class Actuator:
                 f"unknown compensation {self.compensation!r}; known: {', '.join(COMPENSATIONS)}"
             )
         if self.compensation_delay is not None:
-            require_nonnegative("compensation delay", self.compensation_delay)
-            if self.compensation_delay > MAX_DELAY:
-                raise RthsInputError(
-                    f"compensation delay {self.compensation_delay:g} s is longer than "
-                    f"{MAX_DELAY:g} s"
-                )
+            require_delay("compensation delay", self.compensation_delay)
         return self
 
     @property

@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass, replace
 from scipy.optimize import brentq
 
 from .actuators import Actuator
-from .errors import RthsInputError, require_nonnegative, require_positive
+from .errors import RthsInputError, require_delay, require_nonnegative, require_positive
 from .simulation import PreparedRun, RunSummary
 
 #: Default bracketing grid [s]: dense where critical delays of 1-5 Hz
@@ -130,7 +130,7 @@ def find_critical_delays(
     probes : list of (delay_s, max_error_pct)
         Every delayed run made, sorted by delay.
     """
-    max_delay = require_positive("max delay", max_delay)
+    max_delay = require_delay("max delay", max_delay, positive=True)
     require_positive("rtol", rtol)
     targets = [require_positive("target", t) for t in targets_pct]
     if not targets:
@@ -192,8 +192,7 @@ def max_error_curve(prepared: PreparedRun, actuator: Actuator, delays: Sequence[
     """MAX error [%] and stability at each delay [s] (the seed's Fig. 6)."""
     out = []
     for d in delays:
-        if d < 0:
-            raise RthsInputError(f"delays must be >= 0, got {d:g} s")
+        d = require_delay("delay", d)
         s, _ = prepared.run(replace(actuator, delay=float(d)))
         out.append((float(d), s.max_error_pct, s.stable, s.ductility))
     return out

@@ -47,3 +47,35 @@ def require_nonnegative(name: str, value: float) -> float:
     if x < 0.0:
         raise RthsInputError(f"{name} must be >= 0, got {value!r}")
     return x
+
+
+#: Longest actuator delay rths accepts [s]. Servo-hydraulic delays are
+#: milliseconds; a delay of seconds is a unit mistake (``--delay 4`` for 4 ms),
+#: and the delay's history buffer would grow with it. One rule for every delay
+#: rths reads: the actuator's, the compensator's, a critical-delay search bound,
+#: probe delays, a sweep, an observed delay to assess.
+MAX_DELAY = 1.0
+
+
+def require_delay(name: str, value: float, *, positive: bool = False) -> float:
+    """Return the delay ``value`` [s] as a float, or raise naming ``name``.
+
+    A delay must be finite, >= 0 (> 0 with ``positive``) and at most
+    :data:`MAX_DELAY` = 1 s.
+
+    Parameters
+    ----------
+    name : str
+        What the value is (``"--delay"``, ``"max_delay"``, ...), used in the message.
+    value : float
+        The delay [s].
+    positive : bool
+        Refuse 0 too (a search bound, a delay whose logarithm is taken).
+    """
+    x = require_positive(name, value) if positive else require_nonnegative(name, value)
+    if x > MAX_DELAY:
+        raise RthsInputError(
+            f"{name} = {x:g} s is longer than {MAX_DELAY:g} s: actuator delays are "
+            "milliseconds (write 2ms or 0.002)"
+        )
+    return x

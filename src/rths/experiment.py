@@ -27,7 +27,7 @@ import numpy as np
 import pandas as pd
 from scipy import interpolate, optimize, signal
 
-from .errors import RthsInputError, require_positive
+from .errors import RthsInputError, require_delay, require_positive
 
 __all__ = [
     "DelayEstimate",
@@ -326,7 +326,7 @@ def estimate_delay(
     if interpolation not in ("cubic", "linear"):
         raise RthsInputError(f"interpolation must be cubic or linear, got {interpolation!r}")
     duration = t[-1] - t[0]
-    D = min(0.1, duration / 4) if max_delay_s is None else float(max_delay_s)
+    D = min(0.1, duration / 4) if max_delay_s is None else require_delay("max delay", max_delay_s)
     if not D >= 2 * dt:
         raise RthsInputError(f"max delay {D:g} s must be at least two time steps ({2 * dt:g} s)")
     if D > duration / 3:

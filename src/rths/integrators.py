@@ -65,6 +65,59 @@ INTEGRATORS = {
 #: Default integration time step [s].
 DEFAULT_DT = 1.0 / 1024.0
 
+#: Largest omega*dt rths integrates (at least 2 pi = 6.3 steps per natural
+#: period). Explicit Newmark and central difference are unstable from
+#: omega*dt = 2; CR is stable at any step but its period error grows as
+#: 2 atan(omega dt / 2) / (omega dt): 2 % at omega*dt = 0.5, 8 % at 1, 30 %
+#: at 2, and its response becomes a slow drift instead of an oscillation.
+#: Beyond 1 no integrator resolves the structure (docs/physics.md, Limits).
+MAX_OMEGA_DT = 1.0
+
+
+def check_resolution(
+    integrator: str,
+    dt: float,
+    natural_frequency: float,
+    *,
+    frequency_name: str = "natural frequency",
+    dt_name: str = "dt",
+) -> float:
+    """omega*dt of a structure, or raise if the step cannot resolve it.
+
+    Parameters
+    ----------
+    integrator : str
+        One of :data:`INTEGRATORS` (named in the message when it is unstable).
+    dt : float
+        Time step [s].
+    natural_frequency : float
+        f [Hz].
+    frequency_name, dt_name : str
+        How the message names the two values (``"--freq"``, ``"--dt"``).
+
+    Returns
+    -------
+    float
+        omega*dt, at most :data:`MAX_OMEGA_DT`.
+    """
+    dt = require_positive(dt_name, dt)
+    f = require_positive(frequency_name, natural_frequency)
+    wdt = 2.0 * 3.141592653589793 * f * dt
+    if not wdt <= MAX_OMEGA_DT:
+        unstable = (
+            f"; {integrator} is even unstable from omega*dt = 2"
+            if integrator_code(integrator) != CR and wdt >= 2.0
+            else ""
+        )
+        raise RthsInputError(
+            f"{frequency_name} = {f:g} Hz with {dt_name} = {dt:g} s gives omega*dt = {wdt:.3g}: "
+            f"the step cannot resolve the structure ({6.283185307179586 / wdt:.3g} steps per "
+            f"natural period; rths needs omega*dt <= {MAX_OMEGA_DT:g}, i.e. at least 6.3{unstable}"
+            f"): reduce {dt_name} to at most {MAX_OMEGA_DT / (wdt / dt):.3g} s "
+            f"or lower {frequency_name}"
+        )
+    return wdt
+
 
 def integrator_code(name: str) -> int:
     """Kernel code of an integrator name (case-insensitive)."""
@@ -105,10 +158,7 @@ def pack(
     omega = 2.0 * 3.141592653589793 * f
     c_over_m = 2.0 * zeta * omega
     alpha = 4.0 / (4.0 + 2.0 * dt * c_over_m + dt * dt * omega * omega)
-    if code != CR and omega * dt >= 2.0:
-        raise RthsInputError(
-            f"{integrator} is unstable for omega*dt = {omega * dt:.3g} >= 2: reduce dt"
-        )
+    check_resolution(integrator, dt, f)
     require_finite("alpha", alpha)
     return (float(code), dt, c_over_m, 1.0 / m, alpha, 1.0 + 0.5 * c_over_m * dt)
 

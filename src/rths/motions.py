@@ -43,9 +43,24 @@ from .spectra import STANDARD_GRAVITY, response_spectrum
 #: Standard gravity [m/s²].
 G = STANDARD_GRAVITY
 
+#: Largest peak ground acceleration rths accepts [g], after any scaling. The
+#: strongest recorded motions peak at 3-4 g; 100 g leaves room for any
+#: incremental dynamic analysis and catches unit mistakes (a record in cm/s²
+#: read as g) and absurd scale factors.
+MAX_PGA_G = 100.0
+
+#: A simulation step may be at most this many times the record's own step.
+#: Linear interpolation onto a coarser grid skips record samples; at 2x the
+#: grid still resolves half the record's Nyquist band, beyond it the run no
+#: longer sees the motion that was asked for (docs/physics.md, Limits).
+MAX_UNDERSAMPLING = 2.0
+
 __all__ = [
     "G",
+    "MAX_PGA_G",
+    "MAX_UNDERSAMPLING",
     "Motion",
+    "check_sampling",
     "SETS",
     "UNITS",
     "fema_normalized",
@@ -130,6 +145,14 @@ class Motion:
         if not np.all(np.isfinite(acc)):
             i = int(np.flatnonzero(~np.isfinite(acc))[0])
             raise RthsInputError(f"{self.id}: acceleration is not finite at sample {i}")
+        pga_g = float(np.max(np.abs(acc))) / G
+        if pga_g > MAX_PGA_G:
+            scale = self.metadata.get("scale", 1.0)
+            scaled = f" (scale factor {scale:g})" if scale not in (None, 1.0) else ""
+            raise RthsInputError(
+                f"{self.id}: peak ground acceleration {pga_g:.3g} g{scaled} is above the "
+                f"{MAX_PGA_G:g} g rths accepts: check the units and the scale factor"
+            )
         object.__setattr__(self, "dt", dt)
         object.__setattr__(self, "acceleration", acc)
         object.__setattr__(self, "metadata", dict(self.metadata))
@@ -177,6 +200,11 @@ class Motion:
         factor = require_finite(f"{self.id}: scale factor", factor)
         if factor == 0.0:
             raise RthsInputError(f"{self.id}: scale factor must be non-zero")
+        if self.pga * abs(factor) > MAX_PGA_G * G:  # before multiplying: it may overflow
+            raise RthsInputError(
+                f"{self.id}: scale factor {factor:g} gives a peak ground acceleration of "
+                f"{self.pga * abs(factor) / G:.3g} g, above the {MAX_PGA_G:g} g rths accepts"
+            )
         meta = dict(self.metadata)
         meta["scale"] = float(meta.get("scale", 1.0)) * factor
         return Motion(self.id, self.dt, self.acceleration * factor, meta)
@@ -196,6 +224,7 @@ class Motion:
             Same ``id``; ``metadata["resampled_from_dt"]`` records the original step.
         """
         dt = require_positive(f"{self.id}: resampling dt", dt)
+        check_sampling(self, dt)
         n = int(math.floor(self.duration / dt + 1e-9)) + 1
         t_new = np.arange(n) * dt
         acc = np.interp(t_new, self.time, self.acceleration)
@@ -205,6 +234,26 @@ class Motion:
         meta["npts"] = n
         meta["duration"] = (n - 1) * dt
         return Motion(self.id, dt, acc, meta)
+
+
+def check_sampling(motion: Motion, dt: float, name: str = "dt") -> None:
+    """Refuse a step ``dt`` [s] coarser than :data:`MAX_UNDERSAMPLING` record steps.
+
+    Parameters
+    ----------
+    motion : Motion
+        The record (its own step ``motion.dt``).
+    dt : float
+        The simulation step [s].
+    name : str
+        How the message names ``dt`` (``"--dt"``, ``"dt"``).
+    """
+    if dt > MAX_UNDERSAMPLING * motion.dt * (1 + 1e-9):
+        raise RthsInputError(
+            f"{name} = {dt:g} s under-samples {motion.id} (record step {motion.dt:g} s) "
+            f"{dt / motion.dt:.3g} times: rths accepts a step of at most "
+            f"{MAX_UNDERSAMPLING:g} record steps ({MAX_UNDERSAMPLING * motion.dt:g} s)"
+        )
 
 
 # --------------------------------------------------------------------------

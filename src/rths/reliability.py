@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 from scipy import stats as sps
 
-from .errors import RthsInputError, require_positive
+from .errors import RthsInputError, require_delay, require_positive
 
 __all__ = [
     "allowable_delay",
@@ -433,8 +433,8 @@ def assess(
     """
     if delay_s is None and probability is None:
         raise RthsInputError("give a delay (or an experiment) or a probability")
-    if delay_s is not None and not delay_s > 0:
-        raise RthsInputError(f"delay must be > 0 s, got {delay_s!r}")
+    if delay_s is not None:
+        delay_s = require_delay("delay", delay_s, positive=True)
     if probability is not None and not 0 < probability < 1:
         raise RthsInputError(f"probability must be in (0, 1), got {probability!r}")
     out: dict[str, Any] = {}

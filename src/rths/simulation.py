@@ -25,6 +25,7 @@ from . import actuators, boucwen, integrators
 from .actuators import Actuator
 from .engine import NativeEngine, RawRun
 from .errors import RthsInputError, require_nonnegative, require_positive
+from .motions import MAX_PGA_G, G
 
 #: A run whose displacement exceeds this multiple of max(exact peak, u_y) is
 #: declared unstable and stopped.
@@ -184,6 +185,12 @@ def _check_motion(ag: np.ndarray, dt: float) -> np.ndarray:
     if not np.all(np.isfinite(ag)):
         bad = int(np.flatnonzero(~np.isfinite(ag))[0])
         raise RthsInputError(f"the ground motion has a non-finite value at sample {bad}")
+    peak = float(np.max(np.abs(ag)))
+    if peak > MAX_PGA_G * G:
+        raise RthsInputError(
+            f"the ground motion peaks at {peak:.3g} m/s2 = {peak / G:.3g} g, above the "
+            f"{MAX_PGA_G:g} g rths accepts: check its units and scale"
+        )
     require_positive("dt", dt)
     return ag
 

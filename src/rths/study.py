@@ -65,8 +65,8 @@ from typing import Any
 
 from .actuators import COMPENSATIONS, MODELS, Actuator
 from .boucwen import ENERGY_NORMALISATIONS, PARAMETER_NAMES, PRESETS, preset_parameters
-from .errors import RthsInputError
-from .integrators import DEFAULT_DT, INTEGRATORS
+from .errors import RthsInputError, require_delay
+from .integrators import DEFAULT_DT, INTEGRATORS, check_resolution
 from .motions import SETS, resolve_suite
 from .units import parse_time
 
@@ -534,6 +534,14 @@ class _Checker:
             raise self.fail(key, f"must be {'>=' if allow_zero else '>'} 0 s, got {value!r}")
         return x
 
+    def delay(self, key: str, value: Any, *, allow_zero: bool = False) -> float:
+        """A time that is a delay: also at most :data:`rths.errors.MAX_DELAY`."""
+        x = self.time(key, value, allow_zero=allow_zero)
+        try:
+            return require_delay(key, x)
+        except RthsInputError as exc:
+            raise self.fail(key, str(exc)) from None
+
     def string(self, key: str, value: Any, choices: Sequence[str] | None = None) -> str:
         if not isinstance(value, str):
             raise self.fail(key, f"must be a string, got {_show(value)}")
@@ -572,9 +580,9 @@ class _Checker:
         ]
         return self.unique(key, out)
 
-    def times(self, key: str, value: Any, example: str) -> tuple[float, ...]:
+    def delays(self, key: str, value: Any, example: str) -> tuple[float, ...]:
         items = self.array(key, value, example)
-        return self.unique(key, [self.time(f"{key}[{i}]", v) for i, v in enumerate(items)])
+        return self.unique(key, [self.delay(f"{key}[{i}]", v) for i, v in enumerate(items)])
 
 
 def _show(value: Any) -> str:
@@ -820,7 +828,7 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
                 else "none"
             )
             tau_c = (
-                check.time(
+                check.delay(
                     f"{key}.compensation_delay", table["compensation_delay"], allow_zero=True
                 )
                 if "compensation_delay" in table
@@ -841,8 +849,13 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
         if "integrator" in doc
         else "CR"
     )
+    for f in frequencies:
+        try:
+            check_resolution(integrator, dt, f, frequency_name="frequencies", dt_name="dt")
+        except RthsInputError as exc:
+            raise check.fail("frequencies", str(exc)) from None
     max_delay = (
-        check.time("max_delay", get("max_delay")) if "max_delay" in doc else _DEFAULT_MAX_DELAY
+        check.delay("max_delay", get("max_delay")) if "max_delay" in doc else _DEFAULT_MAX_DELAY
     )
     energy = (
         check.string("energy_normalisation", get("energy_normalisation"), ENERGY_NORMALISATIONS)
@@ -851,13 +864,13 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
     )
     probes: tuple[float, ...] = ()
     if "probe_delays" in doc:
-        probes = check.times("probe_delays", get("probe_delays"), '["5ms", "10ms"]')
+        probes = check.delays("probe_delays", get("probe_delays"), '["5ms", "10ms"]')
         columns = [probe_column(d) for d in probes]
         if len(set(columns)) != len(columns):
             raise check.fail("probe_delays", "two delays give the same column name (same ms value)")
     grid = None
     if "search_grid" in doc:
-        grid = check.times("search_grid", get("search_grid"), '["2ms", "5ms", "10ms", "20ms"]')
+        grid = check.delays("search_grid", get("search_grid"), '["2ms", "5ms", "10ms", "20ms"]')
         if list(grid) != sorted(grid):
             raise check.fail("search_grid", "must be increasing")
         if grid[-1] > max_delay:

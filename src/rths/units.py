@@ -11,6 +11,10 @@ import re
 
 from .errors import RthsInputError
 
+#: Most values a ``start:stop:step`` range may expand to (a typo such as
+#: ``0:20:0.5ms`` for ``0:20ms:0.5ms`` would otherwise fill the memory).
+MAX_RANGE_LENGTH = 100_000
+
 _TIME_UNITS = {"": 1.0, "s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6}
 _TIME_RE = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(ms|us|µs|s)?\s*$")
 
@@ -61,6 +65,10 @@ def parse_time_range(text: str, name: str = "range") -> list[float]:
     if stop < start:
         raise RthsInputError(f"{name}: stop {parts[1]!r} is before start {parts[0]!r}")
     n = int(math.floor((stop - start) / step + 1e-9)) + 1
+    if n > MAX_RANGE_LENGTH:
+        raise RthsInputError(
+            f"{name}: {text!r} has {n} values; at most {MAX_RANGE_LENGTH} (use a larger step)"
+        )
     return [start + i * step for i in range(n)]
 
 

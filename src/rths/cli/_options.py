@@ -12,10 +12,11 @@ import sys
 
 from ..actuators import COMPENSATIONS, MODELS, Actuator
 from ..boucwen import ENERGY_NORMALISATIONS, PRESETS
-from ..errors import RthsInputError
-from ..integrators import DEFAULT_DT, INTEGRATORS
+from ..errors import RthsInputError, require_delay, require_positive
+from ..integrators import DEFAULT_DT, INTEGRATORS, check_resolution
+from ..motions import check_sampling
 from ..simulation import Specimen, Structure
-from ..units import parse_time
+from ..units import parse_float_list, parse_time
 
 
 def add_structure_arguments(parser: argparse.ArgumentParser, several_freqs: bool = False) -> None:
@@ -123,11 +124,17 @@ def parse_params(items: list[str]) -> dict[str, float]:
 
 
 def dt_from_args(args: argparse.Namespace) -> float:
+    """``--dt`` [s], checked against every ``--freq`` (the step must resolve them)."""
     if args.dt is None:
-        return DEFAULT_DT
-    dt = parse_time(args.dt, "--dt")
-    if dt <= 0:
-        raise RthsInputError(f"--dt must be > 0, got {args.dt!r}")
+        dt = DEFAULT_DT
+    else:
+        dt = parse_time(args.dt, "--dt")
+        if dt <= 0:
+            raise RthsInputError(f"--dt must be > 0, got {args.dt!r}")
+    freqs = parse_float_list(args.freq, "--freq") if isinstance(args.freq, str) else [args.freq]
+    for f in freqs:
+        require_positive("--freq", f)
+        check_resolution(args.integrator, dt, f, frequency_name="--freq", dt_name="--dt")
     return dt
 
 
@@ -148,21 +155,25 @@ def specimen_from_args(args: argparse.Namespace) -> Specimen:
 
 def actuator_from_args(args: argparse.Namespace, delay: float | None = None) -> Actuator:
     if delay is None:
-        delay = parse_time(args.delay, "--delay")
-    if delay < 0:
-        raise RthsInputError(f"--delay must be >= 0, got {delay:g} s")
+        delay = require_delay("--delay", parse_time(args.delay, "--delay"))
     comp_delay = None
     if args.compensation_delay is not None:
-        comp_delay = parse_time(args.compensation_delay, "--compensation-delay")
+        comp_delay = require_delay(
+            "--compensation-delay", parse_time(args.compensation_delay, "--compensation-delay")
+        )
     return Actuator(delay, args.actuator, args.compensation, comp_delay).validate()
 
 
 def note_if_undersampled(dt: float, motions) -> None:
-    """Warn on stderr when the integration step is coarser than a record's own step.
+    """Refuse, or note on stderr, an integration step coarser than a record's own step.
 
     Resampling onto a coarser grid by linear interpolation drops the record's
-    high-frequency content; it is allowed (a user may want it) but never silent.
+    high-frequency content: up to :data:`rths.motions.MAX_UNDERSAMPLING` times
+    the record's step it is allowed but never silent; beyond, it is refused
+    (naming ``--dt``).
     """
+    for m in motions:
+        check_sampling(m, dt, "--dt")
     coarse = [m for m in motions if dt > m.dt * (1 + 1e-9)]
     if coarse:
         m = coarse[0]

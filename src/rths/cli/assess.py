@@ -15,7 +15,7 @@ import math
 import sys
 from typing import Any
 
-from ..errors import RthsInputError, require_positive
+from ..errors import RthsInputError, require_delay, require_positive
 from ..units import parse_time
 
 
@@ -99,12 +99,14 @@ def run(args: argparse.Namespace) -> int:
     delay = stderr = None
     exp_info: dict[str, Any] | None = None
     if args.delay is not None:
-        delay = parse_time(args.delay, "--delay")
-        if delay <= 0:
-            raise RthsInputError(f"--delay must be > 0, got {args.delay!r}")
+        delay = require_delay("--delay", parse_time(args.delay, "--delay"), positive=True)
     if args.experiment is not None:
         rec = experiment.read_experiment_csv(args.experiment)
-        max_delay = parse_time(args.max_delay, "--max-delay") if args.max_delay else None
+        max_delay = (
+            require_delay("--max-delay", parse_time(args.max_delay, "--max-delay"), positive=True)
+            if args.max_delay
+            else None
+        )
         est = experiment.estimate_delay(
             rec.time,
             rec.command,

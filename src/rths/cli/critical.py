@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from ..errors import RthsInputError
+from ..errors import require_delay
 from ..units import parse_float_list, parse_time, parse_time_range
 from ._options import (
     actuator_from_args,
@@ -73,9 +73,9 @@ def run_critical(args: argparse.Namespace) -> int:
     from ..simulation import prepare
 
     targets = parse_float_list(args.target, "--target")
-    max_delay = parse_time(args.max_delay, "--max-delay")
-    if max_delay <= 0:
-        raise RthsInputError(f"--max-delay must be > 0, got {args.max_delay!r}")
+    max_delay = require_delay(
+        "--max-delay", parse_time(args.max_delay, "--max-delay"), positive=True
+    )
     structure, specimen = structure_from_args(args), specimen_from_args(args)
     actuator = actuator_from_args(args, delay=0.0)
     (motion,) = motions_from_args(args)
@@ -110,9 +110,7 @@ def run_sweep(args: argparse.Namespace) -> int:
     from ..criticaldelay import max_error_curve
     from ..simulation import Structure, prepare
 
-    delays = parse_time_range(args.delays, "--delays")
-    if any(d < 0 for d in delays):
-        raise RthsInputError("--delays must be >= 0")
+    delays = [require_delay("--delays", d) for d in parse_time_range(args.delays, "--delays")]
     freqs = parse_float_list(args.freq, "--freq")
     specimen = specimen_from_args(args)
     actuator = actuator_from_args(args, delay=0.0)

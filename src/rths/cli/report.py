@@ -9,9 +9,8 @@ the fly if there is none) and writes ``DIR/report/``: a self-contained
 from __future__ import annotations
 
 import argparse
-import math
 
-from ..errors import RthsInputError
+from ..errors import RthsInputError, require_delay
 from ..units import parse_float_list
 
 
@@ -74,8 +73,9 @@ def _parse_delays(text: str) -> list[float]:
     out = []
     for item in text.split(","):
         if item.strip():
-            out.append(float(parse_time(item.strip(), "--delays")))
-    if not out or any(not (math.isfinite(d) and d > 0) for d in out):
+            d = parse_time(item.strip(), "--delays")
+            out.append(require_delay("--delays", d, positive=True))
+    if not out:
         raise RthsInputError(f"--delays must be delays > 0, got {text!r}")
     return out
 
