@@ -102,6 +102,13 @@ def test_undersampling_names_dt_on_the_command_line(tmp_path, capsys):
     _fails(capsys, [*SIM, "--freq", "1", "--case", "linear", "--dt", "10s"], "--dt")
 
 
+def test_undersampling_of_a_builtin_record_is_refused_in_a_study_file():
+    text = 'motions = ["farfield/1/a"]\nfrequencies = [1.0]\npresets = ["linear"]\ndt = 0.03\n'
+    with pytest.raises(RthsInputError, match=r"dt: 0.03 s under-samples farfield/1/a"):
+        parse_study(text, "s.toml")
+    parse_study(text.replace("0.03", "0.02"), "s.toml")  # 2 record steps of 0.01 s
+
+
 # --------------------------------------------------------------- accelerations
 def test_absurd_accelerations_are_refused():
     with pytest.raises(

@@ -112,7 +112,7 @@ def check_resolution(
         raise RthsInputError(
             f"{frequency_name} = {f:g} Hz with {dt_name} = {dt:g} s gives omega*dt = {wdt:.3g}: "
             f"the step cannot resolve the structure ({6.283185307179586 / wdt:.3g} steps per "
-            f"natural period; rths needs omega*dt <= {MAX_OMEGA_DT:g}, i.e. at least 6.3{unstable}"
+            f"natural period; rths needs omega*dt <= {MAX_OMEGA_DT:g}, at least 6.3{unstable}"
             f"): reduce {dt_name} to at most {MAX_OMEGA_DT / (wdt / dt):.3g} s "
             f"or lower {frequency_name}"
         )

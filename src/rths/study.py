@@ -67,7 +67,7 @@ from .actuators import COMPENSATIONS, MODELS, Actuator
 from .boucwen import ENERGY_NORMALISATIONS, PARAMETER_NAMES, PRESETS, preset_parameters
 from .errors import RthsInputError, require_delay
 from .integrators import DEFAULT_DT, INTEGRATORS, check_resolution
-from .motions import SETS, resolve_suite
+from .motions import MAX_UNDERSAMPLING, SETS, _builtin_index, resolve_suite
 from .units import parse_time
 
 if sys.version_info >= (3, 11):
@@ -854,6 +854,17 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
             check_resolution(integrator, dt, f, frequency_name="frequencies", dt_name="dt")
         except RthsInputError as exc:
             raise check.fail("frequencies", str(exc)) from None
+    # a step coarser than the records' is refused when the tasks resample; say
+    # it now for the built-in records, whose step is known without loading them
+    index = _builtin_index()
+    for ref in motions:
+        row = index.get(ref.spec) if ref.sha256 is None else None
+        if row is not None and dt > MAX_UNDERSAMPLING * row["dt"] * (1 + 1e-9):
+            raise check.fail(
+                "dt",
+                f"{dt:g} s under-samples {ref.spec} (record step {row['dt']:g} s): at most "
+                f"{MAX_UNDERSAMPLING:g} record steps",
+            )
     max_delay = (
         check.delay("max_delay", get("max_delay")) if "max_delay" in doc else _DEFAULT_MAX_DELAY
     )

@@ -172,14 +172,21 @@ def motions_from_args(args: argparse.Namespace) -> list[Motion]:
     out = []
     for name in names:
         m = load_motion(name, dt=dt, units=units)
-        if normalize:
-            m = fema_normalized(m)
-        if scale is not None:
-            m = m.scaled(scale)
-        elif pga is not None:
-            m = scale_to_pga(m, pga)
-        elif sa is not None:
-            m = scale_to_sa(m, sa, sa_period)
+        option = "--fema-normalize"
+        try:
+            if normalize:
+                m = fema_normalized(m)
+            if scale is not None:
+                option = f"--scale {scale:g}"
+                m = m.scaled(scale)
+            elif pga is not None:
+                option = f"--scale-to-pga {pga:g}"
+                m = scale_to_pga(m, pga)
+            elif sa is not None:
+                option = f"--scale-to-sa {sa:g}"
+                m = scale_to_sa(m, sa, sa_period)
+        except RthsInputError as exc:  # e.g. beyond 100 g: name the option too
+            raise RthsInputError(f"{option}: {exc}") from None
         out.append(m)
     return out
 
