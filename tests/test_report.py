@@ -180,6 +180,20 @@ def test_table4_probabilities_from_regression(fitted, capsys):
             assert blk["MAX error [%]"] == pytest.approx(want_e, rel=1e-12)
 
 
+def test_table4_cell_is_what_assess_gives_at_the_observed_ductility(fitted, capsys):
+    """Sec. 7 by hand: `rths assess --delay d --ductility D` gives the Table 4 cell's P."""
+    df = pd.read_parquet(fitted / "results.parquet")
+    doc = json.loads((fitted / "fits.json").read_text())
+    t4 = table4(df, doc, [0.005])
+    D = float(t4.loc[t4["quantity"] == "ductility demand", "scale_2"].iloc[0])
+    p_cell = float(t4.loc[t4["quantity"] == "probability of exceedance", "scale_2"].iloc[0])
+    argv = ["assess", "--fit", str(fitted / "fits.json"), "--delay", "5ms"]
+    assert main([*argv, "--ductility", repr(D), "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["fit"] == "ductility_regression"
+    assert r["probability_of_exceedance"] == pytest.approx(p_cell, rel=1e-12)
+
+
 def test_table4_falls_back_to_the_exact_runs_ductility():
     """Results without delayed-run ductility columns (older studies) use the exact run's."""
     df = _two_scale_results()

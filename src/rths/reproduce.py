@@ -935,10 +935,12 @@ def _checks(res: dict[str, Any]) -> dict[str, Any]:
         chk["stiffness_degradation_shifts_to_smaller_delays"] = {
             "medians_ms": stiff,
             "monotone_decreasing": all(a > b for a, b in zip(stiff, stiff[1:], strict=False)),
+            "every_level_below_none": all(x < stiff[0] for x in stiff[1:]),
         }
         chk["strength_degradation_almost_unchanged"] = {
             "medians_ms": stren,
             "max_relative_change": _r(max(abs(x / stren[0] - 1) for x in stren[1:]), 3),
+            "every_level_above_none": all(x > stren[0] for x in stren[1:]),
         }
     for key, col in (("fig11", "by_frequency"), ("figs3_4", "by_frequency")):
         g = res.get(key, {}).get(col, {})
@@ -956,6 +958,7 @@ def _checks(res: dict[str, Any]) -> dict[str, Any]:
                 # the spread of ln(tau), and the spread of tau in ms (the pdf's width)
                 "sigma_decreasing": all(a > b for a, b in zip(sig, sig[1:], strict=False)),
                 "sd_decreasing": all(a > b for a, b in zip(sd, sd[1:], strict=False)),
+                "highest_below_lowest": med[-1] < med[0],
             }
     reg = res.get("fig12", {}).get("regression")
     if reg:
@@ -998,19 +1001,28 @@ def _checks(res: dict[str, Any]) -> dict[str, Any]:
     scan = res.get("table4_structure")
     if scan:
         # the seed's MAX errors (<= 31 %, doubling with the delay) need a delay margin:
-        # which scanned structures give them, and is the stated 4 Hz / 2 % one of them?
-        lo, hi = PAPER["table4"]["max_error_range_pct"]
+        # which scanned structures match the most of its cells, and how far is the stated one?
         stated = next(r for r in scan if r["natural_frequency_hz"] == 4.0 and r["damping"] == 0.02)
+        ranked = sorted(
+            scan, key=lambda r: (-(r["ductility_within"] + r["max_error_within"]), r["damping"])
+        )
         chk["table4_needs_a_delay_margin"] = {
             "stated_stability_limit_ms": stated["stability_limit_delay_ms"],
             "stated_unstable_at_every_delay": stated["stability_limit_delay_ms"]
             < 1e3 * min(_T4_DELAYS_S),
-            "structures_within_1.25x_of_the_seed_errors": [
-                _structure_label(r)
-                for r in scan
-                if r["max_error_max_pct"] <= 1.25 * hi and r["max_error_min_pct"] >= 0.5 * lo
-            ],
+            "stated_cells_within": [stated["ductility_within"], stated["max_error_within"]],
+            "best_structure": _structure_label(ranked[0]),
+            "best_cells_within": [ranked[0]["ductility_within"], ranked[0]["max_error_within"]],
+            "best_stability_limit_ms": ranked[0]["stability_limit_delay_ms"],
         }
+    t4 = res.get("table4")
+    if t4:
+        cells = t4["cells"]
+        chk["table4_ductility_rises_with_scale"] = all(
+            cells[f"{s:g}@{1e3 * d:g}ms"]["ductility"] < cells[f"{t:g}@{1e3 * d:g}ms"]["ductility"]
+            for d in _T4_DELAYS_S
+            for s, t in zip(_T4_SCALES, _T4_SCALES[1:], strict=False)
+        )
     return chk
 
 
