@@ -1,7 +1,9 @@
 """The physics core against independent solutions.
 
 References written here, independently of the kernels:
-- scipy ``solve_ivp`` (DOP853, tight tolerances) of the monolithic equations;
+- classical Runge-Kutta (RK4, 4 sub-steps per sample, aligned with the
+  samples so the piecewise-linear forcing is smooth within every sub-step) of
+  the monolithic equations, its own accuracy checked against 2 sub-steps;
 - a fine-step method-of-steps solution of the delay-differential equations;
 - closed forms (harmonic steady state, monotonic Bouc-Wen loading, the
   characteristic root of the delayed linear oscillator).
@@ -15,7 +17,6 @@ import numpy as np
 import pytest
 from conftest import synthetic_motion
 from references import dde_max_error
-from scipy.integrate import solve_ivp
 from scipy.optimize import fsolve
 
 from rths import boucwen
@@ -77,6 +78,37 @@ def _reference_rhs(structure: Structure, preset: str, uy: float, ag: np.ndarray,
     return rhs
 
 
+def _rk4_reference(rhs, n_samples: int, dt: float, substeps: int = 4) -> np.ndarray:
+    """Classical RK4 of ``rhs`` from rest, ``substeps`` steps per sample interval.
+
+    Returns the state at every sub-step node, shape ``((n_samples - 1) * substeps + 1, 4)``;
+    node ``i * substeps`` is sample ``i``. The sub-steps never straddle a sample, where
+    the linearly interpolated ground motion has a kink, so RK4 keeps its fourth order
+    there (an adaptive solver must find and resolve every kink instead, which made
+    ``solve_ivp`` 30x slower for the same accuracy). Pure Python floats: the 4-state
+    system is too small for numpy to pay.
+    """
+    h = dt / substeps
+    y = [0.0, 0.0, 0.0, 0.0]
+    out = np.empty(((n_samples - 1) * substeps + 1, 4))
+    out[0] = y
+    k = 0
+    for i in range(n_samples - 1):
+        for j in range(substeps):
+            t = (i + j / substeps) * dt
+            k1 = rhs(t, y)
+            k2 = rhs(t + h / 2, [a + h / 2 * b for a, b in zip(y, k1, strict=True)])
+            k3 = rhs(t + h / 2, [a + h / 2 * b for a, b in zip(y, k2, strict=True)])
+            k4 = rhs(t + h, [a + h * b for a, b in zip(y, k3, strict=True)])
+            y = [
+                a + h / 6 * (b + 2 * c + 2 * d + e)
+                for a, b, c, d, e in zip(y, k1, k2, k3, k4, strict=True)
+            ]
+            k += 1
+            out[k] = y
+    return out
+
+
 def _restoring_force(structure, preset, uy, x, z):
     bw = PRESETS[preset]
     if bw is None:
@@ -94,15 +126,18 @@ CASES = [
 
 @pytest.mark.parametrize(
     ("preset", "freq", "integrator"),
-    [pytest.param(p, f, "CR", marks=[pytest.mark.slow] if f > 2 else []) for p, f in CASES]
+    [(p, f, "CR") for p, f in CASES]
     + [
         ("none", 1.0, "Newmark-explicit"),
-        pytest.param("stiffness-significant", 4.0, "Newmark-explicit", marks=pytest.mark.slow),
+        ("stiffness-significant", 4.0, "Newmark-explicit"),
     ],
 )
-def test_zero_delay_matches_solve_ivp(preset, freq, integrator):
-    """tau = 0: native engine vs solve_ivp, the state within 0.1 % of its peak.
+def test_zero_delay_matches_rk4_reference(preset, freq, integrator):
+    """tau = 0: native engine vs an RK4 reference, the state within 0.1 % of its peak.
 
+    The reference is checked first: RK4 at 4 and at 2 sub-steps per sample agree to
+    1e-5 of the peak, 100 times tighter than the 0.1 % the engine must meet (RK4's
+    error is O(h**4), so the 4-sub-step solution is closer still).
     The CR algorithm's period error is (omega dt)**2 / 12; at 4 Hz that drifts the
     phase by ~1e-3 of a cycle per 20 cycles, so the 4 Hz check runs at dt/4 (the
     convergence test below shows the error is the algorithm's O(dt**2)).
@@ -128,21 +163,21 @@ def test_zero_delay_matches_solve_ivp(preset, freq, integrator):
     h = res.history
     if preset != "linear":
         assert res.summary.exact_ductility > 1.5  # the motion yields the structure
-    ref = solve_ivp(
-        _reference_rhs(structure, preset, uy, ag, dt),
-        (0.0, h["time"][-1]),
-        [0.0, 0.0, 0.0, 0.0],
-        method="DOP853",
-        dense_output=True,
-        rtol=1e-10,
-        atol=1e-13,
-        max_step=dt,
-    )
-    t = h["time"]
-    x_ref, v_ref, z_ref = ref.sol(t)[0], ref.sol(t)[1], ref.sol(t)[2]
+    rhs = _reference_rhs(structure, preset, uy, ag, dt)
+    n = h["time"].size
+    ref = _rk4_reference(rhs, n, dt, substeps=4)
+    coarse = _rk4_reference(rhs, n, dt, substeps=2)
+    for c, name in ((0, "x"), (1, "v"), (2, "z")):
+        peak = np.max(np.abs(ref[::4, c])) or 1.0  # z is 0 throughout for linear
+        self_err = np.max(np.abs(ref[::4, c] - coarse[::2, c])) / peak
+        assert self_err < 1e-5, f"reference {name} not converged: {self_err:.2e} of peak"
+    x_ref, v_ref, z_ref = ref[::4, 0], ref[::4, 1], ref[::4, 2]
     r_ref = _restoring_force(structure, preset, uy, x_ref, z_ref)
-    t_velocity = np.clip(t - dt / 2, 0.0, None) if integrator == "CR" else t
-    v_num_ref = ref.sol(t_velocity)[1]
+    if integrator == "CR":
+        # node 4 i - 2 is t_i - dt/2 (clipped to 0 at i = 0)
+        v_num_ref = ref[np.maximum(4 * np.arange(n) - 2, 0), 1]
+    else:
+        v_num_ref = v_ref
     for name, num, exact, peak in (
         ("displacement", h["displacement"], x_ref, x_ref),
         ("restoring force", h["restoring_force"], r_ref, r_ref),
@@ -152,9 +187,8 @@ def test_zero_delay_matches_solve_ivp(preset, freq, integrator):
         assert err < 1e-3, f"{name}: {err:.2e} of peak"
 
 
-@pytest.mark.slow
 def test_cr_converges_second_order():
-    """Halving dt cuts the displacement error against solve_ivp about four-fold."""
+    """Halving dt cuts the displacement error against the RK4 reference about four-fold."""
     structure = Structure(1.0, 0.02)
     errors = []
     coarse = synthetic_motion(duration=6.0, dt=DT, pga_g=0.5, seed=3)
@@ -165,17 +199,8 @@ def test_cr_converges_second_order():
         ag = np.interp(np.arange((coarse.size - 1) * refine + 1) * dt, t_coarse, coarse)
         res = simulate_acceleration(ag, dt, structure, Specimen("linear"), Actuator(), history=True)
         h = res.history
-        ref = solve_ivp(
-            _reference_rhs(structure, "linear", 1.0, ag, dt),
-            (0, h["time"][-1]),
-            [0, 0, 0, 0],
-            method="DOP853",
-            t_eval=h["time"],
-            rtol=1e-10,
-            atol=1e-13,
-            max_step=dt,
-        )
-        errors.append(np.max(np.abs(h["displacement"] - ref.y[0])))
+        ref = _rk4_reference(_reference_rhs(structure, "linear", 1.0, ag, dt), ag.size, dt)
+        errors.append(np.max(np.abs(h["displacement"] - ref[::4, 0])))
     ratios = np.array(errors[:-1]) / np.array(errors[1:])
     assert np.all((ratios > 3.5) & (ratios < 5.5)), ratios
 
