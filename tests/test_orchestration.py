@@ -435,10 +435,23 @@ def test_unreachable_scheduler(tiny_study, tmp_path, capsys, monkeypatch):
 # --------------------------------------------------------------------------
 def test_fmu_engine_gives_the_native_numbers(tmp_path):
     pytest.importorskip("rths.cosim")
+    from rths.motions import G, load_motion
+
+    # The first 8 s of farfield/2/a (its peak is at 4.7 s) as a record file: the
+    # same study -> worker -> FMU engine -> results path as the whole 20 s record,
+    # at 40 % of the FMU co-simulation time.
+    m = load_motion("farfield/2/a")
+    n = int(8.0 / m.dt) + 1
+    record = tmp_path / "farfield-2-a-8s.txt"
+    record.write_text(
+        "".join(
+            f"{t:.6f} {a / G:.9g}\n" for t, a in zip(m.time[:n], m.acceleration[:n], strict=True)
+        )
+    )
     study = _write(
         tmp_path,
-        """
-        motions = ["farfield/2/a"]
+        f"""
+        motions = ["{record}"]
         frequencies = [1.0]
         presets = ["strength-moderate"]
         strength_ratios = [4.0]
@@ -453,6 +466,8 @@ def test_fmu_engine_gives_the_native_numbers(tmp_path):
         runs[engine] = _results(out)
     a, b = runs["native"], runs["fmu"]
     assert list(b["engine"]) == ["fmu"]
+    # a critical delay inside the bracket and a yielding specimen: the search ran
+    assert not a["censored"][0] and a["ductility"][0] > 1
     for col in ("critical_delay_s", "ductility", "ductility_at_critical", "max_error_pct_at_5ms"):
         assert b[col][0] == pytest.approx(a[col][0], rel=1e-9), col
 
