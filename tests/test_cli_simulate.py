@@ -78,7 +78,7 @@ def test_history_and_plot(tmp_path, capsys):
         (["--case", "none", "--yield-disp", "0.01", "--param", "beta=nan"], "beta must be finite"),
         (["--case", "none", "--yield-disp", "inf"], "yield displacement must be finite"),
         (["--case", "none", "--yield-disp", "0.01", "--param", "bogus=1"], "unknown Bouc-Wen"),
-        (["--case", "none"], "needs a strength"),
+        (["--preset", "none", "--strength-ratio", "0"], "strength ratio must be > 0"),
         (["--case", "linear", "--delay", "2 parsecs"], "cannot read '2 parsecs' as a time"),
         (["--case", "linear", "--damping", "-0.1"], "damping ratio must be >= 0"),
         (["--case", "linear", "--delay", "5"], "delay 5 s is longer than 1 s"),

@@ -415,7 +415,7 @@ def test_ductility_regression_frequency_and_sigma_model():
     sc = reg["sigma_coefficients"]
     assert p["sigma"] == pytest.approx(sc["intercept"] + sc["ln_ductility"] * math.log(2.5))
     assert p["sigma"] == pytest.approx(SIGMA, abs=0.1)
-    with pytest.raises(RthsInputError, match="--frequency"):
+    with pytest.raises(RthsInputError, match="--freq"):
         reliability.regression_parameters(reg, 2.5)
 
 

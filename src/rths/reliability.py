@@ -283,7 +283,7 @@ def regression_parameters(
     if "ln_natural_frequency" in covs:
         if frequency_hz is None:
             raise RthsInputError(
-                "the ductility regression also depends on natural frequency: give --frequency"
+                "the ductility regression also depends on natural frequency: give --freq"
             )
         if not frequency_hz > 0:
             raise RthsInputError(f"frequency must be > 0 Hz, got {frequency_hz!r}")

@@ -2,7 +2,10 @@
 
 ``rths simulate``, ``rths critical-delay``, ``rths delay-sweep`` and
 ``rths fmus export-ssp`` describe the structure, the specimen, the actuator and
-the integrator with the same options; they are defined once here.
+the integrator with the same options; they are defined once here, with
+``--engine`` and the deprecated-alias machinery every command uses. The
+vocabulary (one spelling per concept, the old spellings still accepted) is
+documented in docs/cli.md.
 """
 
 from __future__ import annotations
@@ -16,6 +19,62 @@ from ..errors import RthsInputError
 from ..integrators import DEFAULT_DT, INTEGRATORS
 from ..simulation import Specimen, Structure
 from ..units import parse_time
+
+#: R used when a Bouc-Wen specimen gets neither --yield-disp nor --strength-ratio:
+#: u_y = elastic peak / 4, the value of every built-in study.
+DEFAULT_STRENGTH_RATIO = 4.0
+
+#: The release after which the deprecated spellings go.
+ALIASES_UNTIL = "0.2"
+
+
+class DeprecatedAlias(argparse.Action):
+    """An old option spelling: stores like the new one and notes the change on stderr."""
+
+    def __init__(self, option_strings, dest, replacement: str, nargs=None, const=None, **kw):
+        super().__init__(option_strings, dest, nargs=nargs, const=const, **kw)
+        self.replacement = replacement
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(
+            f"rths: note: {option_string} is deprecated (accepted until rths "
+            f"{ALIASES_UNTIL}): use {self.replacement}",
+            file=sys.stderr,
+        )
+        setattr(namespace, self.dest, self.const if self.nargs == 0 else values)
+
+
+def add_alias(container, old: str, new: str, *, dest: str, flag: bool = False, **kw) -> None:
+    """Accept ``old`` as a hidden, deprecated spelling of the option ``new``.
+
+    Add it after ``new``, so that ``new``'s default is the one that applies.
+    ``flag=True`` for a ``store_true`` option.
+    """
+    if flag:
+        kw.update(nargs=0, const=True)
+    container.add_argument(
+        old,
+        dest=dest,
+        action=DeprecatedAlias,
+        replacement=new,
+        default=argparse.SUPPRESS,
+        help=argparse.SUPPRESS,
+        **kw,
+    )
+
+
+def add_engine_argument(parser, default: str | None, why: str) -> None:
+    """``--engine native|fmu``; the help says the command's default and why."""
+    shown = default if default is not None else why
+    parser.add_argument(
+        "--engine",
+        choices=["native", "fmu"],
+        default=default,
+        help=(
+            "native: the kernels compiled into one loop (fast); fmu: the FMI co-simulation "
+            f"of the three FMUs (default: {shown}" + (f"; {why})" if default is not None else ")")
+        ),
+    )
 
 
 def add_structure_arguments(parser: argparse.ArgumentParser, several_freqs: bool = False) -> None:
@@ -41,12 +100,13 @@ def add_structure_arguments(parser: argparse.ArgumentParser, several_freqs: bool
     )
     g.add_argument("--mass", metavar="KG", type=float, default=1.0, help="mass [kg] (default 1)")
     g.add_argument(
-        "--case",
+        "--preset",
         metavar="PRESET",
         default="none",
         choices=list(PRESETS),
         help="specimen preset: " + ", ".join(PRESETS) + " (default none)",
     )
+    add_alias(g, "--case", "--preset", dest="preset", metavar="PRESET", choices=list(PRESETS))
     g.add_argument(
         "--param",
         metavar="NAME=VALUE",
@@ -62,7 +122,8 @@ def add_structure_arguments(parser: argparse.ArgumentParser, several_freqs: bool
         "--strength-ratio",
         metavar="R",
         type=float,
-        help="u_y = peak elastic displacement under the motion / R",
+        help="u_y = peak elastic displacement under the motion / R (default for a Bouc-Wen "
+        "preset without --yield-disp: R = 4, as in the built-in studies)",
     )
     g.add_argument(
         "--energy-normalisation",
@@ -77,7 +138,10 @@ def add_structure_arguments(parser: argparse.ArgumentParser, several_freqs: bool
         help="integration algorithm (default CR)",
     )
     g.add_argument(
-        "--dt", metavar="S", default=None, help="integration step (default 1/1024 s; accepts 1ms)"
+        "--dt",
+        metavar="TIME",
+        default=None,
+        help="integration step (default 1/1024 s; accepts 1ms)",
     )
 
 
@@ -86,7 +150,7 @@ def add_actuator_arguments(parser: argparse.ArgumentParser, delay: bool = True) 
     g = parser.add_argument_group("actuator")
     if delay:
         g.add_argument(
-            "--delay", metavar="TAU", default="0", help="actuator delay (2ms, 0.002; default 0)"
+            "--delay", metavar="DELAY", default="0", help="actuator delay (2ms, 0.002; default 0)"
         )
     g.add_argument(
         "--actuator",
@@ -102,7 +166,7 @@ def add_actuator_arguments(parser: argparse.ArgumentParser, delay: bool = True) 
     )
     g.add_argument(
         "--compensation-delay",
-        metavar="TAU",
+        metavar="DELAY",
         default=None,
         help="delay the compensator assumes (default: the actuator delay)",
     )
@@ -136,14 +200,43 @@ def structure_from_args(args: argparse.Namespace) -> Structure:
 
 
 def specimen_from_args(args: argparse.Namespace) -> Specimen:
+    """The specimen; a Bouc-Wen preset without a strength gets R = 4, noted on stderr."""
+    strength_ratio = args.strength_ratio
+    if (
+        PRESETS.get(args.preset) is not None
+        and args.yield_disp is None
+        and args.strength_ratio is None
+    ):
+        strength_ratio = DEFAULT_STRENGTH_RATIO
+        print(
+            f"rths: note: the {args.preset} specimen has no --yield-disp or --strength-ratio: "
+            f"using --strength-ratio {DEFAULT_STRENGTH_RATIO:g} (u_y = elastic peak / "
+            f"{DEFAULT_STRENGTH_RATIO:g})",
+            file=sys.stderr,
+        )
     spec = Specimen(
-        preset=args.case,
+        preset=args.preset,
         overrides=parse_params(args.param),
         yield_displacement=args.yield_disp,
-        strength_ratio=args.strength_ratio,
+        strength_ratio=strength_ratio,
         energy_normalisation=args.energy_normalisation,
     )
     return spec.validate()
+
+
+def configuration_from_args(
+    args: argparse.Namespace, delay: float | None = None
+) -> tuple[Structure, Actuator, float, Specimen]:
+    """Structure, actuator, step and specimen, every option's value checked first.
+
+    The plain values (frequency, damping, delays, step) are checked before the
+    specimen, whose checks combine options, so that a bad value is the error
+    reported rather than hidden behind a combination.
+    """
+    structure = structure_from_args(args)
+    actuator = actuator_from_args(args, delay)
+    dt = dt_from_args(args)
+    return structure, actuator, dt, specimen_from_args(args)
 
 
 def actuator_from_args(args: argparse.Namespace, delay: float | None = None) -> Actuator:

@@ -17,6 +17,7 @@ from typing import Any
 
 from ..errors import RthsInputError, require_positive
 from ..units import parse_time
+from ._options import add_alias
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -32,7 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--fit", required=True, metavar="FITS.json", help="fits file from rths fit")
     src = p.add_mutually_exclusive_group()
-    src.add_argument("--delay", metavar="TIME", help="actuator delay, e.g. 4ms or 0.004")
+    src.add_argument("--delay", metavar="DELAY", help="actuator delay, e.g. 4ms or 0.004")
     src.add_argument(
         "--experiment",
         metavar="FILE.csv",
@@ -52,8 +53,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="ductility demand: use the ductility regression",
     )
     p.add_argument(
-        "--frequency", type=float, metavar="HZ", help="natural frequency, Hz (regression covariate)"
+        "--freq", type=float, metavar="HZ", help="natural frequency f [Hz] (regression covariate)"
     )
+    add_alias(p, "--frequency", "--freq", dest="freq", type=float, metavar="HZ")
     p.add_argument(
         "--group",
         nargs="+",
@@ -61,7 +63,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="KEY=VALUE",
         help="fit group to use (default: all rows pooled)",
     )
-    p.add_argument("--target", type=float, metavar="PCT", help="MAX-error target, %%")
+    p.add_argument("--target", type=float, metavar="PCT", help="MAX-error target [%%]")
     p.add_argument(
         "--probability",
         type=float,
@@ -76,8 +78,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--max-delay",
-        metavar="TIME",
-        help="delay search range +-TIME (default min(100ms, record duration / 4))",
+        metavar="DELAY",
+        help="delay search range +-DELAY (default min(100ms, record duration / 4))",
     )
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=run)
@@ -87,24 +89,34 @@ def run(args: argparse.Namespace) -> int:
     """Run ``rths assess``."""
     from .. import experiment, reliability, stats  # pandas/scipy: only when run
 
-    fits = stats.read_fits(args.fit)
+    # every option's own value first, then the combinations, then the files: a
+    # bad value is reported as itself, not hidden behind a missing partner
+    ductility = args.ductility
+    if ductility is not None:
+        ductility = require_positive("--ductility", ductility)
+    if args.yield_disp is not None:
+        require_positive("--yield-disp", args.yield_disp)
+    if args.freq is not None:
+        require_positive("--freq", args.freq)
+    if args.target is not None:
+        require_positive("--target", args.target)
+    if args.probability is not None and not 0 < args.probability < 1:
+        raise RthsInputError(f"--probability must be in (0, 1), got {args.probability!r}")
+    delay = stderr = None
+    if args.delay is not None:
+        delay = parse_time(args.delay, "--delay")
+        if delay <= 0:
+            raise RthsInputError(f"--delay must be > 0, got {args.delay!r}")
+    max_delay = parse_time(args.max_delay, "--max-delay") if args.max_delay else None
     criteria = reliability.parse_group_args(args.group)
     if args.delay is None and args.experiment is None and args.probability is None:
         raise RthsInputError("give --delay, --experiment or --probability")
     if args.yield_disp is not None and args.experiment is None:
         raise RthsInputError("--yield-disp needs --experiment")
-    ductility = args.ductility
-    if ductility is not None:
-        ductility = require_positive("--ductility", ductility)
-    delay = stderr = None
+    fits = stats.read_fits(args.fit)
     exp_info: dict[str, Any] | None = None
-    if args.delay is not None:
-        delay = parse_time(args.delay, "--delay")
-        if delay <= 0:
-            raise RthsInputError(f"--delay must be > 0, got {args.delay!r}")
     if args.experiment is not None:
         rec = experiment.read_experiment_csv(args.experiment)
-        max_delay = parse_time(args.max_delay, "--max-delay") if args.max_delay else None
         est = experiment.estimate_delay(
             rec.time,
             rec.command,
@@ -132,7 +144,7 @@ def run(args: argparse.Namespace) -> int:
         delay,
         group=criteria,
         ductility=ductility,
-        frequency_hz=args.frequency,
+        frequency_hz=args.freq,
         probability=args.probability,
         target_pct=args.target,
         delay_stderr_s=stderr,

@@ -10,11 +10,12 @@ from ..units import parse_float_list, parse_time, parse_time_range
 from ._options import (
     actuator_from_args,
     add_actuator_arguments,
+    add_engine_argument,
     add_structure_arguments,
+    configuration_from_args,
     dt_from_args,
     note_if_undersampled,
     specimen_from_args,
-    structure_from_args,
 )
 from .motions import add_motion_arguments, motions_from_args
 
@@ -25,7 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="the delay at which the MAX error reaches a target",
         description=(
             "Search the critical delay: the first delay at which the MAX error reaches the "
-            "target (bracketing grid, then Brent's method to 0.5 %%). A case that never "
+            "target (bracketing grid, then Brent's method to 0.5 %). A case that never "
             "reaches the target below --max-delay is reported as right-censored."
         ),
     )
@@ -40,11 +41,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--max-delay",
-        metavar="TAU",
+        metavar="DELAY",
         default="50ms",
         help="upper bound of the search (default 50ms)",
     )
-    p.add_argument("--engine", choices=["native", "fmu"], default="native")
+    add_engine_argument(p, "native", "a search runs many simulations, native is the fast one")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=run_critical)
 
@@ -62,7 +63,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="0:20ms:0.5ms",
         help="delays to run (default 0:20ms:0.5ms; or a comma list)",
     )
-    q.add_argument("--engine", choices=["native", "fmu"], default="native")
+    add_engine_argument(q, "native", "a sweep runs many simulations, native is the fast one")
     q.add_argument("--json", action="store_true", help="print JSON")
     q.add_argument("--plot", metavar="FILE.png", help="draw MAX error vs delay")
     q.set_defaults(func=run_sweep)
@@ -76,10 +77,8 @@ def run_critical(args: argparse.Namespace) -> int:
     max_delay = parse_time(args.max_delay, "--max-delay")
     if max_delay <= 0:
         raise RthsInputError(f"--max-delay must be > 0, got {args.max_delay!r}")
-    structure, specimen = structure_from_args(args), specimen_from_args(args)
-    actuator = actuator_from_args(args, delay=0.0)
+    structure, actuator, dt, specimen = configuration_from_args(args, delay=0.0)
     (motion,) = motions_from_args(args)
-    dt = dt_from_args(args)
     note_if_undersampled(dt, [motion])
     prepared = prepare(
         motion.resampled(dt).acceleration, dt, structure, specimen, args.integrator, args.engine
@@ -114,15 +113,15 @@ def run_sweep(args: argparse.Namespace) -> int:
     if any(d < 0 for d in delays):
         raise RthsInputError("--delays must be >= 0")
     freqs = parse_float_list(args.freq, "--freq")
-    specimen = specimen_from_args(args)
+    structures = [Structure(f, args.damping, args.mass).validate() for f in freqs]
     actuator = actuator_from_args(args, delay=0.0)
-    (motion,) = motions_from_args(args)
     dt = dt_from_args(args)
+    specimen = specimen_from_args(args)
+    (motion,) = motions_from_args(args)
     note_if_undersampled(dt, [motion])
     ag = motion.resampled(dt).acceleration
     curves = {}
-    for f in freqs:
-        structure = Structure(f, args.damping, args.mass).validate()
+    for f, structure in zip(freqs, structures, strict=True):
         prepared = prepare(ag, dt, structure, specimen, args.integrator, args.engine)
         curves[f] = max_error_curve(prepared, actuator, delays)
     if args.plot:

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from ..errors import RthsInputError
 from ..units import parse_float_list
+from ._options import add_alias
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -41,7 +42,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="E0,E1,...",
         help="also group by ductility demand in bins with these edges (e.g. 1,2,4,8)",
     )
-    p.add_argument("--out", metavar="FILE", help="fits JSON to write (default DIR/fits.json)")
+    # --fit names the fits file in every command (read by assess and report); --out
+    # is a directory everywhere, so the file this command writes is --fit here too
+    p.add_argument("--fit", metavar="FITS.json", help="fits file to write (default DIR/fits.json)")
+    add_alias(p, "--out", "--fit FITS.json", dest="fit", metavar="FITS.json")
     p.add_argument(
         "--target",
         type=float,
@@ -115,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
         source=str(results_file.resolve()),
         excluded=excluded,
     )
-    out = Path(args.out) if args.out else (src if src.is_dir() else src.parent) / "fits.json"
+    out = Path(args.fit) if args.fit else (src if src.is_dir() else src.parent) / "fits.json"
     stats.write_fits(doc, out)
     _print_summary(doc, out)
     return 0

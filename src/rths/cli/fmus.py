@@ -8,12 +8,10 @@ from pathlib import Path
 
 from ..errors import RthsInputError
 from ._options import (
-    actuator_from_args,
     add_actuator_arguments,
+    add_alias,
     add_structure_arguments,
-    dt_from_args,
-    specimen_from_args,
-    structure_from_args,
+    configuration_from_args,
 )
 from .motions import add_motion_arguments, motions_from_args
 
@@ -33,12 +31,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         "build",
         help="build Structure.fmu, Actuator.fmu and Specimen.fmu",
         description=(
-            "Build the substructure FMUs. Without --dest they go to the cache "
+            "Build the substructure FMUs. Without --out they go to the cache "
             "($RTHS_FMU_CACHE, default ~/.cache/rths/fmus/<hash>/), reused until their "
             "sources change."
         ),
     )
-    b.add_argument("--dest", metavar="DIR", help="build into DIR instead of the cache")
+    b.add_argument("--out", metavar="DIR", help="build into DIR instead of the cache")
+    add_alias(b, "--dest", "--out", dest="out", metavar="DIR")
     b.add_argument("--force", action="store_true", help="rebuild even if the FMUs exist")
     b.add_argument("--validate", action="store_true", help="check the FMUs with fmpy's validation")
     b.add_argument("--json", action="store_true", help="print the paths as JSON")
@@ -78,7 +77,7 @@ def _missing_action(parser: argparse.ArgumentParser) -> int:
 def run_build(args: argparse.Namespace) -> int:
     from ..fmus import build_fmus, cache_root, source_hash
 
-    paths = build_fmus(args.dest, force=args.force)
+    paths = build_fmus(args.out, force=args.force)
     problems = {}
     if args.validate:
         from fmpy.validation import validate_fmu
@@ -90,7 +89,7 @@ def run_build(args: argparse.Namespace) -> int:
             out["problems"] = problems
         print(json.dumps(out, indent=2))
     else:
-        if args.dest is None:
+        if args.out is None:
             print(f"cache  {cache_root()} (sources {source_hash()})")
         for model, path in paths.items():
             line = f"{model:<10} {path}"
@@ -108,10 +107,7 @@ def run_export_ssp(args: argparse.Namespace) -> int:
     path = Path(args.file)
     if path.suffix.lower() != ".ssp":
         raise RthsInputError(f"the SSP package must be a .ssp file, got {args.file!r}")
-    structure = structure_from_args(args)
-    specimen = specimen_from_args(args)
-    actuator = actuator_from_args(args)
-    dt = dt_from_args(args)
+    structure, actuator, dt, specimen = configuration_from_args(args)
     (motion,) = motions_from_args(args)
     if abs(motion.dt - dt) > 1e-12 * dt:
         motion = motion.resampled(dt)

@@ -29,6 +29,8 @@ from ..motions import (
     scale_to_pga,
     scale_to_sa,
 )
+from ..units import parse_time
+from ._options import add_alias
 
 # Periods [s] of the spectral ordinates printed by ``show``.
 _SHOW_PERIODS = (0.2, 0.5, 1.0, 2.0)
@@ -48,7 +50,7 @@ def add_motion_arguments(
     Adds ``--motion`` (built-in ID, file, or with ``suite=True`` a suite),
     ``--motion-dt``, ``--motion-units``, and the scaling options ``--scale``,
     ``--scale-to-pga``, ``--scale-to-sa`` with ``--sa-period``, and
-    ``--fema-normalize``. Read them back with :func:`motions_from_args`.
+    ``--fema-normalise``. Read them back with :func:`motions_from_args`.
 
     Parameters
     ----------
@@ -80,10 +82,9 @@ def add_motion_arguments(
     )
     group.add_argument(
         "--motion-dt",
-        metavar="SECONDS",
-        type=float,
+        metavar="TIME",
         default=None,
-        help="time step of one-column text files [s]",
+        help="time step of one-column text files (0.01, 10ms)",
     )
     group.add_argument(
         "--motion-units",
@@ -109,15 +110,15 @@ def add_motion_arguments(
     )
     group.add_argument(
         "--sa-period",
-        metavar="S",
-        type=float,
-        help="period of --scale-to-sa [s]",
+        metavar="TIME",
+        help="period of --scale-to-sa (1, 1s, 500ms)",
     )
     group.add_argument(
-        "--fema-normalize",
+        "--fema-normalise",
         action="store_true",
         help="apply the FEMA P695 normalisation factors of the built-in records (before --scale)",
     )
+    add_alias(group, "--fema-normalize", "--fema-normalise", dest="fema_normalise", flag=True)
     parser.set_defaults(_motion_suite=suite)
 
 
@@ -144,19 +145,19 @@ def motions_from_args(args: argparse.Namespace) -> list[Motion]:
     spec = getattr(args, "motion", None)
     if spec is None or not str(spec).strip():
         raise RthsInputError("--motion: no motion given")
-    sa_period = getattr(args, "sa_period", None)
+    sa_period = _optional_time(args, "sa_period", "--sa-period")
     scale = getattr(args, "scale", None)
     pga = getattr(args, "scale_to_pga", None)
     sa = getattr(args, "scale_to_sa", None)
-    normalize = bool(getattr(args, "fema_normalize", False))
+    normalize = bool(getattr(args, "fema_normalise", False))
     if sa is not None and sa_period is None:
         raise RthsInputError("--scale-to-sa needs --sa-period")
     if sa_period is not None and sa is None:
         raise RthsInputError("--sa-period only goes with --scale-to-sa")
     if normalize and (pga is not None or sa is not None):
         raise RthsInputError(
-            "--fema-normalize with --scale-to-pga/--scale-to-sa: the per-motion "
-            "scaling would undo the normalisation; use --fema-normalize --scale FACTOR"
+            "--fema-normalise with --scale-to-pga/--scale-to-sa: the per-motion "
+            "scaling would undo the normalisation; use --fema-normalise --scale FACTOR"
         )
     for name, value in (("--scale", scale), ("--scale-to-pga", pga), ("--scale-to-sa", sa)):
         if value is not None and not (math.isfinite(value) and value > 0):
@@ -164,10 +165,10 @@ def motions_from_args(args: argparse.Namespace) -> list[Motion]:
     if sa_period is not None and not (math.isfinite(sa_period) and sa_period > 0):
         raise RthsInputError(f"--sa-period must be > 0, got {sa_period!r}")
 
+    dt = _optional_time(args, "motion_dt", "--motion-dt")
     names = resolve_suite(spec)
     if not getattr(args, "_motion_suite", True) and len(names) != 1:
         raise RthsInputError(f"--motion takes one motion here, but {spec!r} names {len(names)}")
-    dt = getattr(args, "motion_dt", None)
     units = getattr(args, "motion_units", "g") or "g"
     out = []
     for name in names:
@@ -182,6 +183,12 @@ def motions_from_args(args: argparse.Namespace) -> list[Motion]:
             m = scale_to_sa(m, sa, sa_period)
         out.append(m)
     return out
+
+
+def _optional_time(args: argparse.Namespace, attr: str, option: str) -> float | None:
+    """A time option (``0.01``, ``10ms``) in seconds, or None when it was not given."""
+    value = getattr(args, attr, None)
+    return None if value is None else parse_time(value, option)
 
 
 # --------------------------------------------------------------------------
@@ -205,7 +212,7 @@ def register(subparsers: Any) -> None:
     ps = sub.add_parser("show", help="metadata (and a plot) of one motion")
     ps.add_argument("motion", metavar="ID|FILE", help="built-in ID (farfield/2/a) or file")
     ps.add_argument(
-        "--motion-dt", metavar="SECONDS", type=float, help="time step of a one-column file [s]"
+        "--motion-dt", metavar="TIME", help="time step of a one-column file (0.01, 10ms)"
     )
     ps.add_argument("--motion-units", choices=list(UNITS), default="g", help="units of a text file")
     ps.add_argument("--json", action="store_true", help="print the metadata as JSON")
@@ -288,13 +295,14 @@ def _cmd_list(args: argparse.Namespace) -> int:
 def _cmd_show(args: argparse.Namespace) -> int:
     from ..spectra import response_spectrum
 
+    dt = _optional_time(args, "motion_dt", "--motion-dt")
     names = resolve_suite(args.motion)
     if len(names) != 1:
         raise RthsInputError(
             f"show takes one motion, but {args.motion!r} names {len(names)}; "
             "use 'rths motions list'"
         )
-    m = load_motion(names[0], dt=args.motion_dt, units=args.motion_units)
+    m = load_motion(names[0], dt=dt, units=args.motion_units)
     sa = response_spectrum(m.acceleration, m.dt, list(_SHOW_PERIODS))
     info = dict(m.metadata)
     info.update(

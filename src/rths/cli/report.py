@@ -37,7 +37,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--fit",
-        metavar="FITS.JSON",
+        metavar="FITS.json",
         help="fits file (default DIR/fits.json if present, else fit on the fly)",
     )
     p.add_argument(
@@ -54,7 +54,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--delays",
         default="1ms,2ms,4ms,8ms",
-        metavar="D,D",
+        metavar="DELAY,DELAY",
         help="delays of the probability-of-exceedance table (default 1ms,2ms,4ms,8ms; "
         "plain numbers are s)",
     )

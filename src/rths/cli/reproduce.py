@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ._options import add_engine_argument
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``reproduce`` subcommand."""
@@ -20,7 +22,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "Run every study of the seed paper (Figs. 1-12, Table 4), fit and report "
             "them, and write DIR/reproduction.json with the key numbers, DIR/table4.csv/.md "
             "and a convention sweep. Re-running into the same DIR resumes the studies. "
-            "--quick runs a reduced version (8 records) in a few minutes."
+            "--quick runs a reduced version (8 records); README.md states how long each takes."
         ),
     )
     p.add_argument(
@@ -30,7 +32,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="output directory (default runs/reproduce, or runs/reproduce-quick with --quick)",
     )
     p.add_argument("--quick", action="store_true", help="reduced version: 8 records, fewer cases")
-    p.add_argument("--engine", choices=["native", "fmu"], default="native")
+    add_engine_argument(
+        p, "native", "the same numbers as fmu (REPRODUCTION.md), in a fraction of the time"
+    )
     p.add_argument(
         "--workers", type=int, default=None, metavar="N", help="worker processes per study"
     )

@@ -9,13 +9,11 @@ import math
 
 from ..errors import RthsInputError
 from ._options import (
-    actuator_from_args,
     add_actuator_arguments,
+    add_engine_argument,
     add_structure_arguments,
-    dt_from_args,
+    configuration_from_args,
     note_if_undersampled,
-    specimen_from_args,
-    structure_from_args,
 )
 from .motions import add_motion_arguments, motions_from_args
 
@@ -41,12 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_structure_arguments(p)
     add_actuator_arguments(p)
     add_motion_arguments(p)
-    p.add_argument(
-        "--engine",
-        choices=["native", "fmu"],
-        default="fmu",
-        help="the FMI co-simulation of the three FMUs (default) or the native compiled engine",
-    )
+    add_engine_argument(p, "fmu", "one run goes through the FMUs, the system rths ships")
     p.add_argument(
         "--coupling",
         choices=["gauss-seidel", "jacobi"],
@@ -70,10 +63,7 @@ def _json_number(x):
 def run(args: argparse.Namespace) -> int:
     from ..simulation import get_engine, simulate
 
-    structure = structure_from_args(args)
-    specimen = specimen_from_args(args)
-    actuator = actuator_from_args(args)
-    dt = dt_from_args(args)
+    structure, actuator, dt, specimen = configuration_from_args(args)
     (motion,) = motions_from_args(args)
     note_if_undersampled(dt, [motion])
     want_history = bool(args.history or args.plot)
@@ -134,6 +124,13 @@ def run(args: argparse.Namespace) -> int:
         f"structure              f = {structure.natural_frequency:g} Hz, "
         f"zeta = {structure.damping_ratio:g}, specimen {specimen.preset}"
     )
+    if s.yield_displacement is not None:
+        how = (
+            f"elastic peak / {specimen.strength_ratio:g}"
+            if specimen.strength_ratio is not None
+            else "given"
+        )
+        print(f"yield displacement     {s.yield_displacement * 1e3:.4g} mm ({how})")
     print(f"actuator               {actuator.label}, delay {actuator.delay * 1e3:g} ms")
     print(f"MAX error              {s.max_error_pct:.3f} %")
     print(f"RMS error              {s.rms_error_pct:.3f} %")

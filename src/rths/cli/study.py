@@ -37,7 +37,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("file", metavar="FILE", help="study file (TOML)")
     p.add_argument("--out", metavar="DIR", required=True, help="study directory to write")
     p.add_argument(
-        "--engine", choices=list(ENGINES), help="engine (default: the study's, else native)"
+        "--engine",
+        choices=list(ENGINES),
+        help="native (compiled, fast) or fmu (the FMI co-simulation) (default: the study "
+        "file's engine, else native)",
     )
     where = p.add_mutually_exclusive_group()
     where.add_argument(
