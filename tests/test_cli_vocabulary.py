@@ -103,10 +103,8 @@ def test_old_spellings_still_work_with_a_note(head, old, new, dest, capsys):
     assert old[0] in err and new[0] in err
     # listed in the one table (hidden from --help: test_hidden_aliases_are_not_in_the_help)
     doc = CLI_DOC.read_text()
-    assert (
-        f"`{old[0]}`" in doc
-        or f"`{' '.join(head[:2]) if head[0] == 'fmus' else head[0]} {old[0]}" in doc
-    )
+    command = " ".join(head[:2]) if head[0] == "fmus" else head[0]
+    assert f"`{old[0]}`" in doc or f"`{command} {old[0]}" in doc
 
 
 def test_hidden_aliases_are_not_in_the_help():
