@@ -2,7 +2,7 @@
 
 Run::
 
-    /work/venv/bin/python benchmarks/bench_cosim.py [--duration 30] [--reps 3]
+    python benchmarks/bench_cosim.py [--duration 30] [--reps 3]
 
 Not a test: it asserts nothing about speed, it prints tables.
 

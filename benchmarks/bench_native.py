@@ -2,7 +2,7 @@
 
 Run::
 
-    /work/venv/bin/python benchmarks/bench_native.py [--reps 15] [--no-pure-python]
+    python benchmarks/bench_native.py [--reps 15] [--no-pure-python]
 
 Not a test: it asserts nothing about speed, it prints a table.
 

@@ -12,9 +12,9 @@ Prints, for the native engine, the seconds and throughput with 1 and 2 workers
 with the FMU engine if :mod:`rths.cosim` is available (goal: <= 10 min), and
 the largest difference between the engines' critical delays. Asserts nothing.
 
-    /work/venv/bin/python benchmarks/bench_study.py
-    /work/venv/bin/python benchmarks/bench_study.py --workers 1,2 --fmu-workers 2
-    /work/venv/bin/python benchmarks/bench_study.py --no-fmu
+    python benchmarks/bench_study.py
+    python benchmarks/bench_study.py --workers 1,2 --fmu-workers 2
+    python benchmarks/bench_study.py --no-fmu
 """
 
 from __future__ import annotations
