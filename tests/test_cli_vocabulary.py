@@ -176,6 +176,7 @@ def test_the_minimal_simulate_runs_with_the_default_strength(capsys):
     out = capsys.readouterr()
     assert out.err == ""  # a strength given: no note
     assert json.loads(out.out) == default
+    assert default["strength_ratio"] == DEFAULT_STRENGTH_RATIO
     assert default["stable"] and default["ductility"] > 1  # the default specimen yields
 
 

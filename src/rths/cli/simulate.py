@@ -113,6 +113,7 @@ def run(args: argparse.Namespace) -> int:
         "peak_displacement": _json_number(s.peak_displacement),
         "exact_peak_displacement": _json_number(s.exact_peak_displacement),
         "yield_displacement": _json_number(s.yield_displacement),
+        "strength_ratio": specimen.strength_ratio,
         "hysteretic_energy": _json_number(s.hysteretic_energy),
         "stable": s.stable,
     }
