@@ -13,7 +13,7 @@ BASE = ["simulate", "--motion", "farfield/2/a", "--freq", "2"]
 
 
 def test_json_keys_and_values(capsys):
-    assert main(BASE + ["--case", "linear", "--delay", "2ms", "--json"]) == 0
+    assert main(BASE + ["--preset", "linear", "--delay", "2ms", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     for key in (
         "max_error_pct",
@@ -32,7 +32,7 @@ def test_json_keys_and_values(capsys):
 def test_delay_spellings_agree(capsys):
     outs = []
     for spelling in ("2ms", "0.002", "0.002s"):
-        assert main(BASE + ["--case", "linear", "--delay", spelling, "--json"]) == 0
+        assert main(BASE + ["--preset", "linear", "--delay", spelling, "--json"]) == 0
         outs.append(json.loads(capsys.readouterr().out)["max_error_pct"])
     assert outs[0] == outs[1] == outs[2]
 
@@ -40,7 +40,7 @@ def test_delay_spellings_agree(capsys):
 def test_history_and_plot(tmp_path, capsys):
     hist, png = tmp_path / "h.csv", tmp_path / "f.png"
     args = BASE + [
-        "--case",
+        "--preset",
         "stiffness-significant",
         "--strength-ratio",
         "3",
@@ -73,20 +73,20 @@ def test_history_and_plot(tmp_path, capsys):
 @pytest.mark.parametrize(
     ("extra", "needle"),
     [
-        (["--case", "linear", "--delay=-2ms"], "--delay must be >= 0"),
-        (["--case", "none", "--yield-disp", "0.01", "--param", "n=0"], "n must be > 0"),
-        (["--case", "none", "--yield-disp", "0.01", "--param", "beta=nan"], "beta must be finite"),
-        (["--case", "none", "--yield-disp", "inf"], "yield displacement must be finite"),
-        (["--case", "none", "--yield-disp", "0.01", "--param", "bogus=1"], "unknown Bouc-Wen"),
+        (["--preset", "linear", "--delay=-2ms"], "--delay must be >= 0"),
+        (["--preset", "none", "--yield-disp", "0.01", "--param", "n=0"], "n must be > 0"),
+        (["--preset", "none", "--yield-disp", "0.01", "--param", "beta=nan"], "beta must be finite"),
+        (["--preset", "none", "--yield-disp", "inf"], "yield displacement must be finite"),
+        (["--preset", "none", "--yield-disp", "0.01", "--param", "bogus=1"], "unknown Bouc-Wen"),
         (["--preset", "none", "--strength-ratio", "0"], "strength ratio must be > 0"),
-        (["--case", "linear", "--delay", "2 parsecs"], "cannot read '2 parsecs' as a time"),
-        (["--case", "linear", "--damping", "-0.1"], "damping ratio must be >= 0"),
-        (["--case", "linear", "--delay", "5"], "--delay = 5 s is longer than 1 s"),
+        (["--preset", "linear", "--delay", "2 parsecs"], "cannot read '2 parsecs' as a time"),
+        (["--preset", "linear", "--damping", "-0.1"], "damping ratio must be >= 0"),
+        (["--preset", "linear", "--delay", "5"], "--delay = 5 s is longer than 1 s"),
         (
-            ["--case", "none", "--yield-disp", "0.01", "--param", "A=1e10", "--param", "n=0.01"],
+            ["--preset", "none", "--yield-disp", "0.01", "--param", "A=1e10", "--param", "n=0.01"],
             "z_u = (A / (beta + gamma)) ** (1 / n) is not a finite positive number",
         ),
-        (["--case", "linear", "--engine", "native", "--coupling", "jacobi"], "no coupling"),
+        (["--preset", "linear", "--engine", "native", "--coupling", "jacobi"], "no coupling"),
     ],
 )
 def test_bad_parameters_exit_2_naming_the_parameter(extra, needle, capsys):
@@ -103,7 +103,7 @@ def test_bad_parameters_exit_2_naming_the_parameter(extra, needle, capsys):
 def test_bad_motion_files_exit_2_naming_the_file(tmp_path, content, needle, capsys):
     path = tmp_path / "motion.txt"
     path.write_text(content)
-    code = main(["simulate", "--motion", str(path), "--freq", "1", "--case", "linear"])
+    code = main(["simulate", "--motion", str(path), "--freq", "1", "--preset", "linear"])
     assert code == 2
     err = capsys.readouterr().err
     assert str(path) in err and needle in err
@@ -112,14 +112,14 @@ def test_bad_motion_files_exit_2_naming_the_file(tmp_path, content, needle, caps
 
 def test_missing_motion_file(capsys):
     assert (
-        main(["simulate", "--motion", "/no/such/file.txt", "--freq", "1", "--case", "linear"]) == 2
+        main(["simulate", "--motion", "/no/such/file.txt", "--freq", "1", "--preset", "linear"]) == 2
     )
     assert "/no/such/file.txt" in capsys.readouterr().err
 
 
 def test_coarse_step_is_noted_not_silent(capsys):
-    assert main(BASE + ["--case", "linear", "--dt", "0.02", "--json"]) == 0
+    assert main(BASE + ["--preset", "linear", "--dt", "0.02", "--json"]) == 0
     err = capsys.readouterr().err
     assert "coarser than the record step 0.01 s of farfield/2/a" in err
-    assert main(BASE + ["--case", "linear", "--json"]) == 0
+    assert main(BASE + ["--preset", "linear", "--json"]) == 0
     assert "coarser" not in capsys.readouterr().err

@@ -107,7 +107,7 @@ def test_ssp_for_jacobi_in_libcosim_reproduces_the_native_engine(fmu_paths, tmp_
     np.savetxt(motion, np.column_stack([np.arange(ag_g.size) * dt, ag_g]), fmt="%.17g")
     ssp = tmp_path / "loop.ssp"
     args = ["fmus", "export-ssp", str(ssp), "--freq", "1.1", "--damping", "0.04"]
-    args += ["--case", "strength-significant", "--yield-disp", "0.004", "--delay", "9ms"]
+    args += ["--preset", "strength-significant", "--yield-disp", "0.004", "--delay", "9ms"]
     args += ["--compensation", "inverse", "--motion", str(motion), "--for-jacobi"]
     assert cli_main(args) == 0
     ag = ag_g * G

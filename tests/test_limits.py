@@ -65,10 +65,10 @@ def test_unresolvable_frequency_names_freq_and_dt_on_the_command_line(capsys):
     # the case: it used to print ductility 0.035 and "stable yes"
     argv = [*SIM, "--freq", "1e6", "--strength-ratio", "4"]
     _fails(capsys, argv, "--freq = 1e+06 Hz", "--dt = 0.000976562 s", "omega*dt")
-    _fails(capsys, [*SIM, "--freq", "20", "--dt", "0.01", "--case", "linear"], "--freq", "--dt")
-    sweep = ["delay-sweep", "--motion", "farfield/2/a", "--case", "linear", "--freq", "1,1e6"]
+    _fails(capsys, [*SIM, "--freq", "20", "--dt", "0.01", "--preset", "linear"], "--freq", "--dt")
+    sweep = ["delay-sweep", "--motion", "farfield/2/a", "--preset", "linear", "--freq", "1,1e6"]
     _fails(capsys, sweep, "--freq = 1e+06 Hz")
-    crit = ["critical-delay", "--motion", "farfield/2/a", "--case", "linear", "--freq", "1e6"]
+    crit = ["critical-delay", "--motion", "farfield/2/a", "--preset", "linear", "--freq", "1e6"]
     _fails(capsys, crit, "--freq", "--dt")
 
 
@@ -93,13 +93,13 @@ def test_undersampling_names_dt_on_the_command_line(tmp_path, capsys):
     path = tmp_path / "rec.csv"
     motions.write_text(_motion(dt=0.001), path)
     base = [*SIM[:1], "--motion", str(path), "--engine", "native", "--freq", "1"]
-    base += ["--case", "linear"]
+    base += ["--preset", "linear"]
     _fails(capsys, [*base, "--dt", "5ms"], "--dt = 0.005 s under-samples", "record step 0.001 s")
     # up to 2 record steps: a note, and the run
     assert main([*base, "--dt", "2ms", "--json"]) == 0
     assert "under-sampled" in capsys.readouterr().err
     # the case, --dt 10s on a 0.01 s record, is refused (here for both reasons)
-    _fails(capsys, [*SIM, "--freq", "1", "--case", "linear", "--dt", "10s"], "--dt")
+    _fails(capsys, [*SIM, "--freq", "1", "--preset", "linear", "--dt", "10s"], "--dt")
 
 
 def test_undersampling_of_a_builtin_record_is_refused_in_a_study_file():
@@ -124,8 +124,8 @@ def test_absurd_accelerations_are_refused():
 
 
 def test_absurd_scale_names_the_motion_on_the_command_line(capsys):
-    _fails(capsys, [*SIM, "--freq", "1", "--case", "linear", "--scale", "1e300"], "farfield/2/a")
-    _fails(capsys, [*SIM, "--freq", "1", "--case", "linear", "--scale-to-pga", "1e6"], "100 g")
+    _fails(capsys, [*SIM, "--freq", "1", "--preset", "linear", "--scale", "1e300"], "farfield/2/a")
+    _fails(capsys, [*SIM, "--freq", "1", "--preset", "linear", "--scale-to-pga", "1e6"], "100 g")
 
 
 # --------------------------------------------------------------- one delay rule
@@ -170,9 +170,9 @@ def test_study_delays_follow_the_rule(line, key):
 
 
 def test_command_line_delays_follow_the_rule(capsys):
-    lin = ["--motion", "farfield/2/a", "--freq", "1", "--case", "linear"]
-    _fails(capsys, [*SIM, "--freq", "1", "--case", "linear", "--delay", "2"], "--delay = 2 s")
-    comp = [*SIM, "--freq", "1", "--case", "linear", "--compensation", "inverse"]
+    lin = ["--motion", "farfield/2/a", "--freq", "1", "--preset", "linear"]
+    _fails(capsys, [*SIM, "--freq", "1", "--preset", "linear", "--delay", "2"], "--delay = 2 s")
+    comp = [*SIM, "--freq", "1", "--preset", "linear", "--compensation", "inverse"]
     _fails(capsys, [*comp, "--compensation-delay", "5"], "--compensation-delay = 5 s")
     _fails(capsys, ["critical-delay", *lin, "--max-delay", "1e6"], "--max-delay = 1e+06 s")
     _fails(capsys, ["delay-sweep", *lin, "--delays", "0,2"], "--delays = 2 s")

@@ -554,7 +554,7 @@ def test_motion_arguments_suite():
     assert [m.id for m in ms] == resolve_suite("farfield/1*/a")
     assert all(m.pga == pytest.approx(0.5 * G) for m in ms)
     assert len(motions_from_args(_parser(True).parse_args([]))) == 44  # default farfield
-    args = _parser(True).parse_args(["--motion", "farfield/2", "--fema-normalize", "--scale", "2"])
+    args = _parser(True).parse_args(["--motion", "farfield/2", "--fema-normalise", "--scale", "2"])
     ms = motions_from_args(args)
     assert [m.metadata["scale"] for m in ms] == [pytest.approx(2 * 0.83)] * 2
     args = _parser(True).parse_args(
@@ -581,9 +581,9 @@ def test_motion_arguments_single_and_errors(tmp_path):
         (False, ["--motion", "farfield"]),
         (True, ["--scale-to-sa", "0.5"]),
         (True, ["--sa-period", "0.5"]),
-        (True, ["--fema-normalize", "--scale-to-pga", "0.3"]),
+        (True, ["--fema-normalise", "--scale-to-pga", "0.3"]),
         (True, ["--scale", "-1"]),
-        (True, ["--motion", str(path), "--fema-normalize", "--motion-dt", "0.01"]),
+        (True, ["--motion", str(path), "--fema-normalise", "--motion-dt", "0.01"]),
     ]
     for suite, argv in bad:
         with pytest.raises(RthsInputError):

@@ -173,7 +173,7 @@ def motions_from_args(args: argparse.Namespace) -> list[Motion]:
     out = []
     for name in names:
         m = load_motion(name, dt=dt, units=units)
-        option = "--fema-normalize"
+        option = "--fema-normalise"
         try:
             if normalize:
                 m = fema_normalized(m)
