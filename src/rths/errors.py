@@ -4,6 +4,13 @@ This module is bundled into the FMUs, so it depends on nothing but the standard
 library.
 """
 
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from collections.abc import Iterator
+
 
 class RthsInputError(ValueError):
     """Bad user input: a parameter, a file or an option that rths cannot use.
@@ -47,3 +54,111 @@ def require_nonnegative(name: str, value: float) -> float:
     if x < 0.0:
         raise RthsInputError(f"{name} must be >= 0, got {value!r}")
     return x
+
+
+def output_error(
+    exc: OSError, path: str | os.PathLike, option: str | None = None
+) -> RthsInputError:
+    """The one-line error for an output ``path`` that cannot be written.
+
+    Parameters
+    ----------
+    exc : OSError
+        The error the write raised.
+    path : path
+        The output the user asked for (a file or a directory).
+    option : str, optional
+        What chose ``path`` (``"--out"``, ``"RTHS_FMU_CACHE"``, ...), named in
+        the message so that the user knows what to change.
+    """
+    why = exc.strerror or str(exc)
+    failed = exc.filename
+    same = failed is None or os.path.abspath(os.fspath(failed)) == os.path.abspath(os.fspath(path))
+    where = "" if same else f" ({os.fspath(failed)})"
+    by = f" ({option})" if option else ""
+    return RthsInputError(f"cannot write {os.fspath(path)}{by}: {why}{where}")
+
+
+def _concerns(failed: str | os.PathLike | None, path: str | os.PathLike) -> bool:
+    """Whether an OSError on ``failed`` is one of writing ``path``.
+
+    True for ``path`` itself, a file below it (``path`` a directory), a
+    directory above it (created on the way) and a temporary sibling named
+    after it (``path.tmp-123``); an error without a file name counts too.
+    """
+    if failed is None:
+        return True
+    f = os.path.abspath(os.fspath(failed))
+    p = os.path.abspath(os.fspath(path))
+    if f == p or f.startswith(p + os.sep) or p.startswith(f.rstrip(os.sep) + os.sep):
+        return True
+    return os.path.dirname(f) == os.path.dirname(p) and os.path.basename(f).startswith(
+        os.path.basename(p)
+    )
+
+
+@contextlib.contextmanager
+def writing(path: str | os.PathLike, option: str | None = None) -> Iterator[None]:
+    """Turn an OSError on writing ``path`` in the block into :func:`output_error`.
+
+    OSErrors on other files (an input that cannot be read, say) pass through
+    unchanged, so that they are not reported as this output's.
+    """
+    try:
+        yield
+    except OSError as exc:
+        if not _concerns(exc.filename, path):
+            raise
+        raise output_error(exc, path, option) from None
+
+
+def check_writable(
+    path: str | os.PathLike, option: str | None = None, *, directory: bool = False
+) -> None:
+    """Raise now if the output ``path`` could not be written.
+
+    Called before long work, so that an unwritable output is one clear error
+    up front rather than a failure once the work is done. The nearest existing
+    ancestor of ``path`` must be a directory in which a file can be created
+    (tried with a temporary file, removed at once: the only test that holds
+    whatever the permissions, mounts or user, root included). Nothing else is
+    created.
+
+    Parameters
+    ----------
+    path : path
+        The output file, or with ``directory`` the output directory.
+    option : str, optional
+        What chose ``path``, for the message (:func:`output_error`).
+    directory : bool
+        ``path`` is a directory that will receive files.
+
+    Raises
+    ------
+    RthsInputError
+        Naming ``path``, ``option`` and the reason.
+    """
+    target = os.path.abspath(os.fspath(path))
+    with writing(path, option):
+        if os.path.isdir(target):
+            if not directory:
+                raise IsADirectoryError(21, "Is a directory", target)
+            parent = target
+        elif os.path.exists(target):
+            if directory:
+                raise NotADirectoryError(20, "Not a directory", target)
+            with open(target, "ab"):  # writable in place (appending nothing)
+                pass
+            parent = os.path.dirname(target)
+        else:
+            parent = os.path.dirname(target)
+            while not os.path.lexists(parent) and os.path.dirname(parent) != parent:
+                parent = os.path.dirname(parent)
+            if not os.path.isdir(parent):
+                raise NotADirectoryError(20, "Not a directory", parent)
+        try:
+            fd, probe = tempfile.mkstemp(prefix=".rths-write-test-", dir=parent)
+        except OSError as exc:  # name the directory, not the probe
+            raise OSError(exc.errno, exc.strerror, parent) from None
+        os.close(fd)
+        os.unlink(probe)

@@ -41,7 +41,7 @@ from xml.etree.ElementTree import Element, SubElement, tostring
 
 import numpy as np
 
-from .errors import RthsInputError
+from .errors import RthsInputError, writing
 
 #: Bump when the way FMUs are assembled changes (it enters the cache hash).
 BUILD_FORMAT = 1
@@ -219,6 +219,18 @@ def build_fmus(dest: str | os.PathLike | None = None, force: bool = False) -> di
     paths = {model: target / f"{model}.fmu" for model in SUBSTRUCTURES}
     if not force and all(p.is_file() for p in paths.values()):
         return paths
+    if dest is None:
+        # the cache is chosen by the environment, not by the caller: say which
+        option = "RTHS_FMU_CACHE"
+        if not os.environ.get("RTHS_FMU_CACHE"):
+            option = "the FMU cache; set RTHS_FMU_CACHE to a writable directory"
+        with writing(cache_root(), option):
+            return _build_set(target, paths, dest is None, force)
+    return _build_set(target, paths, False, force)
+
+
+def _build_set(target: Path, paths: dict[str, Path], cached: bool, force: bool) -> dict[str, Path]:
+    """Build the substructure FMUs into ``target`` (see :func:`build_fmus`)."""
     target.parent.mkdir(parents=True, exist_ok=True)
     # build aside and rename: another process never sees a partial set
     work = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
@@ -226,7 +238,7 @@ def build_fmus(dest: str | os.PathLike | None = None, force: bool = False) -> di
         for model, module in SUBSTRUCTURES.items():
             _build_one(model, module, work / f"{model}.fmu")
         if target.exists():
-            if dest is None and not force and all(p.is_file() for p in paths.values()):
+            if cached and not force and all(p.is_file() for p in paths.values()):
                 return paths  # a concurrent build finished first
             for model in SUBSTRUCTURES:
                 os.replace(work / f"{model}.fmu", paths[model])

@@ -65,7 +65,7 @@ import time
 import uuid
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, ThreadPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field, replace
 from datetime import datetime, timezone
@@ -76,7 +76,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from . import __version__
-from .errors import RthsInputError
+from .errors import RthsInputError, check_writable, output_error
 from .motions import G, Motion, fema_normalized, load_motion, scale_to_pga
 from .study import Study, Task, probe_column
 
@@ -105,8 +105,12 @@ _LOCK_FILE = ".lock"
 #: Motions kept per worker process (a resampled far-field record is ~0.5 MB).
 MOTION_CACHE_SIZE = 128
 
-#: How long to try to reach a Dask scheduler before giving up [s].
-DASK_CONNECT_TIMEOUT_S = 20.0
+#: How long to try to reach a Dask scheduler before giving up [s] (default of
+#: ``run_study(connect_timeout_s=...)``, ``rths study --scheduler-timeout``).
+DASK_CONNECT_TIMEOUT_S = 5.0
+
+#: How often a pool worker checks that the process that started it is alive [s].
+PARENT_POLL_S = 0.5
 
 # Tasks submitted ahead per worker: enough to keep workers busy while the
 # parent writes results, few enough that Ctrl-C cancels almost everything.
@@ -361,10 +365,35 @@ def error_rows(
     ]
 
 
-def _init_worker(engine: str) -> None:
-    """Initialise a pool worker: ignore Ctrl-C (the parent handles it), warm up."""
+def _init_worker(engine: str, parent_pid: int | None = None) -> None:
+    """Initialise a pool worker: watch the parent, ignore Ctrl-C (the parent handles it), warm up."""
+    if parent_pid is not None:
+        _exit_with_parent(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _warm_up(engine)
+
+
+def _exit_with_parent(parent_pid: int, poll_s: float = PARENT_POLL_S) -> None:
+    """End this process as soon as the process ``parent_pid`` that started it is gone.
+
+    A pool worker blocks on its task queue, and it holds both ends of that
+    queue's pipe itself, so it never sees an end-of-file when its parent is
+    killed (``kill -9``, the OOM killer): without this it would live on,
+    adopted by init, together with the multiprocessing resource tracker whose
+    pipe it keeps open. A daemon thread polls ``os.getppid()`` (which changes
+    when the parent dies, on every POSIX system) and calls ``os._exit`` (no
+    clean-up: nothing of a worker is worth keeping once its parent is gone).
+    """
+    if os.getppid() != parent_pid:
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(poll_s)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="rths-parent-watch", daemon=True).start()
 
 
 def _tiny_run(engine: str) -> None:
@@ -422,9 +451,11 @@ def preflight(engine: str) -> None:
     try:
         fmus = ensure_fmus()
     except Exception as exc:
+        # an RthsInputError names its cause already (an unwritable RTHS_FMU_CACHE)
+        why = str(exc) if isinstance(exc, RthsInputError) else f"{type(exc).__name__}: {exc}"
         raise RthsInputError(
             f"the fmu engine cannot run: building the FMUs failed "
-            f"({type(exc).__name__}: {exc}); check RTHS_FMU_CACHE (now {cache_root()}) "
+            f"({why}); check RTHS_FMU_CACHE (now {cache_root()}) "
             "and the pythonfmu installation, or use --engine native"
         ) from None
     try:
@@ -477,7 +508,10 @@ def _pool(
 
     def new_pool() -> ProcessPoolExecutor:
         return ProcessPoolExecutor(
-            max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(engine,)
+            max_workers=workers,
+            mp_context=ctx,
+            initializer=_init_worker,
+            initargs=(engine, os.getpid()),
         )
 
     todo = deque(tasks)
@@ -521,15 +555,81 @@ def _pool(
     executor.shutdown(wait=True)
 
 
-def _dask(tasks: list[Task], address: str) -> Iterator[tuple[Task, list[dict]]]:
+def check_scheduler_address(address: str) -> str:
+    """Return ``address`` if it is a Dask scheduler address ``tcp://HOST:PORT``, else raise.
+
+    Checked before anything runs, so that a mistyped address is one line at
+    once rather than an error from deep inside distributed after its retries.
+
+    Raises
+    ------
+    RthsInputError
+        The scheme is not ``tcp``, or the host or the port (1-65535) is missing.
+    """
+    from urllib.parse import urlsplit
+
+    text = str(address).strip()
+    form = "expected tcp://HOST:PORT, e.g. tcp://127.0.0.1:8786"
     try:
-        from distributed import Client, as_completed
+        parts = urlsplit(text)
+        port = parts.port
+    except ValueError:
+        raise RthsInputError(f"--scheduler {address!r} is not a valid address: {form}") from None
+    if parts.scheme != "tcp":
+        raise RthsInputError(
+            f"--scheduler {address!r}: the scheme must be tcp:// "
+            f"(got {parts.scheme + '://' if parts.scheme else 'none'}); {form}"
+        )
+    if not parts.hostname or port is None or not 0 < port < 65536:
+        raise RthsInputError(f"--scheduler {address!r} needs a host and a port: {form}")
+    if parts.path not in ("", "/") or parts.query or parts.fragment:
+        raise RthsInputError(f"--scheduler {address!r}: {form}")
+    return text
+
+
+def _probe_scheduler(address: str, timeout_s: float) -> None:
+    """Connect to the scheduler and complete distributed's handshake within ``timeout_s``.
+
+    ``distributed.Client(timeout=...)`` bounds the TCP connection only: a peer
+    that accepts it and never answers the handshake (a wrong service on that
+    port, a hung scheduler) makes it wait for ever. Here the whole exchange
+    has a deadline. It runs in its own thread and event loop, so that it works
+    whether or not the caller has an event loop running.
+    """
+    import asyncio
+
+    from distributed.comm import connect
+
+    async def probe() -> None:
+        comm = await asyncio.wait_for(connect(address, timeout=timeout_s), timeout_s)
+        await comm.close()
+
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="rths-probe") as ex:
+        ex.submit(asyncio.run, probe()).result()
+
+
+def _dask_client(address: str, timeout_s: float):
+    """A distributed Client of the scheduler at ``address``, or a one-line error."""
+    import asyncio
+
+    try:
+        from distributed import Client
     except ImportError:  # pragma: no cover - distributed is a dependency
         raise RthsInputError("--scheduler needs the 'distributed' package") from None
     try:
-        client = Client(address, timeout=DASK_CONNECT_TIMEOUT_S, set_as_default=False)
-    except (OSError, TimeoutError) as exc:
-        raise RthsInputError(f"cannot connect to the Dask scheduler {address}: {exc}") from None
+        _probe_scheduler(address, timeout_s)
+        return Client(address, timeout=timeout_s, set_as_default=False)
+    except (OSError, TimeoutError, asyncio.TimeoutError) as exc:
+        why = str(exc) or "no answer"
+        raise RthsInputError(
+            f"cannot connect to the Dask scheduler {address} within {timeout_s:g} s "
+            f"(--scheduler-timeout): is it running, and is that its address? ({why})"
+        ) from None
+
+
+def _dask(tasks: list[Task], client) -> Iterator[tuple[Task, list[dict]]]:
+    from distributed import as_completed
+
     inflight: dict[str, tuple[Any, Task]] = {}
     try:
         window = _QUEUE_PER_WORKER * max(1, sum(client.nthreads().values()))
@@ -704,7 +804,10 @@ def _locked(root: Path) -> Iterator[None]:
     except ImportError:  # pragma: no cover - Windows: no lock
         yield
         return
-    fh = open(root / _LOCK_FILE, "a+")  # noqa: SIM115 - held for the whole run
+    try:
+        fh = open(root / _LOCK_FILE, "a+")  # noqa: SIM115 - held for the whole run
+    except OSError as exc:
+        raise _unwritable(root, exc, root / _LOCK_FILE) from None
     try:
         try:
             fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -786,6 +889,7 @@ def run_study(
     scheduler: str | None = None,
     limit: int | None = None,
     progress: bool = True,
+    connect_timeout_s: float | None = None,
 ) -> StudyReport:
     """Run (or resume) a study into the directory ``out``.
 
@@ -807,6 +911,9 @@ def run_study(
         Run at most this many of the pending tasks (first in task order).
     progress : bool
         Show a progress bar on stderr (only when stderr is a terminal).
+    connect_timeout_s : float, optional
+        How long to wait for the ``scheduler`` to answer [s] (default
+        :data:`DASK_CONNECT_TIMEOUT_S`).
 
     Returns
     -------
@@ -816,8 +923,9 @@ def run_study(
     ------
     RthsInputError
         Bad options, a directory locked by another run or holding another
-        engine's results, an engine that cannot run (:func:`preflight`), an
-        unreachable scheduler.
+        engine's results, an engine that cannot run (:func:`preflight`), a
+        malformed or unreachable scheduler, a directory that cannot be
+        written (the task files already there are left as they are).
     KeyboardInterrupt
         On Ctrl-C (or SIGTERM in the CLI), after the finished tasks are
         consolidated and the manifest says ``interrupted``.
@@ -828,13 +936,16 @@ def run_study(
     engine = tasks[0].engine if tasks else (engine or study.engine)
     if scheduler is None:
         workers = _check_workers(workers)
+    else:
+        scheduler = check_scheduler_address(scheduler)
+    if connect_timeout_s is None:
+        connect_timeout_s = DASK_CONNECT_TIMEOUT_S
+    elif not (isinstance(connect_timeout_s, (int, float)) and connect_timeout_s > 0):
+        raise RthsInputError(f"--scheduler-timeout must be > 0 s, got {connect_timeout_s!r}")
     if limit is not None and (isinstance(limit, bool) or not isinstance(limit, int) or limit < 0):
         raise RthsInputError(f"--limit must be an integer >= 0, got {limit!r}")
     root = Path(out)
-    try:
-        (root / TASKS_DIR).mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise RthsInputError(f"cannot create the study directory {root}: {exc.strerror}") from None
+    _require_writable(root)
     schema = results_schema(study.probe_delays)
     store = _TaskStore(root, schema)
     report = StudyReport(root, len(tasks))
@@ -852,9 +963,12 @@ def run_study(
         report.skipped = len(tasks) - len(todo)
         if limit is not None:
             todo = todo[:limit]
+        client = None
         if todo:
             # before the study copy, the manifest or any task file is written
             preflight(engine)
+            if scheduler is not None:
+                client = _dask_client(scheduler, connect_timeout_s)
         _atomic_write(root / STUDY_COPY, lambda tmp: tmp.write_text(study.text, encoding="utf-8"))
         # the directory's history of runs (bounded: a manifest stays small)
         runs = list(previous.get("runs", []))[-99:]
@@ -897,16 +1011,20 @@ def run_study(
 
         state = "interrupted"
         bar = _progress_bar(len(tasks), report.skipped, progress)
-        if scheduler is not None:
-            results = _dask(todo, scheduler)
+        if client is not None:
+            results = _dask(todo, client)
         elif workers == 1 or len(todo) <= 1:
             results = _serial(todo, engine)
         else:
             results = _pool(todo, engine, min(workers, len(todo)))
         n_err = 0
+        failure: BaseException | None = None
         try:
             for task, rows in results:
-                store.commit(task, rows)
+                try:
+                    store.commit(task, rows)
+                except OSError as exc:
+                    raise _unwritable(root, exc, store.path(task.task_id)) from None
                 report.ran += 1
                 run_record["tasks_run"] = report.ran
                 if rows and rows[0]["status"] != "ok":
@@ -918,21 +1036,63 @@ def run_study(
                     if n_err:
                         bar.set_postfix(errors=n_err, refresh=False)
             state = "complete"
+        except BaseException as exc:
+            failure = exc
+            raise
         finally:
             with contextlib.suppress(Exception):
                 results.close()
             if bar is not None:
                 bar.close()
-            report.ok, report.errors = consolidate(root, tasks, schema)
-            report.pending = len(tasks) - report.ok - report.errors
-            if state == "complete" and report.pending:
-                state = "incomplete"
-            report.status = state
-            run_record["status"] = state
-            run_record["ended_utc"] = _now()
-            _write_json(root / MANIFEST_FILE, manifest(state, report.ok, report.errors))
+            try:
+                report.ok, report.errors = consolidate(root, tasks, schema)
+                report.pending = len(tasks) - report.ok - report.errors
+                if state == "complete" and report.pending:
+                    state = "incomplete"
+                report.status = state
+                run_record["status"] = state
+                run_record["ended_utc"] = _now()
+                _write_json(root / MANIFEST_FILE, manifest(state, report.ok, report.errors))
+            except OSError as exc:
+                # The task files are the results; only their summary could not be
+                # written. Report the first failure (if any), else this one.
+                if failure is None:
+                    raise _unwritable(root, exc, exc.filename or root) from None
             report.elapsed_s = time.perf_counter() - t_start
     return report
+
+
+def _unwritable(
+    root: Path, exc: OSError | RthsInputError, path: str | os.PathLike
+) -> RthsInputError:
+    """The error for a study directory that cannot be written, saying what is kept."""
+    first = str(exc) if isinstance(exc, RthsInputError) else str(output_error(exc, path, "--out"))
+    kept = root / TASKS_DIR
+    n = len(list(kept.glob("*.parquet"))) if kept.is_dir() else 0
+    if not n:
+        return RthsInputError(first)
+    return RthsInputError(
+        f"{first}; the {n} finished task file(s) in {kept} are kept: make {root} writable "
+        "(or copy it elsewhere and use --out COPY) and run the same command to resume"
+    )
+
+
+def _require_writable(root: Path) -> None:
+    """Create ``root/tasks`` if needed and check that files can be made there and in ``root``.
+
+    Before any task runs, so that a read-only study directory (resuming from a
+    read-only copy, say) is one clear error and nothing is computed only to be
+    lost; the task files already there are not touched.
+    """
+    tasks_dir = root / TASKS_DIR
+    try:
+        check_writable(root, "--out", directory=True)
+        tasks_dir.mkdir(parents=True, exist_ok=True)
+        check_writable(tasks_dir, "--out", directory=True)
+    except OSError as exc:  # the mkdir
+        raise _unwritable(root, exc, tasks_dir) from None
+    except RthsInputError as exc:
+        raise _unwritable(root, exc, root) from None
 
 
 def _progress_bar(total: int, initial: int, enabled: bool):

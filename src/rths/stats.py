@@ -28,6 +28,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import sys
 import warnings
 import zlib
 from collections.abc import Callable, Sequence
@@ -1176,6 +1177,7 @@ def fit_results(
     replicates: bool = True,
     source: str | None = None,
     excluded: dict[str, int] | None = None,
+    progress: bool = False,
 ) -> dict[str, Any]:
     """Fit every group of a results table and build the fits JSON document.
 
@@ -1259,6 +1261,9 @@ def fit_results(
         Where the rows came from (recorded).
     excluded : dict, optional
         Exclusion counts from :func:`load_results` (recorded).
+    progress : bool
+        Show a progress bar of the fits (groups, then the regression) on
+        stderr, when stderr is a terminal.
 
     Returns
     -------
@@ -1332,7 +1337,7 @@ def fit_results(
             return
         groups.append(fit.to_dict(replicates=replicates))
 
-    add(rows, {})
+    jobs: list[tuple[pd.DataFrame, dict[str, Any]]] = [(rows, {})]
     # Levels: the by-columns alone, then (with bins) the by-columns x ductility bin.
     levels = [plain_by] if plain_by else []
     if ductility_bins is not None:
@@ -1343,7 +1348,12 @@ def fit_results(
             gkey = {b: _native(v) for b, v in zip(level, key, strict=True)}
             if "ductility_bin" in gkey and gkey["ductility_bin"] is None:
                 continue  # rows without a ductility belong to no bin
-            add(sub, gkey)
+            jobs.append((sub, gkey))
+    bar = _progress_bar(len(jobs) + bool(regression), "fit", progress)
+    for sub, gkey in jobs:
+        add(sub, gkey)
+        if bar is not None:
+            bar.update(1)
     if not groups:
         raise RthsInputError(
             "no group could be fitted: " + "; ".join(s["reason"] for s in skipped[:3])
@@ -1372,6 +1382,8 @@ def fit_results(
             if with_f or sigma_model != "constant":
                 raise  # asked for explicitly: the user should hear why it failed
             notes.append(f"no ductility regression: {exc}")
+    if bar is not None:
+        bar.close()
     return {
         "format": FITS_FORMAT,
         "format_version": FITS_FORMAT_VERSION,
@@ -1396,6 +1408,15 @@ def fit_results(
         "ductility_regression": reg_block,
         "notes": notes,
     }
+
+
+def _progress_bar(total: int, unit: str, enabled: bool):
+    """A tqdm bar on stderr, or None when disabled or stderr is not a terminal."""
+    if not enabled or not sys.stderr.isatty():
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit=unit, file=sys.stderr, dynamic_ncols=True, leave=False)
 
 
 def _json_default(o: Any) -> Any:

@@ -299,6 +299,26 @@ class Study:
     mass: float = _DEFAULT_MASS
     _tasks: list[Task] = field(default_factory=list, repr=False, compare=False)
 
+    @property
+    def axes(self) -> dict[str, int]:
+        """Length of every axis of the product, in :meth:`tasks` order (motions last)."""
+        strengths = self.yield_displacements or self.strength_ratios or (None,)
+        scalings = self.scale_to_pga or self.scales or (1.0,)
+        return {
+            "actuators": len(self.actuators),
+            "presets": len(self.presets),
+            "frequencies": len(self.frequencies),
+            "damping": len(self.damping),
+            "strengths": len(strengths),
+            "scalings": len(scalings),
+            "motions": len(self.motions),
+        }
+
+    @property
+    def task_count(self) -> int:
+        """Number of tasks, counted without expanding them (``len(self.tasks())``)."""
+        return math.prod(self.axes.values())
+
     def tasks(self, engine: str | None = None) -> list[Task]:
         """Expand the study into its tasks, in a fixed order.
 

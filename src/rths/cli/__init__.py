@@ -3,7 +3,9 @@
 Each subcommand lives in its own module of this package and exposes
 ``register(subparsers)``, which adds its parser and sets ``func`` to the
 handler. Handlers raise :class:`rths.errors.RthsInputError` for bad input;
-:func:`main` prints those as one line and exits with code 2, no traceback.
+:func:`main` prints those as one line and exits with code 2, no traceback; an
+``OSError`` that no handler turned into such an error (a file that cannot be
+written or read) is printed the same way, naming the file.
 """
 
 from __future__ import annotations
@@ -54,7 +56,21 @@ def main(argv: list[str] | None = None) -> int:
         # the reader of our output went away (e.g. `| head`): not an error of ours
         sys.stderr.close()
         return 0
+    except OSError as exc:
+        # Last resort for a file that cannot be read or written and that no
+        # handler named: one line with the path and the reason, no traceback.
+        print(f"rths {args.command}: error: {_describe_os_error(exc)}", file=sys.stderr)
+        return 2
     return int(code or 0)
+
+
+def _describe_os_error(exc: OSError) -> str:
+    why = exc.strerror or str(exc)
+    if exc.filename is None:
+        return why
+    if exc.filename2 is not None:
+        return f"{exc.filename} -> {exc.filename2}: {why}"
+    return f"{exc.filename}: {why}"
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from ..errors import RthsInputError
+from ..errors import RthsInputError, check_writable, writing
 from ..units import parse_float_list, parse_time, parse_time_range
 from ._options import (
     actuator_from_args,
@@ -119,6 +119,8 @@ def run_sweep(args: argparse.Namespace) -> int:
     (motion,) = motions_from_args(args)
     dt = dt_from_args(args)
     note_if_undersampled(dt, [motion])
+    if args.plot:
+        check_writable(args.plot, "--plot")  # before the sweep, not after it
     ag = motion.resampled(dt).acceleration
     curves = {}
     for f in freqs:
@@ -128,7 +130,8 @@ def run_sweep(args: argparse.Namespace) -> int:
     if args.plot:
         from ..figures import save_delay_sweep_figure
 
-        save_delay_sweep_figure(args.plot, curves, title=f"{motion.id}, {specimen.preset}")
+        with writing(args.plot, "--plot"):
+            save_delay_sweep_figure(args.plot, curves, title=f"{motion.id}, {specimen.preset}")
     if args.json:
         print(
             json.dumps(

@@ -12,8 +12,43 @@ import argparse
 import math
 from pathlib import Path
 
-from ..errors import RthsInputError
+from ..errors import RthsInputError, check_writable, writing
 from ..units import parse_float_list
+
+#: Default of ``--max-resamples``: more bootstrap resamples than this are refused
+#: unless asked for, since their time and memory (8 bytes per resample and
+#: statistic, every group) grow without bound while the intervals stop changing.
+MAX_RESAMPLES = 100_000
+
+
+def add_resamples_arguments(parser: argparse.ArgumentParser, help_prefix: str = "") -> None:
+    """``--resamples`` and ``--max-resamples`` (``rths fit`` and ``rths report``)."""
+    parser.add_argument(
+        "--resamples",
+        type=int,
+        default=2000,
+        help=f"{help_prefix}bootstrap resamples (default 2000)",
+    )
+    parser.add_argument(
+        "--max-resamples",
+        type=int,
+        default=MAX_RESAMPLES,
+        metavar="N",
+        help=f"refuse more than N --resamples (default {MAX_RESAMPLES}); raise it to go ahead",
+    )
+
+
+def check_resamples(args: argparse.Namespace) -> None:
+    """Refuse too few resamples, and more than ``--max-resamples`` unless raised."""
+    if args.resamples < 100:
+        raise RthsInputError(f"--resamples must be >= 100, got {args.resamples}")
+    if args.resamples > args.max_resamples:
+        raise RthsInputError(
+            f"--resamples {args.resamples} is more than --max-resamples {args.max_resamples}: "
+            f"{args.resamples:,} bootstrap resamples per group would take very long and "
+            f"~{args.resamples * 8 * 3 / 1e9:.2g} GB per group (intervals settle by a few "
+            f"thousand); pass --max-resamples {args.resamples} to go ahead"
+        )
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -49,7 +84,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="MAX-error target in %% (required if the results hold several)",
     )
     p.add_argument("--confidence", type=float, default=0.95, help="confidence level (default 0.95)")
-    p.add_argument("--resamples", type=int, default=2000, help="bootstrap resamples (default 2000)")
+    add_resamples_arguments(p)
     p.add_argument(
         "--ci-method",
         choices=("BCa", "percentile"),
@@ -73,6 +108,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "or a regression of |residual| on ln(ductility)",
     )
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
         "--no-replicates",
         action="store_true",
@@ -88,12 +124,14 @@ def run(args: argparse.Namespace) -> int:
 
     if not 0 < args.confidence < 1:
         raise RthsInputError(f"--confidence must be in (0, 1), got {args.confidence}")
-    if args.resamples < 100:
-        raise RthsInputError(f"--resamples must be >= 100, got {args.resamples}")
+    check_resamples(args)
     if args.target is not None and not (math.isfinite(args.target) and args.target > 0):
         raise RthsInputError(f"--target must be > 0, got {args.target}")
     src = Path(args.dir)
     rows, excluded = stats.load_results(src)
+    out_option = "--out" if args.out else "the default of --out"
+    out = Path(args.out) if args.out else (src if src.is_dir() else src.parent) / "fits.json"
+    check_writable(out, out_option)  # before the fit, which may take minutes
     by = [b.strip() for b in args.by.split(",") if b.strip()]
     bins = (
         parse_float_list(args.ductility_bins, "--ductility-bins") if args.ductility_bins else None
@@ -114,9 +152,10 @@ def run(args: argparse.Namespace) -> int:
         replicates=not args.no_replicates,
         source=str(results_file.resolve()),
         excluded=excluded,
+        progress=not args.no_progress,
     )
-    out = Path(args.out) if args.out else (src if src.is_dir() else src.parent) / "fits.json"
-    stats.write_fits(doc, out)
+    with writing(out, out_option):
+        stats.write_fits(doc, out)
     _print_summary(doc, out)
     return 0
 

@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from ..errors import RthsInputError
+from ..errors import RthsInputError, check_writable, writing
 from ._options import (
     actuator_from_args,
     add_actuator_arguments,
@@ -78,7 +78,12 @@ def _missing_action(parser: argparse.ArgumentParser) -> int:
 def run_build(args: argparse.Namespace) -> int:
     from ..fmus import build_fmus, cache_root, source_hash
 
-    paths = build_fmus(args.dest, force=args.force)
+    if args.dest is None:
+        paths = build_fmus(force=args.force)  # the cache names its own errors
+    else:
+        check_writable(args.dest, "--dest", directory=True)
+        with writing(args.dest, "--dest"):
+            paths = build_fmus(args.dest, force=args.force)
     problems = {}
     if args.validate:
         from fmpy.validation import validate_fmu
@@ -108,6 +113,7 @@ def run_export_ssp(args: argparse.Namespace) -> int:
     path = Path(args.file)
     if path.suffix.lower() != ".ssp":
         raise RthsInputError(f"the SSP package must be a .ssp file, got {args.file!r}")
+    check_writable(path, "FILE.ssp")
     structure = structure_from_args(args)
     specimen = specimen_from_args(args)
     actuator = actuator_from_args(args)
@@ -121,10 +127,8 @@ def run_export_ssp(args: argparse.Namespace) -> int:
     if args.for_jacobi:
         written = jacobi_actuator(actuator, dt)
     parameters = system_parameters(structure, specimen, written, uy, args.integrator, dt)
-    try:
+    with writing(path, "FILE.ssp"):
         export_ssp(path, parameters, motion.time, ag, dt, motion.id, args.name)
-    except OSError as exc:
-        raise RthsInputError(f"cannot write {path}: {exc.strerror or exc}") from None
     print(f"wrote {path}")
     print(f"  motion     {motion.id}: {motion.npts} samples, dt = {dt:g} s")
     print(

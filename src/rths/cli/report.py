@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
 
-from ..errors import RthsInputError
+from ..errors import RthsInputError, check_writable, writing
 from ..units import parse_float_list
+from .fit import add_resamples_arguments, check_resamples
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -58,12 +60,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="delays of the probability-of-exceedance table (default 1ms,2ms,4ms,8ms; "
         "plain numbers are s)",
     )
-    p.add_argument(
-        "--resamples",
-        type=int,
-        default=2000,
-        help="bootstrap resamples for fits made by the report (default 2000)",
-    )
+    add_resamples_arguments(p, help_prefix="for fits made by the report: ")
     p.add_argument("--seed", type=int, default=0, help="random seed of such fits (default 0)")
     p.set_defaults(func=run)
 
@@ -84,25 +81,30 @@ def run(args: argparse.Namespace) -> int:
     """Run ``rths report``."""
     from .. import report
 
-    if args.resamples < 100:
-        raise RthsInputError(f"--resamples must be >= 100, got {args.resamples}")
+    check_resamples(args)
     by = None
     if args.by is not None:
         by = [b.strip() for b in args.by.split(",") if b.strip()]
     bins = (
         parse_float_list(args.ductility_bins, "--ductility-bins") if args.ductility_bins else None
     )
-    rep = report.build_report(
-        args.dir,
-        formats=args.format,
-        fits_path=args.fit,
-        by=by,
-        ductility_bins=bins,
-        target_pct=args.target,
-        delays_s=_parse_delays(args.delays),
-        n_resamples=args.resamples,
-        seed=args.seed,
-    )
+    src = Path(args.dir)
+    out_dir = (src if src.is_dir() else src.parent) / "report"
+    if src.exists():
+        # before the fits and figures: DIR/report/ must be writable
+        check_writable(out_dir, "the report directory of DIR", directory=True)
+    with writing(out_dir, "the report directory of DIR"):
+        rep = report.build_report(
+            args.dir,
+            formats=args.format,
+            fits_path=args.fit,
+            by=by,
+            ductility_bins=bins,
+            target_pct=args.target,
+            delays_s=_parse_delays(args.delays),
+            n_resamples=args.resamples,
+            seed=args.seed,
+        )
     print(f"fits: {rep.fits_source}")
     for note in rep.notes:
         print(f"note: {note}")

@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ..errors import check_writable, writing
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``reproduce`` subcommand."""
@@ -56,14 +58,17 @@ def run(args: argparse.Namespace) -> int:
 
     out = args.out or ("runs/reproduce-quick" if args.quick else "runs/reproduce")
     only = [s.strip() for s in args.only.split(",") if s.strip()] if args.only else None
-    reproduce(
-        out,
-        quick=args.quick,
-        engine=args.engine,
-        workers=args.workers,
-        studies=args.studies,
-        only=only,
-        progress=not args.no_progress,
-        log=lambda line: print(line, flush=True, file=sys.stdout),
-    )
+    option = "--out" if args.out else "the default of --out"
+    check_writable(out, option, directory=True)  # before hours of studies
+    with writing(out, option):
+        reproduce(
+            out,
+            quick=args.quick,
+            engine=args.engine,
+            workers=args.workers,
+            studies=args.studies,
+            only=only,
+            progress=not args.no_progress,
+            log=lambda line: print(line, flush=True, file=sys.stdout),
+        )
     return 0

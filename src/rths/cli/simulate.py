@@ -7,7 +7,7 @@ import csv
 import json
 import math
 
-from ..errors import RthsInputError
+from ..errors import check_writable, writing
 from ._options import (
     actuator_from_args,
     add_actuator_arguments,
@@ -76,6 +76,10 @@ def run(args: argparse.Namespace) -> int:
     dt = dt_from_args(args)
     (motion,) = motions_from_args(args)
     note_if_undersampled(dt, [motion])
+    # before the runs: an output that cannot be written is an error now, not after
+    for option in ("--history", "--plot"):
+        if getattr(args, option[2:]):
+            check_writable(getattr(args, option[2:]), option)
     want_history = bool(args.history or args.plot)
     result = simulate(
         motion,
@@ -89,17 +93,12 @@ def run(args: argparse.Namespace) -> int:
     )
     s = result.summary
     if args.history:
-        try:
-            with open(args.history, "w", newline="") as fh:
-                w = csv.writer(fh)
-                w.writerow(HISTORY_COLUMNS)
-                cols = [result.history[c] for c in HISTORY_COLUMNS]
-                for row in zip(*cols, strict=True):
-                    w.writerow(f"{v:.10g}" for v in row)
-        except OSError as exc:
-            raise RthsInputError(
-                f"--history: cannot write {args.history}: {exc.strerror}"
-            ) from None
+        with writing(args.history, "--history"), open(args.history, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(HISTORY_COLUMNS)
+            cols = [result.history[c] for c in HISTORY_COLUMNS]
+            for row in zip(*cols, strict=True):
+                w.writerow(f"{v:.10g}" for v in row)
     if args.plot:
         from ..figures import save_run_figure
 
@@ -107,10 +106,8 @@ def run(args: argparse.Namespace) -> int:
             f"{motion.id}, f = {structure.natural_frequency:g} Hz, {specimen.preset}, "
             f"delay {actuator.delay * 1e3:g} ms"
         )
-        try:
+        with writing(args.plot, "--plot"):
             save_run_figure(args.plot, result.history, s, title)
-        except OSError as exc:
-            raise RthsInputError(f"--plot: cannot write {args.plot}: {exc}") from None
     out = {
         "motion": motion.id,
         "engine": args.engine,

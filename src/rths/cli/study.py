@@ -5,6 +5,10 @@ and one committed file per finished task under ``DIR/tasks/``; re-running the
 same command resumes (see :mod:`rths.orchestration`). The study file format is
 :mod:`rths.study` (examples in ``orchestration/README.md``).
 
+A study of more than ``--max-tasks`` tasks (default 100 000) is refused before
+it is expanded, with its task count: such a size is almost always a mistake in
+the study file (an axis too many); raise ``--max-tasks`` to go ahead.
+
 Exit codes: 0 every task done and ok (or, with ``--limit``, none failed),
 1 some tasks recorded an error, 2 bad input, 130 interrupted.
 """
@@ -20,6 +24,9 @@ from collections.abc import Iterator
 
 from ..errors import RthsInputError
 from ..study import ENGINES, load_study
+
+#: Default of ``--max-tasks``: a bigger study is refused unless asked for.
+MAX_TASKS = 100_000
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -52,12 +59,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="run on a Dask distributed cluster through its scheduler",
     )
     p.add_argument(
+        "--scheduler-timeout",
+        metavar="S",
+        type=float,
+        default=None,
+        help="seconds to wait for the --scheduler to answer (default 5)",
+    )
+    p.add_argument(
         "--limit", metavar="N", type=int, help="run at most N pending tasks (in task order)"
     )
     p.add_argument(
         "--dry-run",
         action="store_true",
         help="validate the study, print its task count and how many are done, run nothing",
+    )
+    p.add_argument(
+        "--max-tasks",
+        metavar="N",
+        type=int,
+        default=MAX_TASKS,
+        help=f"refuse a study of more than N tasks (default {MAX_TASKS}), counted before it "
+        "is expanded; raise it to run (or --dry-run) a bigger study",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -80,6 +102,18 @@ def _sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
+def _check_size(study, args: argparse.Namespace) -> None:
+    """Refuse a study bigger than ``--max-tasks``, counted before it is expanded."""
+    n = study.task_count
+    if n <= args.max_tasks:
+        return
+    axes = " x ".join(f"{k} {v}" for k, v in study.axes.items() if v > 1) or "1"
+    raise RthsInputError(
+        f"{args.file} has {n:,} tasks ({axes}), more than --max-tasks {args.max_tasks:,}; "
+        f"check the study's lists, or pass --max-tasks {n} to go ahead"
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``rths study``."""
     from .. import orchestration
@@ -88,7 +122,14 @@ def run(args: argparse.Namespace) -> int:
         raise RthsInputError(f"--workers must be >= 1, got {args.workers}")
     if args.limit is not None and args.limit < 0:
         raise RthsInputError(f"--limit must be >= 0, got {args.limit}")
+    if args.max_tasks < 1:
+        raise RthsInputError(f"--max-tasks must be >= 1, got {args.max_tasks}")
+    if args.scheduler_timeout is not None and not args.scheduler_timeout > 0:
+        raise RthsInputError(f"--scheduler-timeout must be > 0 s, got {args.scheduler_timeout}")
+    if args.scheduler is not None:
+        orchestration.check_scheduler_address(args.scheduler)
     study = load_study(args.file)
+    _check_size(study, args)
     tasks = study.tasks(args.engine)
     if args.dry_run:
         done = orchestration.task_status(args.out, study, args.engine)
@@ -109,6 +150,7 @@ def run(args: argparse.Namespace) -> int:
                 scheduler=args.scheduler,
                 limit=args.limit,
                 progress=not args.no_progress,
+                connect_timeout_s=args.scheduler_timeout,
             )
     except KeyboardInterrupt:
         print(
