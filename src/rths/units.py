@@ -44,14 +44,8 @@ def parse_time(text: str | float, name: str = "time") -> float:
     return value
 
 
-def parse_time_range(text: str, name: str = "range") -> list[float]:
-    """Parse ``start:stop:step`` (each a time) into a list of times, stop included.
-
-    A comma-separated list of times is accepted as well.
-    """
-    text = str(text).strip()
-    if ":" not in text:
-        return [parse_time(t, name) for t in text.split(",") if t.strip()]
+def _time_range(text: str, name: str) -> tuple[float, float, int]:
+    """``start:stop:step`` -> (start [s], step [s], number of values)."""
     parts = text.split(":")
     if len(parts) != 3:
         raise RthsInputError(f"{name}: expected start:stop:step, got {text!r}")
@@ -60,7 +54,29 @@ def parse_time_range(text: str, name: str = "range") -> list[float]:
         raise RthsInputError(f"{name}: step must be > 0, got {parts[2]!r}")
     if stop < start:
         raise RthsInputError(f"{name}: stop {parts[1]!r} is before start {parts[0]!r}")
-    n = int(math.floor((stop - start) / step + 1e-9)) + 1
+    return start, step, int(math.floor((stop - start) / step + 1e-9)) + 1
+
+
+def time_range_count(text: str, name: str = "range") -> int:
+    """Number of times :func:`parse_time_range` gives for ``text``, without listing them.
+
+    So that a size can be checked before a range of a billion values is built.
+    """
+    text = str(text).strip()
+    if ":" not in text:
+        return sum(1 for t in text.split(",") if t.strip())
+    return _time_range(text, name)[2]
+
+
+def parse_time_range(text: str, name: str = "range") -> list[float]:
+    """Parse ``start:stop:step`` (each a time) into a list of times, stop included.
+
+    A comma-separated list of times is accepted as well.
+    """
+    text = str(text).strip()
+    if ":" not in text:
+        return [parse_time(t, name) for t in text.split(",") if t.strip()]
+    start, step, n = _time_range(text, name)
     return [start + i * step for i in range(n)]
 
 

@@ -6,7 +6,10 @@ import argparse
 import json
 
 from ..errors import RthsInputError, check_writable, writing
-from ..units import parse_float_list, parse_time, parse_time_range
+from ..units import parse_float_list, parse_time, parse_time_range, time_range_count
+
+#: Default of ``delay-sweep --max-runs``: runs (delays x frequencies) refused above it.
+MAX_SWEEP_RUNS = 10_000
 from ._options import (
     actuator_from_args,
     add_actuator_arguments,
@@ -65,6 +68,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--engine", choices=["native", "fmu"], default="native")
     q.add_argument("--json", action="store_true", help="print JSON")
     q.add_argument("--plot", metavar="FILE.png", help="draw MAX error vs delay")
+    q.add_argument(
+        "--max-runs",
+        metavar="N",
+        type=int,
+        default=MAX_SWEEP_RUNS,
+        help=f"refuse more than N runs, delays x frequencies (default {MAX_SWEEP_RUNS}); "
+        "raise it to go ahead",
+    )
     q.set_defaults(func=run_sweep)
 
 
@@ -110,10 +121,17 @@ def run_sweep(args: argparse.Namespace) -> int:
     from ..criticaldelay import max_error_curve
     from ..simulation import Structure, prepare
 
+    freqs = parse_float_list(args.freq, "--freq")
+    runs = time_range_count(args.delays, "--delays") * len(freqs)  # before listing them
+    if runs > args.max_runs:
+        raise RthsInputError(
+            f"--delays {args.delays} x --freq {args.freq} is {runs:,} runs, more than "
+            f"--max-runs {args.max_runs:,}; use a coarser step, or pass --max-runs {runs} "
+            "to go ahead"
+        )
     delays = parse_time_range(args.delays, "--delays")
     if any(d < 0 for d in delays):
         raise RthsInputError("--delays must be >= 0")
-    freqs = parse_float_list(args.freq, "--freq")
     specimen = specimen_from_args(args)
     actuator = actuator_from_args(args, delay=0.0)
     (motion,) = motions_from_args(args)
