@@ -7,9 +7,6 @@ import json
 
 from ..errors import RthsInputError, check_writable, writing
 from ..units import parse_float_list, parse_time, parse_time_range, time_range_count
-
-#: Default of ``delay-sweep --max-runs``: runs (delays x frequencies) refused above it.
-MAX_SWEEP_RUNS = 10_000
 from ._options import (
     actuator_from_args,
     add_actuator_arguments,
@@ -20,6 +17,9 @@ from ._options import (
     structure_from_args,
 )
 from .motions import add_motion_arguments, motions_from_args
+
+#: Default of ``delay-sweep --max-runs``: runs (delays x frequencies) refused above it.
+MAX_SWEEP_RUNS = 10_000
 
 
 def register(sub: argparse._SubParsersAction) -> None:
