@@ -627,6 +627,11 @@ def _dask_client(address: str, timeout_s: float):
         ) from None
 
 
+def _close_client(client) -> None:
+    with contextlib.suppress(Exception):
+        client.close(timeout=10)
+
+
 def _dask(tasks: list[Task], client) -> Iterator[tuple[Task, list[dict]]]:
     from distributed import as_completed
 
@@ -661,8 +666,7 @@ def _dask(tasks: list[Task], client) -> Iterator[tuple[Task, list[dict]]]:
         with contextlib.suppress(Exception):
             if inflight:  # interrupted: do not leave work running on the cluster
                 client.cancel([f for f, _ in inflight.values()], force=True)
-        with contextlib.suppress(Exception):
-            client.close(timeout=10)
+        _close_client(client)
 
 
 # --------------------------------------------------------------------------
@@ -950,7 +954,7 @@ def run_study(
     store = _TaskStore(root, schema)
     report = StudyReport(root, len(tasks))
 
-    with _locked(root):
+    with _locked(root), contextlib.ExitStack() as cleanup:
         previous = read_manifest(root) or {}
         if previous.get("engine") not in (None, engine) and any(store.dir.glob("*.parquet")):
             raise RthsInputError(
@@ -969,6 +973,7 @@ def run_study(
             preflight(engine)
             if scheduler is not None:
                 client = _dask_client(scheduler, connect_timeout_s)
+                cleanup.callback(_close_client, client)  # also if nothing ever runs
         _atomic_write(root / STUDY_COPY, lambda tmp: tmp.write_text(study.text, encoding="utf-8"))
         # the directory's history of runs (bounded: a manifest stays small)
         runs = list(previous.get("runs", []))[-99:]
