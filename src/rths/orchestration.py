@@ -35,10 +35,14 @@ Execution
   SIGINT so that Ctrl-C is handled once, by the parent). A worker that dies
   (e.g. a crash inside an FMU) breaks the pool: the pool is rebuilt and the
   tasks that were running are retried one at a time, so that the task that
-  kills its worker is identified and recorded as an error.
+  kills its worker is identified and recorded as an error. A worker whose
+  parent dies (``kill -9``) exits within :data:`PARENT_POLL_S` (and with the
+  workers the multiprocessing resource tracker), so nothing is left orphaned.
 * ``scheduler``: a Dask distributed cluster (``distributed.Client(address)``);
   the workers need rths installed. Results come back to this process, which
-  writes them, so the workers need no shared file system.
+  writes them, so the workers need no shared file system. The address is
+  checked (``tcp://HOST:PORT``) before anything runs, and connecting, the
+  handshake included, has a deadline (:data:`DASK_CONNECT_TIMEOUT_S`).
 
 With the ``fmu`` engine, this process first builds and loads the FMUs and makes
 a tiny run (:func:`preflight`): an FMU set that cannot be built or loaded is
@@ -83,6 +87,7 @@ from .study import Study, Task, probe_column
 __all__ = [
     "MANIFEST_FORMAT",
     "StudyReport",
+    "check_scheduler_address",
     "consolidate",
     "preflight",
     "read_manifest",
