@@ -118,7 +118,8 @@ def test_every_command_with_outputs_is_walked():
     """A new command (or one that starts writing files) must join OUTPUTS."""
     sub = next(a for a in build_parser()._actions if a.dest == "command")
     walked = {name.split()[0] for name in OUTPUTS} - {"RTHS_FMU_CACHE"}
-    assert set(sub.choices) - NO_FILE_OUTPUT == walked
+    commands = {p.prog.split()[-1] for p in sub.choices.values()}  # aliases share a parser
+    assert commands - NO_FILE_OUTPUT == walked
 
 
 @pytest.mark.parametrize("case", list(OUTPUTS))
