@@ -75,7 +75,10 @@ def test_history_and_plot(tmp_path, capsys):
     [
         (["--preset", "linear", "--delay=-2ms"], "--delay must be >= 0"),
         (["--preset", "none", "--yield-disp", "0.01", "--param", "n=0"], "n must be > 0"),
-        (["--preset", "none", "--yield-disp", "0.01", "--param", "beta=nan"], "beta must be finite"),
+        (
+            ["--preset", "none", "--yield-disp", "0.01", "--param", "beta=nan"],
+            "beta must be finite",
+        ),
         (["--preset", "none", "--yield-disp", "inf"], "yield displacement must be finite"),
         (["--preset", "none", "--yield-disp", "0.01", "--param", "bogus=1"], "unknown Bouc-Wen"),
         (["--preset", "none", "--strength-ratio", "0"], "strength ratio must be > 0"),
@@ -112,7 +115,8 @@ def test_bad_motion_files_exit_2_naming_the_file(tmp_path, content, needle, caps
 
 def test_missing_motion_file(capsys):
     assert (
-        main(["simulate", "--motion", "/no/such/file.txt", "--freq", "1", "--preset", "linear"]) == 2
+        main(["simulate", "--motion", "/no/such/file.txt", "--freq", "1", "--preset", "linear"])
+        == 2
     )
     assert "/no/such/file.txt" in capsys.readouterr().err
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
-from ..errors import require_delay
-from ..units import parse_float_list, parse_time, parse_time_range
+from ..errors import RthsInputError, check_writable, require_delay, writing
+from ..units import parse_float_list, parse_time, parse_time_range, time_range_count
 from ._options import (
     actuator_from_args,
     add_actuator_arguments,
@@ -18,6 +18,9 @@ from ._options import (
     specimen_from_args,
 )
 from .motions import add_motion_arguments, motions_from_args
+
+#: Default of ``delay-sweep --max-runs``: runs (delays x frequencies) refused above it.
+MAX_SWEEP_RUNS = 10_000
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -66,6 +69,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_engine_argument(q, "native", "a sweep runs many simulations, native is the fast one")
     q.add_argument("--json", action="store_true", help="print JSON")
     q.add_argument("--plot", metavar="FILE.png", help="draw MAX error vs delay")
+    q.add_argument(
+        "--max-runs",
+        metavar="N",
+        type=int,
+        default=MAX_SWEEP_RUNS,
+        help=f"refuse more than N runs, delays x frequencies (default {MAX_SWEEP_RUNS}); "
+        "raise it to go ahead",
+    )
     q.set_defaults(func=run_sweep)
 
 
@@ -109,14 +120,23 @@ def run_sweep(args: argparse.Namespace) -> int:
     from ..criticaldelay import max_error_curve
     from ..simulation import Structure, prepare
 
-    delays = [require_delay("--delays", d) for d in parse_time_range(args.delays, "--delays")]
     freqs = parse_float_list(args.freq, "--freq")
+    runs = time_range_count(args.delays, "--delays") * len(freqs)  # before listing them
+    if runs > args.max_runs:
+        raise RthsInputError(
+            f"--delays {args.delays} x --freq {args.freq} is {runs:,} runs, more than "
+            f"--max-runs {args.max_runs:,}; use a coarser step, or pass --max-runs {runs} "
+            "to go ahead"
+        )
+    delays = [require_delay("--delays", d) for d in parse_time_range(args.delays, "--delays")]
     structures = [Structure(f, args.damping, args.mass).validate() for f in freqs]
     actuator = actuator_from_args(args, delay=0.0)
     dt = dt_from_args(args)
     specimen = specimen_from_args(args)
     (motion,) = motions_from_args(args)
     note_if_undersampled(dt, [motion])
+    if args.plot:
+        check_writable(args.plot, "--plot")  # before the sweep, not after it
     ag = motion.resampled(dt).acceleration
     curves = {}
     for f, structure in zip(freqs, structures, strict=True):
@@ -125,7 +145,8 @@ def run_sweep(args: argparse.Namespace) -> int:
     if args.plot:
         from ..figures import save_delay_sweep_figure
 
-        save_delay_sweep_figure(args.plot, curves, title=f"{motion.id}, {specimen.preset}")
+        with writing(args.plot, "--plot"):
+            save_delay_sweep_figure(args.plot, curves, title=f"{motion.id}, {specimen.preset}")
     if args.json:
         print(
             json.dumps(
