@@ -453,7 +453,7 @@ def test_fmu_engine_gives_the_native_numbers(tmp_path):
         f"""
         motions = ["{record}"]
         frequencies = [1.0]
-        presets = ["strength-moderate"]
+        presets = ["stiffness-moderate"]
         strength_ratios = [4.0]
         max_delay = "20ms"
         probe_delays = ["5ms"]
