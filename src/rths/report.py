@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from . import __version__, reliability, reportfigures, stats
+from . import __version__, labels, reliability, reportfigures, stats
 from .errors import RthsInputError
 
 __all__ = [
@@ -55,7 +55,7 @@ DEFAULT_DELAYS_S = (0.001, 0.002, 0.004, 0.008)
 FORMATS = ("md", "html", "latex", "csv")
 
 _MS = 1e3
-_DASH = "–"  # shown for a missing number; LaTeX gets "--"
+_DASH = labels.DASH  # shown for a missing number; LaTeX gets "--"
 _PROBE = re.compile(r"^max_error_pct_at_([0-9]+(?:p[0-9]+)?)ms$")
 _MAX_GROUP_FIGURES = 30  # beyond this a report becomes a picture book; say so instead
 
@@ -213,7 +213,10 @@ def tex_escape(text: str) -> str:
     return "".join(_TEX_MAP.get(ch, ch) for ch in str(text))
 
 
-def _num(x: Any, spec: str = ".4g") -> str:
+def _num(x: Any, spec: str | None = None) -> str:
+    """A number for people: ``spec`` (fixed decimals, e.g. ``".4f"`` for μ) or 3 significant digits."""
+    if spec is None:
+        return labels.format_value(x, sig=3)
     if x is None:
         return _DASH
     try:
@@ -228,14 +231,6 @@ def _ms_key(d_s: float) -> str:
     return f"{d_s * _MS:g}".replace(".", "p").replace("-", "m")
 
 
-def _value_text(v: Any) -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "null"
-    if isinstance(v, float):
-        return f"{v:g}"
-    return str(v)
-
-
 def _group_columns(groups: Sequence[dict[str, Any]]) -> list[str]:
     cols: list[str] = []
     for g in groups:
@@ -246,16 +241,17 @@ def _group_columns(groups: Sequence[dict[str, Any]]) -> list[str]:
 
 
 def _group_display_columns(cols: list[str]) -> list[Column]:
-    """Group-key columns; a group that pools over a column shows "all" there."""
+    """Group-key columns, headed with name and unit; a group that pools over a column shows "all"."""
     if not cols:
-        return [Column("group", "group", lambda r: "all", "l")]
+        return [Column("group", "group", lambda r: "all runs", "l")]
     out = []
     for c in cols:
+        head = labels.column_label(c)
         out.append(
             Column(
-                c,
-                tex_escape(c),
-                lambda r, c=c: _value_text(r[c]) if bool(r[f"_has_{c}"]) else "all",
+                head,
+                tex_escape(head),
+                lambda r, c=c: labels.cell_text(c, r[c]) if bool(r[f"_has_{c}"]) else "all",
                 "l",
             )
         )
@@ -283,7 +279,7 @@ def _target_groups(doc: dict[str, Any]) -> list[dict[str, Any]]:
     groups = [g for g in doc["groups"] if tgt is None or math.isclose(g["target_pct"], tgt)]
     if not groups:
         raise RthsInputError("the fits document has no group for its target")
-    return groups
+    return labels.sort_groups(groups)
 
 
 def fit_table(doc: dict[str, Any]) -> Table:
@@ -324,16 +320,22 @@ def fit_table(doc: dict[str, Any]) -> Table:
     def ci_text(r: pd.Series) -> str:
         if not math.isfinite(r["median_ci_low_ms"]):
             return _DASH
-        return f"[{r['median_ci_low_ms']:.3g}, {r['median_ci_high_ms']:.3g}]"
+        return f"[{_num(r['median_ci_low_ms'])}, {_num(r['median_ci_high_ms'])}]"
 
     columns = _group_display_columns(cols) + [
         Column("n", "$n$", lambda r: str(int(r["n"]))),
         Column("n censored", "$n_\\mathrm{cens}$", lambda r: str(int(r["n_censored"]))),
         Column("μ", "$\\mu$", lambda r: _num(r["mu"], ".4f")),
         Column("σ", "$\\sigma$", lambda r: _num(r["sigma"], ".3f")),
-        Column("median [ms]", "median [ms]", lambda r: _num(r["median_ms"], ".3g")),
-        Column(f"{ctext} CI median [ms]".strip(), f"{tex_escape(ctext)} CI median [ms]", ci_text),
-        Column("GoF p", "GoF $p$", lambda r: _num(r["gof_pvalue"], ".3f")),
+        Column("median τc [ms]", "median $\\tau_c$ [ms]", lambda r: _num(r["median_ms"])),
+        Column(
+            f"{ctext} CI of the median [ms]".strip(),
+            f"{tex_escape(ctext)} CI of the median [ms]",
+            ci_text,
+        ),
+        Column(
+            "GoF p-value", "GoF $p$-value", lambda r: labels.format_probability(r["gof_pvalue"])
+        ),
     ]
     gof = next((g["gof"]["test"] for g in groups if g.get("gof")), None)
     note = (
@@ -417,12 +419,8 @@ def _p_with_bounds(p: Any, lo: Any, hi: Any) -> str:
 
 
 def _p_text(p: Any) -> str:
-    # Small probabilities matter (they are what a test is designed for), so
-    # switch to scientific notation rather than printing 0.000.
-    if p is None or not math.isfinite(float(p)):
-        return _DASH
-    p = float(p)
-    return f"{p:.2e}" if 0 < p < 1e-3 else f"{p:.4f}"
+    # One format for every probability of a report: 4 decimals, "< 0.0001" below.
+    return labels.format_probability(p)
 
 
 def regression_table(doc: dict[str, Any]) -> Table | None:
@@ -461,19 +459,43 @@ def regression_table(doc: dict[str, Any]) -> Table | None:
         return f"[{r['ci_low']:.4f}, {r['ci_high']:.4f}]"
 
     cols = [
-        Column("parameter", "parameter", lambda r: r["parameter"], "l"),
+        Column(
+            "parameter",
+            "parameter",
+            lambda r: _REGRESSION_NAMES.get(r["parameter"], r["parameter"]),
+            "l",
+        ),
         Column("estimate", "estimate", lambda r: _num(r["estimate"], ".4f")),
         Column(ctext, tex_escape(ctext), ci_text),
     ]
     rng = reg.get("ductility_range") or [math.nan, math.nan]
+    terms = " + ".join(
+        f"{_REGRESSION_SYMBOLS.get(c, c)} {_REGRESSION_COVARIATES.get(c, c)}"
+        for c in reg["coefficients"]
+        if c != "intercept"
+    )
+    model = f"ln(τc / 1 s) = b0 + {terms} + σ ε" if terms else str(reg.get("model", ""))
+    sigma_model = reg.get("sigma_model", "constant")
     return Table(
         "ductility_regression",
         "Regression of ln(critical delay) on ln(ductility demand)",
         df,
         cols,
-        note=f"{reg.get('model', '')}; sigma model {reg.get('sigma_model', 'constant')}; "
-        f"n = {reg.get('n')}, ductility {rng[0]:.3g} to {rng[1]:.3g}.",
+        note=f"{model}, ε standard normal; right-censored runs through the survival function "
+        f"(Tobit maximum likelihood); σ {sigma_model}; "
+        f"n = {reg.get('n')} runs, ductility demand D {_num(rng[0])} to {_num(rng[1])}.",
     )
+
+
+#: Displayed names of the regression's coefficients (the CSV keeps the code's names).
+_REGRESSION_NAMES = {
+    "intercept": "b0 (intercept)",
+    "ln_ductility": "b1 (slope on ln D)",
+    "ln_natural_frequency": "b2 (slope on ln f)",
+    "sigma": "σ (scatter of ln τc)",
+}
+_REGRESSION_SYMBOLS = {"ln_ductility": "b1", "ln_natural_frequency": "b2"}
+_REGRESSION_COVARIATES = {"ln_ductility": "ln D", "ln_natural_frequency": "ln(f / 1 Hz)"}
 
 
 def probe_columns(columns: Sequence[str]) -> dict[float, str]:
@@ -641,7 +663,7 @@ def table4_table(t4: pd.DataFrame) -> Table:
     tgt = t4.attrs.get("target_pct")
     tgt_txt = f"{tgt:g} %" if tgt is not None else "target"
     names = {
-        "ductility demand": "ductility demand [-]",
+        "ductility demand": "ductility demand D [-]",
         "probability of exceedance": f"P(MAX error > {tgt_txt})",
         "MAX error [%]": "MAX error [%]",
     }
@@ -649,17 +671,17 @@ def table4_table(t4: pd.DataFrame) -> Table:
     def val(r: pd.Series, key: str) -> str:
         if r["quantity"] == "probability of exceedance":
             return _p_text(r[key])
-        return _num(r[key], ".3g")
+        return _num(r[key])
 
     def first_of_block(r: pd.Series) -> str:
         return f"{r['delay_ms']:g}" if r["quantity"] == "ductility demand" else ""
 
     def scale_column(s: float) -> Column:
         key = _scale_label(s)
-        return Column(f"scale {s:g}", f"scale {s:g}", lambda r: val(r, key))
+        return Column(f"records × {s:g}", f"records $\\times$ {s:g}", lambda r: val(r, key))
 
     cols = [
-        Column("delay [ms]", "delay [ms]", first_of_block, "l"),
+        Column("actuator delay d [ms]", "actuator delay $d$ [ms]", first_of_block, "l"),
         Column("quantity", "quantity", lambda r: names[r["quantity"]], "l"),
         *[scale_column(s) for s in scales],
     ]
@@ -676,7 +698,8 @@ def table4_table(t4: pd.DataFrame) -> Table:
             if src == "ductility_regression"
             else "the pooled lognormal fit"
         )
-        + ", and the median MAX error of the runs at delay d (probe columns)."
+        + ", and the median MAX error of the runs at delay d (probe columns). "
+        "Records × s: every record scaled by s."
     )
     return Table(
         "table4",
@@ -861,19 +884,6 @@ def _comparison_curves(
     return out, "maximum likelihood for this figure"
 
 
-def _order_key(col: str, v: Any) -> tuple:
-    """Natural order of group values: bins by their lower edge, numbers by value."""
-    if col == "ductility_bin" and isinstance(v, str):
-        # Labels from rths.stats.ductility_bin_labels: "<e0", "[e0, e1)", ">=ek".
-        m = re.search(r"[0-9.eE+-]+", v)
-        if v.startswith("<") or m is None:
-            return (0, -math.inf, str(v))
-        return (0, float(m.group(0)), str(v))
-    if isinstance(v, (int, float)) and not isinstance(v, bool):
-        return (0, float(v), "")
-    return (1, 0.0, str(v))
-
-
 def _area_delay(mu: float, sigma: float, delays: Sequence[float]) -> float:
     # The table delay whose P is nearest 10 % (in log-odds) gives a visible but
     # not dominant shaded area; that is the figure's point.
@@ -992,24 +1002,27 @@ def build_report(
     # ---- figures (only drawn for the formats that show them: drawing dominates the run time)
     figs: list[_Fig] = []
     groups = _target_groups(doc)
+    study = _study_name(results_file, raw)
     draw = "md" in fmts or "html" in fmts
     for k, g in enumerate(groups[:_MAX_GROUP_FIGURES] if draw else []):
         sub = rows.loc[_group_mask(rows, g["group"])]
         if sub.empty:
             continue
-        label = reliability.describe_group(g["group"])
+        label = reliability.describe_group(g["group"])  # file names stay as before
+        title = labels.group_label(g["group"])
         fig = reportfigures.distribution_figure(
             sub["critical_delay_s"],
             sub["censored"],
             float(g["mu"]),
             float(g["sigma"]),
             target_pct=target,
-            title=f"group {label}",
+            title=f"{study}: {title}",
         )
         figs.append(
             _Fig(
                 f"distribution_{k:02d}_{_slug(label)}",
-                f"Critical delays of group {label}: histogram with the fitted lognormal pdf, "
+                f"Critical delays of {_runs_of(g['group'])}: histogram with the fitted "
+                "lognormal pdf, "
                 "and normal Q-Q plot of ln τc (points on the 1:1 line agree with the fit).",
                 reportfigures.figure_png(fig),
             )
@@ -1019,13 +1032,13 @@ def build_report(
             f"distribution figures drawn for the first {_MAX_GROUP_FIGURES} of {len(groups)} groups"
         )
     pooled = next((g for g in groups if g["group"] == {}), groups[0])
-    figs += _summary_figures(doc, rows, pooled, target, delays_s) if draw else []
+    figs += _summary_figures(doc, rows, pooled, target, delays_s, study) if draw else []
     if draw:
         example, note = _example_run_figures(results_file.parent, rows, float(pooled["mu"]), target)
         figs += example
         if note:
             rep.notes.append(note)
-    return _write(rep, fmts, tables, figs, doc, results_file, rows, excluded)
+    return _write(rep, fmts, tables, figs, doc, results_file, rows, excluded, study)
 
 
 def _example_run_figures(
@@ -1051,7 +1064,7 @@ def _example_run_figures(
     try:
         tasks = {t.task_id: t for t in load_study(study_file).tasks(engine="native")}
         task = tasks[str(pick["task_id"])]
-        _, motion = _scaled_motion(task)
+        loaded, motion = _scaled_motion(task)
         prepared = prepare(
             motion.resampled(task.dt).acceleration,
             task.dt,
@@ -1071,14 +1084,26 @@ def _example_run_figures(
     actuator = task.actuator.actuator()
     summary, raw = prepared.run(replace(actuator, delay=tau_c), record=True)
     history = prepared.history_table(raw)
-    what = (
-        f"{task.motion.spec}, f = {task.natural_frequency:g} Hz, {task.preset}, "
-        f"delay {tau_c * _MS:.2f} ms"
+    record = labels.motion_label(loaded.metadata, task.motion.spec)
+    if task.fema_normalize:
+        record += ", FEMA P695 normalised"
+    if task.scale_to_pga_g is not None:
+        record += f", scaled to PGA {labels.format_value(task.scale_to_pga_g)} g"
+    elif task.scale is not None and task.scale != 1.0:
+        record += f", × {labels.format_value(task.scale)}"
+    structure = ", ".join(
+        [
+            labels.value_label("natural_frequency", task.natural_frequency),
+            labels.value_label("damping_ratio", task.damping_ratio),
+            labels.value_label("preset", task.preset),
+        ]
     )
+    what = f"{record}\n{structure}, actuator delay {tau_c * _MS:.3g} ms (critical delay)"
     figs = [
         _Fig(
             "example_run",
-            f"Example task nearest the median critical delay ({what}): exact vs delayed "
+            f"Example task nearest the median critical delay ({what.replace(chr(10), '; ')}): "
+            "exact vs delayed "
             f"displacement at the critical delay (MAX error {summary.max_error_pct:.1f} %, "
             "seed Fig. 1) and the specimen's hysteresis (Fig. 2).",
             reportfigures.figure_png(run_figure(history, summary, title=what)),
@@ -1086,7 +1111,7 @@ def _example_run_figures(
     ]
     delays = np.linspace(0.0, 2.0 * tau_c, 17)
     curve = max_error_curve(prepared, actuator, delays)
-    fig = delay_sweep_figure({task.natural_frequency: curve}, title=f"{task.motion.spec}")
+    fig = delay_sweep_figure({task.natural_frequency: curve}, title=f"{record}\n{structure}")
     ax = fig.axes[0]
     ax.axhline(target, color="0.4", ls="--", lw=0.8)
     ax.axvline(tau_c * _MS, color="0.4", ls=":", lw=0.8)
@@ -1107,6 +1132,7 @@ def _summary_figures(
     pooled: dict[str, Any],
     target: float,
     delays_s: Sequence[float],
+    study: str = "",
 ) -> list[_Fig]:
     """The failure-area figure of the pooled fit and the pdf comparisons."""
     figs: list[_Fig] = []
@@ -1116,7 +1142,7 @@ def _summary_figures(
         float(pooled["sigma"]),
         d_area,
         target_pct=target,
-        title=f"group {reliability.describe_group(pooled['group'])}",
+        title=f"{study}: {labels.group_label(pooled['group'])}" if study else "",
     )
     figs.append(
         _Fig(
@@ -1130,17 +1156,20 @@ def _summary_figures(
         curves, how = _comparison_curves(doc, rows, col)
         if len(curves) < 2:
             continue
-        curves.sort(key=lambda c: _order_key(col, c[0]))
+        curves.sort(key=lambda c: stats.group_sort_key(col, c[0]))
         colors = reportfigures.group_colors([v for v, _, _ in curves], sort=False)
+        name = labels.quantity_name(col)
         fig = reportfigures.pdf_comparison_figure(
-            [(f"{col}={_value_text(v)}", m, s) for v, m, s in curves],
+            [(labels.value_label(col, v), m, s) for v, m, s in curves],
             colors=[colors[v] for v, _, _ in curves],
-            title=f"fitted critical-delay laws by {col}",
+            title=f"{study}: fitted critical-delay laws by {name}"
+            if study
+            else f"fitted critical-delay laws by {name}",
         )
         figs.append(
             _Fig(
                 f"pdf_by_{_slug(col)}",
-                f"Fitted lognormal pdfs of the critical delay for each {col} "
+                f"Fitted lognormal pdfs of the critical delay for each {name} "
                 f"({'from the fits' if how == 'fits' else how}).",
                 reportfigures.figure_png(fig),
             )
@@ -1158,6 +1187,7 @@ def _write(
     results_file: Path,
     rows: pd.DataFrame,
     excluded: dict[str, int],
+    study: str = "",
 ) -> Report:
     """Write tables, figures and the documents of the requested formats."""
     out = rep.out_dir
@@ -1173,9 +1203,9 @@ def _write(
             p.write_text(t.to_latex(), encoding="utf-8")
             rep.files.append(p)
     header = _header(doc, rep.fits_source, results_file, rows, excluded)
+    title = _report_title(study, doc)
     skipped = [
-        f"group {reliability.describe_group(s['group'])} not fitted: {s['reason']}"
-        for s in doc.get("skipped") or []
+        f"{_runs_of(s['group'])} not fitted: {s['reason']}" for s in doc.get("skipped") or []
     ]
     all_notes = rep.notes + list(doc.get("notes") or []) + skipped
     if "md" in fmts:
@@ -1185,11 +1215,11 @@ def _write(
             p.write_bytes(f.png)
             rep.files.append(p)
         p = out / "report.md"
-        p.write_text(_markdown(header, tables, figs, all_notes), encoding="utf-8")
+        p.write_text(_markdown(title, header, tables, figs, all_notes), encoding="utf-8")
         rep.files.append(p)
     if "html" in fmts:
         p = out / "report.html"
-        p.write_text(_html(header, tables, figs, all_notes), encoding="utf-8")
+        p.write_text(_html(title, header, tables, figs, all_notes), encoding="utf-8")
         rep.files.append(p)
     return rep
 
@@ -1207,7 +1237,7 @@ def _header(
         ("fits", fits_source),
         ("MAX-error target", f"{doc['target_pct']:g} %"),
         ("runs used", f"{len(rows)}" + (f" (excluded: {ex})" if ex else "")),
-        ("grouping", ", ".join(doc.get("by") or []) or "none (pooled)"),
+        ("grouping", _grouping_text(doc) or "none (all runs pooled)"),
         ("estimator", str(doc.get("estimator", ""))),
         ("rths", f"{__version__} (fits by {doc.get('rths_version', '?')})"),
     ]
@@ -1216,10 +1246,54 @@ def _header(
 _TITLE = "RTHS reliability report: critical delays"
 
 
+def _runs_of(group: dict[str, Any]) -> str:
+    """``"the runs with f = 1 Hz"`` (``"all runs"`` for the pooled group)."""
+    return f"the runs with {labels.group_label(group)}" if group else "all runs"
+
+
+def _grouping_text(doc: dict[str, Any]) -> str:
+    """``"Bouc-Wen specimen (preset) and ductility demand D"``: the fits' grouping in words."""
+    names = [labels.quantity_name(b) for b in doc.get("by") or []]
+    return " and ".join(names) if len(names) < 3 else ", ".join(names)
+
+
+def _study_name(results_file: Path, raw: pd.DataFrame) -> str:
+    """The study's name: its ``study`` column, else its study file's, else the directory's."""
+    if "study" in raw.columns and raw["study"].notna().any():
+        names = list(dict.fromkeys(raw["study"].dropna().astype(str)))
+        if len(names) == 1:
+            return names[0]
+    study_file = results_file.parent / "study.toml"
+    if study_file.is_file():
+        try:
+            import tomllib
+        except ModuleNotFoundError:  # Python 3.10
+            import tomli as tomllib
+
+        try:
+            name = tomllib.loads(study_file.read_text(encoding="utf-8")).get("name")
+        except (tomllib.TOMLDecodeError, OSError, UnicodeDecodeError):
+            name = None
+        if isinstance(name, str) and name:
+            return name
+    return results_file.parent.resolve().name or str(results_file)
+
+
+def _report_title(study: str, doc: dict[str, Any]) -> str:
+    """``"Critical delays of paper-fig12-ductility by ductility demand D"``: one per report."""
+    by = _grouping_text(doc)
+    what = f"Critical delays of {study}" if study else "Critical delays"
+    return f"{what} by {by}" if by else f"{what}, all runs pooled"
+
+
 def _markdown(
-    header: list[tuple[str, str]], tables: list[Table], figs: list[_Fig], notes: list[str]
+    title: str,
+    header: list[tuple[str, str]],
+    tables: list[Table],
+    figs: list[_Fig],
+    notes: list[str],
 ) -> str:
-    lines = [f"# {_TITLE}", ""]
+    lines = [f"# {title}", "", f"*{_TITLE}*", ""]
     lines += [f"- **{k}**: {v}" for k, v in header]
     lines += ["", "## Tables", ""]
     for t in tables:
@@ -1254,15 +1328,20 @@ figcaption { font-size: .9em; color: #444; max-width: 60em; }
 
 
 def _html(
-    header: list[tuple[str, str]], tables: list[Table], figs: list[_Fig], notes: list[str]
+    title: str,
+    header: list[tuple[str, str]],
+    tables: list[Table],
+    figs: list[_Fig],
+    notes: list[str],
 ) -> str:
     e = html.escape
     parts = [
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8">',
-        f"<title>{e(_TITLE)}</title>",
+        f"<title>{e(title)} – RTHS report</title>",
         f"<style>{_CSS}</style></head><body>",
-        f"<h1>{e(_TITLE)}</h1>",
+        f"<h1>{e(title)}</h1>",
+        f'<p class="note">{e(_TITLE)}</p>',
         '<dl class="meta">',
         *[f"<dt>{e(k)}</dt><dd>{e(v)}</dd>" for k, v in header],
         "</dl>",

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+from matplotlib.ticker import FixedLocator, FuncFormatter, MaxNLocator, NullFormatter
 from scipy import stats as sps
 
 from .stats import qq_data
@@ -40,6 +40,7 @@ __all__ = [
     "failure_area_figure",
     "figure_png",
     "group_colors",
+    "log_ticks",
     "lognormal_pdf_ms",
     "pdf_comparison_figure",
 ]
@@ -49,6 +50,10 @@ OBS_COLOR = "tab:blue"
 #: Colour of the fitted lognormal law (pdf, 1:1 line, shaded area).
 FIT_COLOR = "tab:red"
 _MS = 1e3
+#: Head room above the tallest bar or curve, as a fraction of the axes height, so
+#: that a legend in the upper part of the axes never covers data (with
+#: ``loc="best"`` matplotlib then finds an empty upper corner).
+_HEADROOM = 1.45
 _PALETTE = (
     "tab:blue",
     "tab:orange",
@@ -109,6 +114,7 @@ def _plot_histogram(
     t_ms = tau_s * _MS
     unc = t_ms[~cens]
     x = _x_range_ms(mu, sigma, t_ms)
+    top = 0.0
     if unc.size:
         bins = np.histogram_bin_edges(unc, bins="auto", range=(0.0, x[-1]))
         if bins.size > 26:  # 'auto' can give needle-thin bars for large n
@@ -116,7 +122,7 @@ def _plot_histogram(
         # Weights make the bars' total area the uncensored fraction, so bars and
         # the fitted pdf (area 1 over all runs) are on the same scale.
         w = np.full(unc.size, 1.0 / (tau_s.size * np.diff(bins).mean()))
-        ax.hist(
+        heights, _, _ = ax.hist(
             unc,
             bins=bins,
             weights=w,
@@ -125,9 +131,12 @@ def _plot_histogram(
             edgecolor="white",
             label=f"observed ({unc.size} runs)",
         )
+        top = float(np.max(heights))
+    pdf = lognormal_pdf_ms(x, mu, sigma)
+    top = max(top, float(np.max(pdf)))
     ax.plot(
         x,
-        lognormal_pdf_ms(x, mu, sigma),
+        pdf,
         color=FIT_COLOR,
         lw=1.8,
         label=f"lognormal fit: median {math.exp(mu) * _MS:.3g} ms, σ = {sigma:.3f}",
@@ -141,11 +150,42 @@ def _plot_histogram(
             label=f"{int(cens.sum())} censored (> {np.min(t_ms[cens]):.3g} ms), not drawn",
         )
     ax.set_xlim(0.0, x[-1])
+    if top > 0:
+        ax.set_ylim(0.0, _HEADROOM * top)
     ax.set_xlabel("critical delay τc [ms]")
     ax.set_ylabel("probability density [1/ms]")
     ax.set_title(f"critical delays (MAX error {target_pct:g} %)", fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="upper right")
+    # "best" weighs the bars and the curve: with the head room an upper corner
+    # is empty, left or right of the mode, so the tallest bar stays visible.
+    ax.legend(fontsize=8, loc="best")
+
+
+def log_ticks(lo: float, hi: float, min_ticks: int = 4) -> list[float]:
+    """Tick positions for a log axis from ``lo`` to ``hi``, at least ``min_ticks`` of them.
+
+    Decades first, then 1-2-5 steps, then every integer multiple of a power of
+    ten; an axis narrower than that (a factor below ~2) gets evenly spaced
+    round numbers, so a Q-Q plot over 3-6 ms still has labels to read.
+    """
+    if not (math.isfinite(lo) and math.isfinite(hi)) or not 0 < lo < hi:
+        return []
+    e0, e1 = math.floor(math.log10(lo)), math.ceil(math.log10(hi))
+    for subs in ((1.0,), (1.0, 2.0, 5.0), tuple(float(k) for k in range(1, 10))):
+        ticks = [
+            m * 10.0**e
+            for e in range(e0, e1 + 1)
+            for m in subs
+            if lo <= m * 10.0**e * (1 + 1e-12) and m * 10.0**e <= hi * (1 + 1e-12)
+        ]
+        if len(ticks) >= min_ticks:
+            return ticks
+    ticks = [float(t) for t in MaxNLocator(nbins=min_ticks + 1).tick_values(lo, hi)]
+    return [t for t in ticks if lo <= t <= hi]
+
+
+def _tick_text(v: float, _pos: Any = None) -> str:
+    return f"{v:.4g}"
 
 
 def _plot_qq(ax: Any, tau_s: np.ndarray, cens: np.ndarray, mu: float, sigma: float) -> None:
@@ -160,16 +200,18 @@ def _plot_qq(ax: Any, tau_s: np.ndarray, cens: np.ndarray, mu: float, sigma: flo
     ax.set_ylim(lo, hi)
     ax.set_aspect("equal", adjustable="box")
     # Matplotlib's default log labels (4x10^0 on every minor tick) collide on a
-    # one-decade axis; label 1-2-5 steps in plain numbers instead.
+    # one-decade axis, and a narrow axis gets one or two labels; ticks chosen
+    # for the range, in plain numbers of ms, instead.
+    ticks = log_ticks(lo, hi)
     for axis in (ax.xaxis, ax.yaxis):
-        axis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
-        axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        axis.set_major_locator(FixedLocator(ticks))
+        axis.set_major_formatter(FuncFormatter(_tick_text))
         axis.set_minor_formatter(NullFormatter())
     ax.set_xlabel("fitted lognormal quantile [ms]")
     ax.set_ylabel("observed critical delay [ms]")
     ax.set_title("normal Q-Q plot of ln τc", fontsize=10)
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8, loc="upper left")
+    ax.legend(fontsize=8, loc="best")
 
 
 def distribution_figure(
@@ -262,11 +304,11 @@ def failure_area_figure(
     )
     ax.axvline(d_ms, color="0.15", ls="--", lw=1.0, label=f"actuator delay d = {d_ms:g} ms")
     ax.set_xlim(0.0, x[-1])
-    ax.set_ylim(0.0, 1.15 * float(pdf.max()))
+    ax.set_ylim(0.0, _HEADROOM * float(pdf.max()))
     ax.set_xlabel("critical delay τc [ms]")
     ax.set_ylabel("probability density [1/ms]")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="upper right")
+    ax.legend(fontsize=8, loc="best")
     ax.set_title(title or "probability of exceeding the target", fontsize=10)
     return fig
 
@@ -288,7 +330,7 @@ def pdf_comparison_figure(
     title : str
         Axes title (e.g. the grouping column).
     """
-    fig = Figure(figsize=(7.5, 4.5), layout="constrained")
+    fig = Figure(figsize=(10, 4.5), layout="constrained")
     ax = fig.subplots()
     if not curves:
         ax.set_axis_off()
@@ -309,8 +351,15 @@ def pdf_comparison_figure(
     ax.set_xlabel("critical delay τc [ms]")
     ax.set_ylabel("probability density [1/ms]")
     ax.grid(alpha=0.3)
+    # Outside the axes, right: one entry per group can be as tall as the axes,
+    # and inside it would cover the curves it explains.
     ax.legend(
-        fontsize=8, loc="upper right", title="fitted lognormal (dotted: median)", title_fontsize=8
+        fontsize=8,
+        loc="upper left",
+        bbox_to_anchor=(1.01, 1.0),
+        borderaxespad=0.0,
+        title="fitted lognormal (dotted: median)",
+        title_fontsize=8,
     )
     if title:
         ax.set_title(title, fontsize=10)

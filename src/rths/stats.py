@@ -58,6 +58,7 @@ __all__ = [
     "fit_group",
     "fit_lognormal",
     "fit_results",
+    "group_sort_key",
     "load_results",
     "lognormal_gof",
     "make_synthetic_results",
@@ -809,6 +810,26 @@ def ductility_bin_range(label: str) -> list[float | None]:
     return [float(lo), float(hi)]
 
 
+def group_sort_key(column: str, value: Any) -> tuple:
+    """Sort key of a group value in reading order, the same everywhere groups are listed.
+
+    Ductility bins (:func:`ductility_bin_labels`) by their lower edge, so
+    ``"<1", "[1, 2)", ..., ">=8"``; numbers by value; text alphabetically;
+    missing values last.
+    """
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return (3, 0.0, "")
+    if column == "ductility_bin" and isinstance(value, str):
+        try:
+            lo, _ = ductility_bin_range(value)
+        except ValueError:
+            return (2, 0.0, value)
+        return (0, -math.inf if lo is None else lo, value)
+    if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
+        return (0, float(value), "")
+    return (1, 0.0, str(value))
+
+
 # --------------------------------------------------------------------------- #
 # Group fits
 # --------------------------------------------------------------------------- #
@@ -1338,8 +1359,13 @@ def fit_results(
     if ductility_bins is not None:
         levels.append(plain_by + ["ductility_bin"])
     for level in levels:
-        for key, sub in rows.groupby(level, dropna=False, sort=True):
-            key = key if isinstance(key, tuple) else (key,)
+        parts = [
+            (key if isinstance(key, tuple) else (key,), sub)
+            for key, sub in rows.groupby(level, dropna=False, sort=True)
+        ]
+        # reading order (bins by their lower edge, not as text: "<1", "[1, 2)", ..., ">=8")
+        parts.sort(key=lambda p: tuple(map(group_sort_key, level, p[0])))
+        for key, sub in parts:
             gkey = {b: _native(v) for b, v in zip(level, key, strict=True)}
             if "ductility_bin" in gkey and gkey["ductility_bin"] is None:
                 continue  # rows without a ductility belong to no bin
