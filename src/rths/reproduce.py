@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -317,8 +318,14 @@ def _groups(doc: dict[str, Any], column: str | None = None) -> dict[Any, dict[st
 
     With ``column=None`` the pooled group under key ``"all"``.
     """
+    from .stats import group_sort_key
+
     out: dict[Any, dict[str, Any]] = {}
-    for g in doc.get("groups", []):
+    # reading order ("<1", "[1, 2)", ..., ">=8"), whatever the document's order
+    groups = doc.get("groups", [])
+    if column is not None:
+        groups = sorted(groups, key=lambda g: group_sort_key(column, g["group"].get(column)))
+    for g in groups:
         grp = g["group"]
         if column is None:
             if grp == {}:
@@ -665,14 +672,52 @@ def _cells_columns(r: dict[str, Any], scale1_errors_only: bool = False) -> dict[
 
 
 def _write_table(
-    out: Path, stem: str, records: list[dict[str, Any]], title: str = "", note: str = ""
+    out: Path,
+    stem: str,
+    records: list[dict[str, Any]],
+    title: str = "",
+    note: str = "",
+    label_columns: Sequence[str] = (),
 ) -> None:
-    """``out/<stem>.csv`` and ``out/<stem>.md`` (with a title and a note) of the same records."""
+    """``out/<stem>.csv`` and ``out/<stem>.md`` (with a title and a note) of the same records.
+
+    The CSV has every column; the Markdown splits the per-scale columns
+    (``"<quantity>, scale <s>[, <what>]"``) into a second table with one row
+    per case and scale, so that neither table is ~30 columns wide. Cases are
+    numbered in both, and ``label_columns`` are repeated in the second.
+    """
     df = pd.DataFrame(records)
     df.to_csv(out / f"{stem}.csv", index=False)
     head = f"# {title}\n\n" if title else ""
     tail = f"\n{note}\n" if note else ""
-    (out / f"{stem}.md").write_text(head + _md_table(df) + tail, encoding="utf-8")
+    per_scale = {c: m for c in df.columns if (m := _SCALE_COLUMN.match(str(c)))}
+    if not per_scale:
+        (out / f"{stem}.md").write_text(head + _md_table(df) + tail, encoding="utf-8")
+        return
+    cases = pd.Series(range(1, len(df) + 1), index=df.index, name="case")
+    main = pd.concat([cases, df.drop(columns=list(per_scale))], axis=1)
+    long = []
+    for (_, r), case in zip(df.iterrows(), cases, strict=True):
+        for s in dict.fromkeys(m["scale"] for m in per_scale.values()):
+            rec: dict[str, Any] = {"case": case, **{c: r[c] for c in label_columns}}
+            rec["records × scale"] = float(s)
+            for c, m in per_scale.items():
+                if m["scale"] == s:
+                    what = m["what"]
+                    q = m["quantity"] + (
+                        "" if not what else f" at {what}" if what.endswith("ms") else f" ({what})"
+                    )
+                    rec[q] = r[c]
+            long.append(rec)
+    body = (
+        _md_table(main)
+        + "\n## Per ground-motion scale, case by case\n\n"
+        + _md_table(pd.DataFrame(long))
+    )
+    (out / f"{stem}.md").write_text(head + body + tail, encoding="utf-8")
+
+
+_SCALE_COLUMN = re.compile(r"^(?P<quantity>.+?), scale (?P<scale>[0-9.]+)(?:, (?P<what>.+))?$")
 
 
 def _table4_cells(
@@ -806,6 +851,7 @@ def _structure_scan(out: Path) -> list[dict[str, Any]]:
         ],
         title="Table 4 for other structures (Gazli-Karakyr x 1-4, Table-2 significant "
         "stiffness degradation), beside each structure's delay stability limit tau*",
+        label_columns=("natural frequency [Hz]", "damping ratio [%]"),
         note="tau* is the smallest pure delay at which the delayed linear SDOF of that "
         "frequency and damping loses stability (rths.criticaldelay.stability_limit_delay). "
         + _TABLE4_SCAN_NOTE,
@@ -822,8 +868,12 @@ def _md_table(df: pd.DataFrame) -> str:
 
 
 def _cell(v: Any) -> str:
+    from .labels import format_value
+
     if isinstance(v, float):
-        return f"{v:.4g}" if math.isfinite(v) else "–"
+        return format_value(v, sig=4)  # "1332", not "1.332e+03"; "–" if missing
+    if v is None:
+        return "–"
     return str(v)
 
 
@@ -1056,7 +1106,7 @@ def reproduce(
     workers: int | None = None,
     studies: str | Path | None = None,
     only: Sequence[str] | None = None,
-    report_formats: str = "md,html,csv",
+    report_formats: str = "md,html,latex,csv",
     progress: bool = False,
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
