@@ -273,3 +273,6 @@ def test_report_of_a_real_study_redraws_an_example_run(tmp_path):
     caption = next(line for line in md.splitlines() if "Example task nearest" in line)
     # the example is re-run at its critical delay: its MAX error is the 10 % target
     assert "MAX error 10.0 %" in caption
+    # named as an engineer names it: the record by event, station and component, the structure
+    assert "Northridge 1994, Canyon Country-WLC, component" in caption
+    assert "f = 1 Hz, damping 2 %, none (no degradation)" in caption

@@ -104,6 +104,13 @@ def test_ductility_bins_are_listed_in_reading_order_everywhere(study, tmp_path):
         ">=8",
     ]
     assert sorted([10.0, 2.5, 1.0], key=lambda v: key("natural_frequency", v)) == [1.0, 2.5, 10.0]
+    presets = ["stiffness-significant", "stiffness-slight", "none", "stiffness-moderate"]
+    assert sorted(presets, key=lambda v: key("preset", v)) == [
+        "none",
+        "stiffness-slight",
+        "stiffness-moderate",
+        "stiffness-significant",
+    ]
 
 
 def test_comparison_figure_lists_bins_in_reading_order(study, drawn):
@@ -238,6 +245,9 @@ def test_reproduce_reports_write_the_latex_tables_rths_report_writes(study, tmp_
     csv = sorted(p.name[:-4] for p in (rep.out_dir / "tables").glob("*.csv"))
     assert tex and tex == [f"{c}.tex" for c in csv]
     assert "\\begin{tabular}" in (rep.out_dir / "tables" / "fits.tex").read_text()
+    for name in tex:  # plain pdflatex: every readable label (ζ, ≥, τc, –) is escaped
+        text = (rep.out_dir / "tables" / name).read_text(encoding="utf-8")
+        assert text.isascii(), (name, sorted({c for c in text if not c.isascii()}))
 
 
 # --------------------------------------------------------------------------- #

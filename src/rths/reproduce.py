@@ -433,6 +433,7 @@ def fig1(out: Path, engine: str = "native", motions: str = "farfield") -> dict[s
     implied 45.5 / 0.541 = 84.1 mm) are drawn.
     """
     from .figures import save_run_figure
+    from .labels import motion_label
     from .motions import fema_normalized, load_motion, resolve_suite
     from .simulation import Actuator, Specimen, Structure, get_engine, simulate
 
@@ -471,7 +472,10 @@ def fig1(out: Path, engine: str = "native", motions: str = "farfield") -> dict[s
         res = simulate(m, structure, specimen, act, dt=_FIG1_DT, engine=eng, history=True)
         tag = c["motion"].replace("/", "-") + ("-fema" if c["fema_normalized"] else "")
         p = out / f"fig1_{tag}.png"
-        save_run_figure(p, res.history, res.summary, f"{c['motion']}, 2 Hz linear, 2 ms")
+        record = motion_label(m.metadata, c["motion"])
+        record += ", FEMA P695 normalised" if c["fema_normalized"] else ""
+        title = f"{record}\nf = 2 Hz, damping 2 %, linear, actuator delay 2 ms"
+        save_run_figure(p, res.history, res.summary, title)
         figures.append(str(p.relative_to(out.parent)))
     doc = {
         "paper": paper,
@@ -543,6 +547,8 @@ def fig2(out: Path, engine: str = "native") -> dict[str, Any]:
 def _fig6_numbers(rows: pd.DataFrame, out: Path) -> dict[str, Any]:
     """MAX error vs delay per frequency (component b, PGA 0.48 g) and the figure."""
     from .figures import save_delay_sweep_figure
+    from .labels import motion_label
+    from .motions import load_motion
     from .report import probe_columns
 
     probes = probe_columns(rows.columns)
@@ -556,7 +562,9 @@ def _fig6_numbers(rows: pd.DataFrame, out: Path) -> dict[str, Any]:
         if not curves:
             continue
         p = out / f"fig6_farfield-2-{comp}.png"
-        save_delay_sweep_figure(p, curves, f"farfield/2/{comp}, Bouc-Wen (none), R = 4")
+        record = motion_label(load_motion(f"farfield/2/{comp}").metadata, f"farfield/2/{comp}")
+        title = f"{record}\ndamping 2 %, Bouc-Wen none (no degradation), R = 4"
+        save_delay_sweep_figure(p, curves, title)
         delays_ms = [round(1e3 * d, 6) for d in probes]
         errs = {f"{f:g}": [_r(e, 2) for _, e, _, _ in pts] for f, pts in curves.items()}
         freqs = sorted(curves)

@@ -814,11 +814,19 @@ def group_sort_key(column: str, value: Any) -> tuple:
     """Sort key of a group value in reading order, the same everywhere groups are listed.
 
     Ductility bins (:func:`ductility_bin_labels`) by their lower edge, so
-    ``"<1", "[1, 2)", ..., ">=8"``; numbers by value; text alphabetically;
-    missing values last.
+    ``"<1", "[1, 2)", ..., ">=8"``; Bouc-Wen presets as
+    :data:`rths.boucwen.PRESETS` lists them (none, then slight, moderate,
+    significant); numbers by value; text alphabetically; missing values last.
     """
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return (3, 0.0, "")
+    if column == "preset" and isinstance(value, str):
+        from .boucwen import PRESETS  # here: boucwen is not needed to fit
+
+        known = list(PRESETS)
+        if value in known:
+            return (1, float(known.index(value)), "")
+        return (1, math.inf, value)
     if column == "ductility_bin" and isinstance(value, str):
         try:
             lo, _ = ductility_bin_range(value)
