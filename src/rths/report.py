@@ -15,6 +15,14 @@ Tables (:func:`fit_table`, :func:`exceedance_table`, :func:`regression_table`,
 :func:`table4`) hold raw numbers in a DataFrame (the CSV) and a list of
 :class:`Column` formatters that render the same numbers for people. Delays are
 in s in the fits and in ms in every table and figure (column names say so).
+
+Everything a reader sees is named by :mod:`rths.labels` (column and group
+names with units, ``"f = 1 Hz, ductility demand 2–4"`` rather than
+``natural_frequency=1 ductility_bin=[2, 4)``), numbers by its formatters
+(probabilities with 4 decimals and ``"< 0.0001"``), groups are listed in
+reading order (:func:`rths.stats.group_sort_key`), and each report is titled
+with its study and grouping. The CSV files keep the code's column names and
+values, for further work.
 """
 
 from __future__ import annotations
