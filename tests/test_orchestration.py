@@ -337,11 +337,13 @@ def test_bad_options(tiny_study, tmp_path, capsys):
 # --------------------------------------------------------------------------
 # Interruptions: SIGKILL loses nothing finished; Ctrl-C / SIGTERM stop cleanly
 # --------------------------------------------------------------------------
+# 88 tasks of ~0.06 s (Table 2 presets): ~3 s on two workers, long enough that a
+# signal sent after the first tasks always lands mid-study
 KILL_STUDY = """
 name = "kill"
-motions = ["farfield/1,farfield/2,farfield/3,farfield/4"]
+motions = ["farfield"]
 frequencies = [1.0]
-presets = ["none", "strength-slight", "strength-moderate"]
+presets = ["none", "strength-moderate"]
 strength_ratios = [4.0]
 max_delay = "30ms"
 """
