@@ -7,6 +7,7 @@ engine bit for bit: same kernels, same step order, same coefficients).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 
@@ -22,14 +23,15 @@ from rths.cosim import (
     CosimInputError,
     CosimSystem,
     FmuEngine,
+    fmu_parameters,
     get_system,
     jacobi_actuator,
     jacobi_loop_delay,
-    parameters_from_packed,
 )
-from rths.engine import NativeEngine
+from rths.engine import NativeEngine, pack
 from rths.errors import RthsInputError
 from rths.simulation import Specimen, Structure, get_engine, prepare, simulate_acceleration
+from rths.system import ResolvedSpecimen, System
 
 DT = 1.0 / 1024.0
 ROWS = ("displacement", "measured_displacement", "restoring_force", "velocity", "acceleration")
@@ -38,6 +40,12 @@ ROWS = ("displacement", "measured_displacement", "restoring_force", "velocity", 
 @pytest.fixture(scope="module")
 def motion():
     return synthetic_motion(duration=1.5, dt=DT, seed=11, pga_g=0.5)
+
+
+def bw_system(ag, f, zeta, m, preset, k, omega, uy, actuator=None, integrator="CR", norm="model"):
+    """A System from the raw values the packing functions take."""
+    specimen = ResolvedSpecimen(preset, PRESETS[preset], k, omega, uy, norm)
+    return System(Structure(f, zeta, m), specimen, actuator or Actuator(), integrator, DT, ag)
 
 
 def rel(a, b) -> float:
@@ -77,13 +85,11 @@ def test_get_engine_fmu(fmu_paths):
 @pytest.mark.parametrize("preset", ["linear", "none", "stiffness-significant", "strength-moderate"])
 def test_gauss_seidel_delay0_is_the_native_engine(fmu_paths, motion, preset):
     """No hidden coupling delay: with tau = 0 the co-simulation is the monolithic solution."""
-    S = integrators.pack("CR", DT, 1.2, 0.03, 2.0)
     k = 2.0 * (2 * math.pi * 1.2) ** 2
     uy = 0.01
-    P = boucwen.pack(PRESETS[preset], k, 2 * math.pi * 1.2, uy)
-    A = actuators.pack(Actuator(0.0), DT)
-    native = NativeEngine().run(motion, S, P, A, record=True)
-    fmu = FmuEngine().run(motion, S, P, A, record=True)
+    system = bw_system(motion, 1.2, 0.03, 2.0, preset, k, 2 * math.pi * 1.2, uy, Actuator(0.0))
+    native = NativeEngine().run(system, record=True)
+    fmu = FmuEngine().run(system, record=True)
     assert_same_run(native, fmu, 1e-12)
     # and the command is measured without any delay
     assert np.array_equal(fmu.history[0], fmu.history[1])
@@ -143,15 +149,24 @@ def test_unstable_runs_stop_like_the_native_engine(fmu_paths):
 
 
 def test_instances_are_cached_and_reset_between_runs(fmu_paths, motion):
-    S = integrators.pack("Newmark-explicit", DT, 2.0, 0.05, 1.0)
-    P = boucwen.pack(PRESETS["strength-significant"], (4 * math.pi) ** 2, 4 * math.pi, 0.003)
-    A1 = actuators.pack(Actuator(0.004), DT)
-    A2 = actuators.pack(Actuator(0.002, "first-order-lag", "polynomial-3"), DT)
+    system = bw_system(
+        motion,
+        2.0,
+        0.05,
+        1.0,
+        "strength-significant",
+        (4 * math.pi) ** 2,
+        4 * math.pi,
+        0.003,
+        integrator="Newmark-explicit",
+    )
+    s1 = system.with_actuator(Actuator(0.004))
+    s2 = system.with_actuator(Actuator(0.002, "first-order-lag", "polynomial-3"))
     first, second = FmuEngine(), FmuEngine()
     assert first.system() is second.system()  # one set of instances per process
-    r1 = first.run(motion, S, P, A1, record=True)
-    r2 = second.run(motion, S, P, A2, record=True)
-    r1_again = first.run(motion, S, P, A1, record=True)
+    r1 = first.run(s1, record=True)
+    r2 = second.run(s2, record=True)
+    r1_again = first.run(s1, record=True)
     assert np.array_equal(r1.history, r1_again.history)  # fmi2Reset really resets
     assert r1.summary == r1_again.summary
     assert not np.array_equal(r1.history, r2.history)
@@ -171,12 +186,13 @@ def test_instances_are_cached_and_reset_between_runs(fmu_paths, motion):
 )
 def test_jacobi_with_loop_delay_accounted_equals_gauss_seidel(fmu_paths, motion, actuator):
     """Jacobi adds exactly 2 steps around the loop: Jacobi(tau - 2 dt) == Gauss-Seidel(tau)."""
-    S = integrators.pack("CR", DT, 1.0, 0.02, 1.0)
-    P = boucwen.pack(PRESETS["strength-moderate"], (2 * math.pi) ** 2, 2 * math.pi, 0.01)
-    gs = FmuEngine().run(motion, S, P, actuators.pack(actuator, DT), record=True)
+    system = bw_system(
+        motion, 1.0, 0.02, 1.0, "strength-moderate", (2 * math.pi) ** 2, 2 * math.pi, 0.01
+    )
+    gs = FmuEngine().run(system.with_actuator(actuator), record=True)
     accounted = jacobi_actuator(actuator, DT)
     assert accounted.delay == pytest.approx(actuator.delay - 2 * DT, abs=1e-15)
-    jac = FmuEngine("jacobi").run(motion, S, P, actuators.pack(accounted, DT), record=True)
+    jac = FmuEngine("jacobi").run(system.with_actuator(accounted), record=True)
     x_gs, xm_gs, r_gs = gs.history[:3]
     x_j, xm_j, r_j = jac.history[:3]
     assert rel(x_gs, x_j) <= 1e-12
@@ -184,18 +200,15 @@ def test_jacobi_with_loop_delay_accounted_equals_gauss_seidel(fmu_paths, motion,
     # the actuator's output leads by one sample: the specimen reads it one step late
     assert rel(xm_gs[1:], xm_j[:-1]) <= 1e-12
     # without the accounting the loop is 2 dt slower
-    plain = FmuEngine("jacobi").run(motion, S, P, actuators.pack(actuator, DT), record=True)
+    plain = FmuEngine("jacobi").run(system.with_actuator(actuator), record=True)
     assert rel(x_gs, plain.history[0]) > 1e-6
 
 
 def test_jacobi_loop_delay_is_two_steps(fmu_paths, motion):
     """Derivation check: Jacobi with tau = 0 is Gauss-Seidel with tau = 2 dt exactly."""
-    S = integrators.pack("CR", DT, 1.0, 0.02, 1.0)
-    P = boucwen.pack(None, (2 * math.pi) ** 2, 2 * math.pi, 1.0)
-    jac = FmuEngine("jacobi").run(motion, S, P, actuators.pack(Actuator(0.0), DT), record=True)
-    gs = FmuEngine().run(
-        motion, S, P, actuators.pack(Actuator(jacobi_loop_delay(DT)), DT), record=True
-    )
+    system = bw_system(motion, 1.0, 0.02, 1.0, "linear", (2 * math.pi) ** 2, 2 * math.pi, None)
+    jac = FmuEngine("jacobi").run(system.with_actuator(Actuator(0.0)), record=True)
+    gs = FmuEngine().run(system.with_actuator(Actuator(jacobi_loop_delay(DT))), record=True)
     assert jacobi_loop_delay(DT) == 2 * DT
     assert rel(gs.history[0], jac.history[0]) <= 1e-12
 
@@ -228,69 +241,103 @@ def test_groundmotion_fmu_drives_the_loop(fmu_paths, motion, tmp_path, coupling)
         assert np.array_equal(a.history[row], b.history[row]), row
 
 
-# --------------------------------------------------------------------------- packed -> FMU parameters
+# --------------------------------------------------------------------------- System -> FMU parameters
+def fmu_packing(parameters: dict) -> tuple[tuple, tuple, tuple]:
+    """What the three FMUs pack at initialisation from ``parameters`` (their slaves' code)."""
+    s, a, p = parameters["structure"], parameters["actuator"], parameters["specimen"]
+    S = integrators.pack(
+        s["integrator"], s["step_size"], s["natural_frequency"], s["damping_ratio"], s["mass"]
+    )
+    tau_c = a["compensation_delay"]
+    act = Actuator(a["delay"], a["model"], a["compensation"], None if tau_c < 0.0 else tau_c)
+    A = actuators.pack(act, a["step_size"])
+    overrides = {n: p[n] for n in boucwen.PARAMETER_NAMES if n in p}
+    params = boucwen.preset_parameters(p["preset"], overrides)
+    P = boucwen.pack(
+        params,
+        p["stiffness"],
+        p["omega"],
+        p.get("yield_displacement", 0.01),
+        p["energy_normalisation"],
+        p.get("substep"),
+    )
+    return S, P, A
+
+
+def random_system(rng, integrator: str, preset: str, norm: str) -> System:
+    structure = Structure(
+        float(rng.uniform(0.2, 8.0)), float(rng.uniform(0.0, 0.1)), float(rng.uniform(0.1, 1e4))
+    )
+    dt = float(rng.choice([1 / 1024, 1 / 2048, 0.005, 0.001]))
+    tau_c = None if rng.random() < 0.5 else float(rng.uniform(0, 0.05))
+    actuator = Actuator(
+        float(rng.uniform(0, 0.05)),
+        str(rng.choice(["pure-delay", "first-order-lag"])),
+        str(rng.choice(COMPENSATIONS)),
+        tau_c,
+    )
+    overrides = {"delta_nu": float(rng.uniform(0, 5))} if rng.random() < 0.5 else {}
+    specimen = Specimen(
+        preset,
+        {} if preset == "linear" else overrides,
+        yield_displacement=None if preset == "linear" else float(rng.uniform(1e-4, 0.1)),
+        energy_normalisation=norm,
+    )
+    resolved = specimen.resolve(structure, specimen.yield_displacement)
+    return System(structure, resolved, actuator, integrator, dt)
+
+
 @pytest.mark.parametrize("integrator", list(integrators.INTEGRATORS))
-def test_packed_structures_round_trip_exactly(integrator):
+def test_fmu_parameters_pack_like_the_native_engine_bit_for_bit(integrator):
+    """The FMUs' packing of fmu_parameters(system) is the native packing, for random systems."""
     rng = np.random.default_rng(3)
-    for _ in range(20):
-        f, zeta, m = rng.uniform(0.2, 8.0), rng.uniform(0.0, 0.1), rng.uniform(0.1, 1e4)
-        dt = float(rng.choice([1 / 1024, 1 / 2048, 0.005, 0.001]))
-        S = integrators.pack(integrator, dt, f, zeta, m)
-        p = parameters_from_packed(
-            S, boucwen.pack(None, 1.0, 1.0, 1.0), actuators.pack(Actuator(), dt)
-        )
-        s = p["structure"]
-        assert (
-            integrators.pack(
-                s["integrator"],
-                s["step_size"],
-                s["natural_frequency"],
-                s["damping_ratio"],
-                s["mass"],
-            )
-            == S
-        )
+    checked = 0
+    for _ in range(12):
+        for preset in PRESETS:
+            for norm in boucwen.ENERGY_NORMALISATIONS:
+                system = random_system(rng, integrator, preset, norm)
+                try:
+                    expected = pack(system)
+                except RthsInputError:  # a dt that cannot resolve the structure
+                    with pytest.raises(RthsInputError):
+                        fmu_packing(fmu_parameters(system))
+                    continue
+                assert fmu_packing(fmu_parameters(system)) == expected
+                checked += 1
+    assert checked > 100
 
 
-def test_packed_actuators_and_specimens_round_trip_exactly():
-    rng = np.random.default_rng(4)
-    S = integrators.pack("CR", DT, 1.0, 0.02, 1.0)
-    for _ in range(30):
-        tau = float(rng.uniform(0, 0.05))
-        comp = str(rng.choice(COMPENSATIONS))
-        tau_c = None if rng.random() < 0.5 else float(rng.uniform(0, 0.05))
-        act = Actuator(tau, str(rng.choice(["pure-delay", "first-order-lag"])), comp, tau_c)
-        A = actuators.pack(act, DT)
-        a = parameters_from_packed(S, boucwen.pack(None, 1.0, 1.0, 1.0), A)["actuator"]
-        back = Actuator(
-            a["delay"],
-            a["model"],
-            a["compensation"],
-            None if a["compensation_delay"] < 0 else a["compensation_delay"],
+def test_fmu_parameters_give_the_specimen_what_packing_needs():
+    structure = Structure(1.3, 0.02, 7.0)
+    specimen = Specimen("strength-moderate", {"alpha": 0.05}, yield_displacement=0.02)
+    system = System(structure, specimen.resolve(structure, 0.02), Actuator(0.01), "CR", DT)
+    p = fmu_parameters(system)["specimen"]
+    assert p["omega"] == structure.omega and p["stiffness"] == structure.stiffness
+    # only what differs from the preset is an override
+    assert {n for n in boucwen.PARAMETER_NAMES if n in p} == {"alpha"}
+    assert p["preset"] == "strength-moderate" and p["yield_displacement"] == 0.02
+    linear = System(structure, ResolvedSpecimen.linear(structure), Actuator(), "CR", DT)
+    assert "yield_displacement" not in fmu_parameters(linear)["specimen"]
+
+
+def test_random_systems_run_bit_for_bit_in_the_fmus(fmu_paths):
+    """The FMUs really pack what fmu_parameters says: short random runs equal the native ones."""
+    rng = np.random.default_rng(8)
+    ag = synthetic_motion(duration=0.25, dt=DT, seed=2, pga_g=0.4)
+    for preset, norm in [
+        ("linear", "model"),
+        ("none", "dimensionless"),
+        ("stiffness-moderate", "model"),
+    ]:
+        system = random_system(rng, "CR", preset, norm)
+        system = dataclasses.replace(
+            system, dt=DT, structure=Structure(1.0 + rng.random(), 0.02, system.structure.mass)
         )
-        assert actuators.pack(back, a["step_size"]) == A
-    for preset in PRESETS:
-        for norm in ("model", "dimensionless"):
-            k, omega, uy = (
-                float(rng.uniform(1, 1e4)),
-                float(rng.uniform(1, 50)),
-                float(rng.uniform(1e-4, 0.1)),
-            )
-            P = boucwen.pack(PRESETS[preset], k, omega, uy, norm)
-            p = parameters_from_packed(S, P, actuators.pack(Actuator(), DT))["specimen"]
-            overrides = {n: p[n] for n in boucwen.PARAMETER_NAMES if n in p}
-            params = boucwen.preset_parameters(p["preset"], overrides or None)
-            w = math.sqrt(p["stiffness"] / p["mass"])
-            assert (
-                boucwen.pack(
-                    params,
-                    p["stiffness"],
-                    w,
-                    p.get("yield_displacement", 1.0),
-                    p.get("energy_normalisation", "model"),
-                )
-                == P
-            )
+        system = dataclasses.replace(system, ground_acceleration=ag)
+        native = NativeEngine().run(system, record=True)
+        fmu = FmuEngine().run(system, record=True)
+        assert np.array_equal(native.history, fmu.history), preset
+        assert_same_run(native, fmu, 1e-12)
 
 
 # --------------------------------------------------------------------------- errors
@@ -333,21 +380,21 @@ def test_invalid_parameters_are_rejected_at_initialisation(fmu_paths):
 
 
 def test_nonfinite_input_names_fmu_variable_and_time(fmu_paths, motion):
-    S = integrators.pack("CR", DT, 1.0, 0.02, 1.0)
-    P = boucwen.pack(None, (2 * math.pi) ** 2, 2 * math.pi, 1.0)
-    A = actuators.pack(Actuator(0.01), DT)
+    system = bw_system(
+        motion, 1.0, 0.02, 1.0, "linear", (2 * math.pi) ** 2, 2 * math.pi, None, Actuator(0.01)
+    )
     bad = motion.copy()
     bad[100] = np.nan
     with pytest.raises(CosimError) as info:
-        FmuEngine().run(bad, S, P, A)
+        FmuEngine().run(dataclasses.replace(system, ground_acceleration=bad))
     err = info.value
     assert err.fmu == "Structure" and err.function == "fmi2DoStep"
     assert err.time == pytest.approx(100 * DT)
     assert "ground_acceleration" in str(err) and "not finite" in str(err)
     assert "t = 0.09765625 s" in str(err)
     # the failed instance is replaced, not reused
-    native = NativeEngine().run(motion, S, P, A, record=True)
-    assert_same_run(native, FmuEngine().run(motion, S, P, A, record=True), 1e-12)
+    native = NativeEngine().run(system, record=True)
+    assert_same_run(native, FmuEngine().run(system, record=True), 1e-12)
 
 
 def test_specimen_divergence_guard(fmu_paths):

@@ -49,8 +49,10 @@ COMPENSATIONS = ("none", "polynomial-0", "polynomial-1", "polynomial-2", "polyno
 #: Length of the ring buffer of raw commands read by the compensators.
 RAW_LENGTH = 4
 
-# Indices into the packed tuple.
-_MODEL, _TAU, _DT, _COMP, _ORDER, _INV_A, _LAG_A, _LAG_B0, _LAG_B1, _W0 = range(10)
+# Indices into the packed tuple (see :func:`pack`); numba reads these
+# module-level ints as compile-time constants. A_W0 .. A_W0 + 3 hold the
+# extrapolation weights.
+A_MODEL, A_TAU, A_DT, A_COMP, A_ORDER, A_INV_A, A_LAG_A, A_LAG_B0, A_LAG_B1, A_W0 = range(10)
 PACKED_SIZE = 14
 
 
@@ -113,32 +115,32 @@ def pack(actuator: Actuator, dt: float) -> tuple:
     tau = float(actuator.delay)
     tau_c = tau if actuator.compensation_delay is None else float(actuator.compensation_delay)
     values = [0.0] * PACKED_SIZE
-    values[_MODEL] = float(MODELS[actuator.model])
-    values[_TAU] = tau
-    values[_DT] = dt
+    values[A_MODEL] = float(MODELS[actuator.model])
+    values[A_TAU] = tau
+    values[A_DT] = dt
     comp = actuator.compensation
     if comp.startswith("polynomial-"):
         order = int(comp.split("-")[1])
-        values[_COMP] = float(COMP_POLYNOMIAL)
-        values[_ORDER] = float(order)
+        values[A_COMP] = float(COMP_POLYNOMIAL)
+        values[A_ORDER] = float(order)
         for j, w in enumerate(extrapolation_weights(order, tau_c / dt)):
-            values[_W0 + j] = w
+            values[A_W0 + j] = w
     elif comp == "inverse":
-        values[_COMP] = float(COMP_INVERSE)
-        values[_INV_A] = 1.0 + tau_c / dt
+        values[A_COMP] = float(COMP_INVERSE)
+        values[A_INV_A] = 1.0 + tau_c / dt
     # first-order lag, exact first-order-hold discretisation
     if tau > 0.0:
         a = math.exp(-dt / tau)
         b = tau * (1.0 - a) / dt
-        values[_LAG_A], values[_LAG_B0], values[_LAG_B1] = a, 1.0 - b, b - a
+        values[A_LAG_A], values[A_LAG_B0], values[A_LAG_B1] = a, 1.0 - b, b - a
     else:
-        values[_LAG_A], values[_LAG_B0], values[_LAG_B1] = 0.0, 1.0, 0.0
+        values[A_LAG_A], values[A_LAG_B0], values[A_LAG_B1] = 0.0, 1.0, 0.0
     return tuple(values)
 
 
 def history_length(packed: tuple) -> int:
     """Ring-buffer length needed for the sent-command history."""
-    return int(math.floor(packed[_TAU] / packed[_DT])) + 3
+    return int(math.floor(packed[A_TAU] / packed[A_DT])) + 3
 
 
 @kernel
@@ -167,29 +169,29 @@ def actuator_step(A, sent, raw, count, lag_state, command):
     measured, count, lag_state
     """
     raw[count % 4] = command
-    comp = A[3]
+    comp = A[A_COMP]
     if comp == 1.0:
-        order = int(A[4])
+        order = int(A[A_ORDER])
         out = 0.0
         for j in range(order + 1):
             if count - j >= 0:
-                out += A[9 + j] * raw[(count - j) % 4]
+                out += A[A_W0 + j] * raw[(count - j) % 4]
         value = out
     elif comp == 2.0:
         previous = raw[(count - 1) % 4] if count >= 1 else 0.0
-        value = A[5] * command - (A[5] - 1.0) * previous
+        value = A[A_INV_A] * command - (A[A_INV_A] - 1.0) * previous
     else:
         value = command
     length = len(sent)
     sent[count % length] = value
     newest = count
     count += 1
-    if A[0] == 1.0:  # first-order lag
+    if A[A_MODEL] == 1.0:  # first-order lag
         previous_sent = sent[(newest - 1) % length] if newest >= 1 else 0.0
-        lag_state = A[6] * lag_state + A[7] * value + A[8] * previous_sent
+        lag_state = A[A_LAG_A] * lag_state + A[A_LAG_B0] * value + A[A_LAG_B1] * previous_sent
         return lag_state, count, lag_state
     # pure delay: linear interpolation of the sent history at t - tau
-    s = A[1] / A[2]
+    s = A[A_TAU] / A[A_DT]
     k = int(math.floor(s))
     frac = s - k
     j = newest - k

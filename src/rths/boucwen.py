@@ -75,9 +75,27 @@ PARAMETER_NAMES = (
 LINEAR = 0
 BOUC_WEN = 1
 
-# Indices into the packed parameter vector (see :func:`pack`).
-_ALPHA, _A, _BETA, _GAMMA, _N, _DNU, _DETA, _P, _Q, _ZS, _PSI, _DPSI, _LAM = range(13)
-_K, _SCALE, _CEPS, _HMAX, _KIND = 13, 14, 15, 16, 17
+# Indices into the packed parameter tuple (see :func:`pack`): the 13
+# parameters in PARAMETER_NAMES order, then k [N/m], u_y / z_u [m per model
+# unit], the energy coefficient c_eps, the longest RK4 sub-step (model units)
+# and the kind (LINEAR, BOUC_WEN). numba reads these module-level ints as
+# compile-time constants.
+(
+    P_ALPHA,
+    P_A,
+    P_BETA,
+    P_GAMMA,
+    P_N,
+    P_DELTA_NU,
+    P_DELTA_ETA,
+    P_P,
+    P_Q,
+    P_ZETA_S,
+    P_PSI,
+    P_DELTA_PSI,
+    P_LAMBDA,
+) = range(13)
+P_STIFFNESS, P_SCALE, P_ENERGY_COEFFICIENT, P_SUBSTEP, P_KIND = 13, 14, 15, 16, 17
 PACKED_SIZE = 18
 
 
@@ -245,11 +263,11 @@ def pack(
     k = require_positive("stiffness", stiffness)
     if parameters is None:
         values = [0.0] * PACKED_SIZE
-        values[_ALPHA] = 1.0
-        values[_K] = k
-        values[_SCALE] = 1.0
-        values[_HMAX] = 1.0
-        values[_KIND] = float(LINEAR)
+        values[P_ALPHA] = 1.0
+        values[P_STIFFNESS] = k
+        values[P_SCALE] = 1.0
+        values[P_SUBSTEP] = 1.0
+        values[P_KIND] = float(LINEAR)
         return tuple(values)
     parameters.validate()
     omega = require_positive("omega", omega)
@@ -273,12 +291,12 @@ def pack(
 @kernel
 def rates(P, z, eps, sgn):
     """dz/dx and deps/dx (model units) for a velocity of sign ``sgn``."""
-    A = P[1]
-    beta = P[2]
-    gamma = P[3]
-    n = P[4]
-    nu = 1.0 + P[5] * eps
-    eta = 1.0 + P[6] * eps
+    A = P[P_A]
+    beta = P[P_BETA]
+    gamma = P[P_GAMMA]
+    n = P[P_N]
+    nu = 1.0 + P[P_DELTA_NU] * eps
+    eta = 1.0 + P[P_DELTA_ETA] * eps
     # pow() is half the cost of a step; n = 2 (every Table-2 preset) and n = 1
     # have exact cheap forms
     za = abs(z)
@@ -291,16 +309,16 @@ def rates(P, z, eps, sgn):
     # beta*|x'|*|z|^(n-1)*z written as sgn*beta*sign(z)*|z|^n: no 0**(n-1) for n < 1
     zsigned_n = zabs_n if z >= 0.0 else -zabs_n
     dzdx = A - nu * (beta * sgn * zsigned_n + gamma * zabs_n)
-    zeta_s = P[9]
+    zeta_s = P[P_ZETA_S]
     # p = 0 (every Table-2 preset) keeps the slip zeta_1 = 0, so h(z) = 1 exactly
-    if zeta_s > 0.0 and P[7] != 0.0:
-        zeta1 = zeta_s * (1.0 - math.exp(-P[7] * eps))
-        zeta2 = (P[10] + P[11] * eps) * (P[12] + zeta1)
+    if zeta_s > 0.0 and P[P_P] != 0.0:
+        zeta1 = zeta_s * (1.0 - math.exp(-P[P_P] * eps))
+        zeta2 = (P[P_PSI] + P[P_DELTA_PSI] * eps) * (P[P_LAMBDA] + zeta1)
         zu = (A / (nu * (beta + gamma))) ** (1.0 / n)
-        u = (z * sgn - P[8] * zu) / zeta2
+        u = (z * sgn - P[P_Q] * zu) / zeta2
         dzdx *= 1.0 - zeta1 * math.exp(-u * u)
     dzdx /= eta
-    return dzdx, P[15] * z
+    return dzdx, P[P_ENERGY_COEFFICIENT] * z
 
 
 @kernel
@@ -309,7 +327,7 @@ def hysteresis_update(P, z, eps, dx):
     if dx == 0.0:
         return z, eps
     sgn = 1.0 if dx > 0.0 else -1.0
-    nsub = int(math.ceil(abs(dx) / P[16]))
+    nsub = int(math.ceil(abs(dx) / P[P_SUBSTEP]))
     if nsub < 1:
         nsub = 1
     h = dx / nsub
@@ -341,12 +359,12 @@ def specimen_step(P, z, eps, xm_old, xm_new):
     r, z, eps : float
         Restoring force [N] and the updated hysteretic state.
     """
-    k = P[13]
-    if P[17] == 0.0:  # linear specimen
+    k = P[P_STIFFNESS]
+    if P[P_KIND] == 0.0:  # linear specimen
         return k * xm_new, z, eps
-    scale = P[14]
+    scale = P[P_SCALE]
     z, eps = hysteresis_update(P, z, eps, (xm_new - xm_old) / scale)
-    alpha = P[0]
+    alpha = P[P_ALPHA]
     r = alpha * k * xm_new + (1.0 - alpha) * k * scale * z
     return r, z, eps
 
@@ -357,7 +375,7 @@ def hysteretic_energy(P, eps: float) -> float:
     ``E = (1 - alpha) k s**2 * integral(z dx)`` in model units with
     ``s = u_y / z_u``, and ``eps = c_eps * integral(z dx)``.
     """
-    if P[17] == 0.0 or P[15] == 0.0:
+    if P[P_KIND] == 0.0 or P[P_ENERGY_COEFFICIENT] == 0.0:
         return 0.0
-    alpha, k, scale, ceps = P[0], P[13], P[14], P[15]
+    alpha, k, scale, ceps = P[P_ALPHA], P[P_STIFFNESS], P[P_SCALE], P[P_ENERGY_COEFFICIENT]
     return (1.0 - alpha) * k * scale * scale * eps / ceps

@@ -60,10 +60,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import actuators, boucwen, engine, integrators
+from . import boucwen, integrators
 from .actuators import Actuator
-from .engine import SUMMARY_FIELDS, RawRun
+from .engine import HISTORY_ROWS, SUMMARY_FIELDS, RawRun
 from .errors import RthsInputError
+from .system import System
 
 GAUSS_SEIDEL = "gauss-seidel"
 JACOBI = "jacobi"
@@ -913,218 +914,65 @@ class CosimSystem:
         return True
 
 
-# ----------------------------------------------------------------------------- packed tuples -> FMU parameters
-def _nudged(value: float, accept, width: int = 4):
-    """``value`` or its nearest floating-point neighbour (within ``width`` ulps) accepted."""
-    if accept(value):
-        return value
-    up = down = value
-    for _ in range(width):
-        up = math.nextafter(up, math.inf)
-        if accept(up):
-            return up
-        down = math.nextafter(down, -math.inf)
-        if accept(down):
-            return down
-    return None
+# ----------------------------------------------------------------------------- System -> FMU parameters
+def fmu_parameters(system: System) -> dict[str, dict[str, float | str]]:
+    """FMU parameters, by component, of one :class:`~rths.system.System`.
 
+    The one place a system becomes FMU parameters. Every value is the very
+    value the native engine packs (:func:`rths.engine.pack`), and each FMU
+    packs its parameters with the same ``pack`` function, so the FMUs run
+    with the native engine's coefficients bit for bit: the Structure FMU gets
+    f, zeta, m, the integrator and dt; the Actuator FMU the actuator and dt;
+    the Specimen FMU k, the energy's omega, u_y, the preset and the Bouc-Wen
+    parameters that differ from the preset's.
 
-def _same(a: Sequence[float], b: Sequence[float]) -> bool:
-    return len(a) == len(b) and all(float(x) == float(y) for x, y in zip(a, b, strict=True))
-
-
-_INTEGRATOR_NAMES = {float(code): name for name, code in integrators.INTEGRATORS.items()}
-
-
-@lru_cache(maxsize=64)
-def structure_parameters(S: tuple) -> dict:
-    """Structure FMU parameters that pack into exactly ``S``.
-
-    The packed tuple keeps c/m and the CR coefficient, not f and zeta; they
-    are recovered analytically and then moved by a few ulps until
-    :func:`rths.integrators.pack` gives back ``S`` bit for bit, so that the
-    FMU integrates with the very coefficients of the native engine. In the
-    rare case (~1e-3 of random inputs) where no nearby pair reproduces every
-    coefficient, the nearest is used: coefficients within 1 ulp.
+    Returns
+    -------
+    dict
+        ``{"structure": {...}, "actuator": {...}, "specimen": {...}}`` keyed by
+        the FMU variable names of docs/fmi.md.
     """
-    code, dt, c_over_m, inv_m, alpha = S[0], S[1], S[2], S[3], S[4]
-    name = _INTEGRATOR_NAMES.get(float(code))
-    if name is None:
-        raise RthsInputError(f"unknown integrator code {code!r}")
-    mass = _nudged(1.0 / inv_m, lambda m: 1.0 / m == inv_m) or 1.0 / inv_m
-    omega2 = (4.0 / alpha - 4.0 - 2.0 * dt * c_over_m) / (dt * dt)
-    omega = math.sqrt(max(omega2, 0.0))
-    f0 = omega / (2.0 * math.pi)
-    zeta0 = c_over_m / (2.0 * (2.0 * math.pi * f0)) if f0 > 0.0 else 0.0
-
-    def pack(f, zeta):
-        try:
-            return integrators.pack(name, dt, f, zeta, mass)
-        except RthsInputError:
-            return None
-
-    def neighbours(x, width):
-        out, up, down = [x], x, x
-        for _ in range(width):
-            up, down = math.nextafter(up, math.inf), math.nextafter(down, -math.inf)
-            out += [up, down]
-        return out
-
-    best = None
-    for f in neighbours(f0, 64):
-        omega_f = 2.0 * 3.141592653589793 * f  # as integrators.pack computes it
-        z0 = c_over_m / (2.0 * omega_f) if omega_f > 0.0 else 0.0
-        for zeta in neighbours(z0, 4):
-            if 2.0 * zeta * omega_f != c_over_m:  # cheap filter before a full pack
-                continue
-            packed = pack(f, zeta)
-            if packed is not None and _same(packed, S):
-                best = (f, zeta)
-                break
-        if best is not None:
-            break
-    if best is None:
-        packed = pack(f0, zeta0)
-        if packed is None or not np.allclose(packed, S, rtol=1e-12, atol=0.0):
-            raise RthsInputError("cannot express the packed structure as Structure FMU parameters")
-        best = (f0, zeta0)
-    return {
-        "natural_frequency": best[0],
-        "damping_ratio": best[1],
-        "mass": mass,
-        "integrator": name,
+    structure, specimen, actuator = system.structure, system.specimen, system.actuator
+    dt = float(system.dt)
+    s = {
+        "natural_frequency": float(structure.natural_frequency),
+        "damping_ratio": float(structure.damping_ratio),
+        "mass": float(structure.mass),
+        "integrator": str(system.integrator),
         "step_size": dt,
     }
-
-
-def _steps_ahead(order: int, w0: float) -> float:
-    """s >= 0 with w_0(s) = prod_{m=1..N} (s + m) / m = ``w0`` (Newton; w_0 is increasing)."""
-    if order == 0:
-        return 0.0
-    s = max(w0 ** (1.0 / order) - 1.0, 0.0)  # w_0 ~ (s + 1)^N for small N
-    for _ in range(100):
-        value, slope = 1.0, 0.0
-        for m in range(1, order + 1):
-            # d/ds of the running product, then the product itself
-            slope = slope * (s + m) / m + value / m
-            value *= (s + m) / m
-        step = (value - w0) / slope
-        s -= step
-        if abs(step) <= 1e-17 * max(abs(s), 1.0):
-            break
-    return s
-
-
-@lru_cache(maxsize=256)
-def actuator_parameters(A: tuple) -> dict:
-    """Actuator FMU parameters that pack into exactly ``A`` (see :func:`structure_parameters`)."""
-    model = {0.0: "pure-delay", 1.0: "first-order-lag"}.get(float(A[0]))
-    if model is None:
-        raise RthsInputError(f"unknown actuator model code {A[0]!r}")
-    tau, dt, comp = A[1], A[2], A[3]
-    if comp == 0.0:
-        compensation = "none"
-    elif comp == 1.0:
-        compensation = f"polynomial-{int(A[4])}"
-    elif comp == 2.0:
-        compensation = "inverse"
-    else:
-        raise RthsInputError(f"unknown compensation code {comp!r}")
-
-    def pack(tau_c):
-        act = Actuator(tau, model, compensation, None if tau_c < 0.0 else tau_c)
-        return actuators.pack(act, dt)
-
-    if _same(pack(-1.0), A):
-        tau_c = -1.0
-    else:
-        if compensation == "inverse":
-            guess = (A[5] - 1.0) * dt
-        else:
-            guess = _steps_ahead(int(A[4]), A[9]) * dt
-        tau_c = _nudged(max(guess, 0.0), lambda x: _same(pack(x), A), width=64)
-        if tau_c is None:
-            tau_c = max(guess, 0.0)
-            if not np.allclose(pack(tau_c), A, rtol=1e-12, atol=1e-15):
-                raise RthsInputError(
-                    "cannot express the packed actuator as Actuator FMU parameters"
-                )
-    return {
-        "delay": tau,
-        "model": model,
-        "compensation": compensation,
-        "compensation_delay": tau_c,
+    a = {
+        "delay": float(actuator.delay),
+        "model": actuator.model,
+        "compensation": actuator.compensation,
+        # the FMU's spelling of "None: equal to the delay"
+        "compensation_delay": -1.0
+        if actuator.compensation_delay is None
+        else float(actuator.compensation_delay),
         "step_size": dt,
     }
-
-
-@lru_cache(maxsize=64)
-def specimen_parameters(P: tuple, mass_hint: float = 1.0) -> dict:
-    """Specimen FMU parameters that pack into exactly ``P`` (see :func:`structure_parameters`).
-
-    ``mass_hint`` is the structure's mass, tried first as the Specimen FMU's
-    ``mass`` (omega = sqrt(k / m) must reproduce the energy coefficient).
-    """
-    k = P[13]
-    if P[17] == 0.0:
-        return {"preset": "linear", "stiffness": k, "mass": mass_hint}
-    values = dict(zip(boucwen.PARAMETER_NAMES, P[:13], strict=True))
-    params = boucwen.BoucWenParameters(**values)
-    zu = params.ultimate_displacement
-    scale, ceps = P[14], P[15]
-    uy = _nudged(scale * zu, lambda u: u / zu == scale, width=8) or scale * zu
-    result = {"preset": "none", "stiffness": k, "yield_displacement": uy, **values}
-
-    def pack(mass, normalisation):
-        try:
-            omega = math.sqrt(k / mass)
-            return boucwen.pack(params, k, omega, uy, normalisation)
-        except (RthsInputError, ValueError, ZeroDivisionError):
-            return None
-
-    if (p := pack(mass_hint, "dimensionless")) is not None and _same(p, P):
-        return {**result, "mass": mass_hint, "energy_normalisation": "dimensionless"}
-    one_minus_alpha = 1.0 - params.alpha
-    mass0 = k * one_minus_alpha / ceps if ceps > 0.0 else mass_hint
-    mass = None
-    if _same(pack(mass_hint, "model") or (), P):
-        mass = mass_hint  # the usual case: the structure's mass and k = m omega^2
-    elif ceps > 0.0:
-        # an omega whose c_eps is exactly P's, then a mass giving exactly that omega
-        # (sqrt(k / m) does not reach every float: try every such omega nearby)
-        w = math.sqrt(ceps / one_minus_alpha)
-        candidates, up, down = [w], w, w
-        for _ in range(32):
-            up, down = math.nextafter(up, math.inf), math.nextafter(down, -math.inf)
-            candidates += [up, down]
-        for omega in candidates:
-            if one_minus_alpha * omega * omega != ceps:
-                continue
-            mass = _nudged(k / (omega * omega), lambda m, w=omega: math.sqrt(k / m) == w, width=16)
-            if mass is not None and _same(pack(mass, "model") or (), P):
-                break
-            mass = None
-    if mass is None or not _same(pack(mass, "model") or (), P):
-        mass = _nudged(mass0, lambda m: _same(pack(m, "model") or (), P), width=8)
-    if mass is None:
-        mass = mass0
-        p = pack(mass, "model")
-        if p is None or not np.allclose(p, P, rtol=1e-12, atol=0.0):
-            raise RthsInputError("cannot express the packed specimen as Specimen FMU parameters")
-    return {**result, "mass": mass, "energy_normalisation": "model"}
-
-
-def parameters_from_packed(S, P, A) -> dict[str, dict[str, float | str]]:
-    """FMU parameters, by component, equivalent to the packed tuples of the native engine."""
-    S = tuple(float(x) for x in S)
-    P = tuple(float(x) for x in P)
-    A = tuple(float(x) for x in A)
-    structure = structure_parameters(S)
-    return {
-        "structure": structure,
-        "actuator": actuator_parameters(A),
-        "specimen": specimen_parameters(P, structure["mass"]),
+    p: dict[str, float | str] = {
+        "stiffness": float(specimen.stiffness),
+        "omega": float(specimen.omega),
+        "preset": specimen.preset,
+        "energy_normalisation": specimen.energy_normalisation,
     }
+    parameters = specimen.parameters
+    if parameters is not None:
+        if specimen.yield_displacement is None:
+            raise RthsInputError(f"the {specimen.preset} specimen needs a yield displacement")
+        p["yield_displacement"] = float(specimen.yield_displacement)
+        base = boucwen.PRESETS.get(specimen.preset)
+        if base is None:  # not a Bouc-Wen preset: give every parameter
+            p["preset"] = "none"
+            base = boucwen.PRESETS["none"]
+        for name in boucwen.PARAMETER_NAMES:
+            value = float(getattr(parameters, name))
+            if value != float(getattr(base, name)):
+                p[name] = value
+        if specimen.substep is not None:
+            p["substep"] = float(specimen.substep)
+    return {"structure": s, "actuator": a, "specimen": p}
 
 
 # ----------------------------------------------------------------------------- engine
@@ -1178,20 +1026,24 @@ class FmuEngine:
         """The cached FMU instances this engine runs."""
         return get_system(self.fmus)
 
-    def run(self, ag, S, P, A, x_exact=None, record=False, limit=math.inf) -> RawRun:
-        """Run one motion through one structure, specimen and actuator (see NativeEngine.run)."""
-        parameters = parameters_from_packed(S, P, A)
-        system = self.system()
-        with system.lock:
-            system.configure(parameters)
-            out = system.run(ag, self.coupling, x_exact, record, limit)
-        P = tuple(float(x) for x in P)
+    def run(
+        self,
+        system: System,
+        x_exact: np.ndarray | None = None,
+        record: bool = False,
+        limit: float = math.inf,
+    ) -> RawRun:
+        """Run one system (see :meth:`rths.engine.NativeEngine.run`)."""
+        ag = system.ground_acceleration
+        if ag is None:
+            raise RthsInputError("the system has no ground motion to run")
+        parameters = fmu_parameters(system)
+        cosim = self.system()
+        with cosim.lock:
+            cosim.configure(parameters)
+            out = cosim.run(ag, self.coupling, x_exact, record, limit)
         # back to the native engine's model units (the FMUs report physical ones)
-        scale = P[14] if P[17] != 0.0 else 1.0
-        energy_state = 0.0
-        if P[17] != 0.0 and P[15] != 0.0:
-            alpha, k, ceps = P[0], P[13], P[15]
-            energy_state = out.hysteretic_energy * ceps / ((1.0 - alpha) * k * scale * scale)
+        specimen = system.specimen
         values = {
             "steps": out.steps,
             "stable": out.stable,
@@ -1201,21 +1053,27 @@ class FmuEngine:
             "max_abs_error": out.max_abs_error,
             "sum_sq_error": out.sum_sq_error,
             "sum_sq_exact": out.sum_sq_exact,
-            "energy_state": energy_state,
-            "peak_hysteretic": out.peak_hysteretic_displacement / scale,
+            "energy_state": specimen.energy_state(out.hysteretic_energy),
+            "peak_hysteretic": out.peak_hysteretic_displacement / specimen.displacement_scale,
         }
         summary = {name: values[name] for name in SUMMARY_FIELDS}
         history = None
         if record:
-            rows = getattr(
-                engine, "HISTORY_ROWS", ("displacement", "measured_displacement", "restoring_force")
-            )
-            history = np.vstack([out.history[row] for row in rows])
+            history = np.vstack([out.history[row] for row in HISTORY_ROWS])
         return RawRun(summary, history)
 
-    def run_batch(self, ag, S, P, actuator_packs, x_exact=None, limit=math.inf) -> list[dict]:
-        """Summaries of many runs of one motion and structure, one per packed actuator."""
-        return [self.run(ag, S, P, A, x_exact=x_exact, limit=limit).summary for A in actuator_packs]
+    def run_batch(
+        self,
+        system: System,
+        actuator_list: Sequence[Actuator],
+        x_exact: np.ndarray | None = None,
+        limit: float = math.inf,
+    ) -> list[dict]:
+        """Summaries of ``system`` run with each of ``actuator_list`` in turn."""
+        return [
+            self.run(system.with_actuator(a), x_exact=x_exact, limit=limit).summary
+            for a in actuator_list
+        ]
 
 
 __all__ = [
@@ -1230,6 +1088,6 @@ __all__ = [
     "JACOBI",
     "get_system",
     "jacobi_actuator",
+    "fmu_parameters",
     "jacobi_loop_delay",
-    "parameters_from_packed",
 ]

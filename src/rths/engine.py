@@ -17,15 +17,18 @@ Summaries are accumulated on the fly; histories are stored only when asked.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from . import actuators
 from ._kernel import kernel
-from .actuators import actuator_step
+from .actuators import Actuator, actuator_step
 from .boucwen import specimen_step
+from .errors import RthsInputError
 from .integrators import structure_correct, structure_predict, structure_start
+from .system import System
 
 #: Order of the fields in the summary tuple returned by the kernel.
 SUMMARY_FIELDS = (
@@ -148,47 +151,63 @@ class RawRun:
     history: np.ndarray | None
 
 
+def pack(system: System) -> tuple[tuple, tuple, tuple]:
+    """The flat tuples the compiled kernels read: (structure, specimen, actuator).
+
+    The one place a :class:`~rths.system.System` becomes numbers for numba:
+    :func:`rths.integrators.pack`, :func:`rths.boucwen.pack` and
+    :func:`rths.actuators.pack`, whose fields are named by the index constants
+    ``S_*``, ``P_*`` and ``A_*`` of those modules. The FMUs call the same
+    ``pack`` functions on the parameters of :func:`rths.cosim.fmu_parameters`.
+    """
+    return (
+        tuple(float(v) for v in system.pack_structure()),
+        tuple(float(v) for v in system.specimen.pack()),
+        tuple(float(v) for v in system.pack_actuator()),
+    )
+
+
+def _motion(system: System) -> np.ndarray:
+    ag = system.ground_acceleration
+    if ag is None:
+        raise RthsInputError("the system has no ground motion to run")
+    return ag
+
+
 class NativeEngine:
-    """Runs packed models with the compiled kernel."""
+    """Runs a :class:`~rths.system.System` with the compiled kernel."""
 
     name = "native"
 
-    def run(self, ag, S, P, A, x_exact=None, record=False, limit=math.inf) -> RawRun:
-        """Run one motion through one structure, specimen and actuator.
+    def run(
+        self,
+        system: System,
+        x_exact: np.ndarray | None = None,
+        record: bool = False,
+        limit: float = math.inf,
+    ) -> RawRun:
+        """Run one system (structure, specimen, actuator, motion).
 
         Parameters
         ----------
-        ag : numpy.ndarray
-            Ground acceleration [m/s2] at t_i = i dt.
-        S, P, A : tuple
-            Packed structure, specimen and actuator (``pack`` of
-            :mod:`~rths.integrators`, :mod:`~rths.boucwen`, :mod:`~rths.actuators`).
+        system : rths.system.System
+            What to run; its ``ground_acceleration`` [m/s2] is sampled at t_i = i dt.
         x_exact : numpy.ndarray, optional
-            Reference displacement history for the error summaries.
+            Reference displacement history [m] for the error summaries.
         record : bool
             Keep the histories.
         limit : float
             |x| beyond which the run is declared unstable and stopped [m].
         """
-        ag = np.ascontiguousarray(ag, dtype=np.float64)
+        ag = _motion(system)
         n = ag.shape[0]
         # tuples, not arrays: numba keeps them in registers and hoists the constants
-        A = tuple(float(v) for v in A)
+        S, P, A = pack(system)
         sent = np.zeros(actuators.history_length(A))
         raw = np.zeros(actuators.RAW_LENGTH)
         exact = np.empty(0) if x_exact is None else np.ascontiguousarray(x_exact, dtype=np.float64)
         history = np.zeros((len(HISTORY_ROWS), n if record else 0))
-        values = _run_kernel(
-            ag,
-            tuple(float(v) for v in S),
-            tuple(float(v) for v in P),
-            A,
-            sent,
-            raw,
-            exact,
-            history,
-            float(limit),
-        )
+        values = _run_kernel(ag, S, P, A, sent, raw, exact, history, float(limit))
         summary = dict(zip(SUMMARY_FIELDS, values, strict=True))
         summary["steps"] = int(summary["steps"])
         summary["stable"] = bool(summary["stable"])
@@ -196,11 +215,20 @@ class NativeEngine:
             history = history[:, : summary["steps"]]
         return RawRun(summary, history if record else None)
 
-    def run_batch(self, ag, S, P, actuator_packs, x_exact=None, limit=math.inf) -> list[dict]:
-        """Summaries of many runs of one motion and structure, one per packed actuator.
+    def run_batch(
+        self,
+        system: System,
+        actuator_list: Sequence[Actuator],
+        x_exact: np.ndarray | None = None,
+        limit: float = math.inf,
+    ) -> list[dict]:
+        """Summaries of ``system`` run with each of ``actuator_list`` in turn.
 
         The loop over runs stays in Python: one run of a 30 s record is ~30 000
         compiled steps (milliseconds), so the per-run dispatch (microseconds) is
         negligible, and each run gets its own ring buffers.
         """
-        return [self.run(ag, S, P, A, x_exact=x_exact, limit=limit).summary for A in actuator_packs]
+        return [
+            self.run(system.with_actuator(a), x_exact=x_exact, limit=limit).summary
+            for a in actuator_list
+        ]

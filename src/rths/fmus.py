@@ -322,7 +322,7 @@ def system_parameters(
     integrator: str = "CR",
     dt: float | None = None,
 ) -> dict[str, dict[str, float | str]]:
-    """FMU parameter values of one RTHS system, by component.
+    """FMU parameter values of one RTHS system, by component (:func:`rths.cosim.fmu_parameters`).
 
     Parameters
     ----------
@@ -342,40 +342,16 @@ def system_parameters(
         ``{"structure": {...}, "actuator": {...}, "specimen": {...}}`` with the
         FMU variable names of docs/fmi.md as keys.
     """
-    from . import boucwen, integrators
+    from . import integrators
+    from .cosim import fmu_parameters
+    from .system import System
 
     dt = integrators.DEFAULT_DT if dt is None else float(dt)
     structure.validate()
     actuator.validate()
-    s = {
-        "natural_frequency": float(structure.natural_frequency),
-        "damping_ratio": float(structure.damping_ratio),
-        "mass": float(structure.mass),
-        "integrator": str(integrator),
-        "step_size": dt,
-    }
-    a = {
-        "delay": float(actuator.delay),
-        "model": actuator.model,
-        "compensation": actuator.compensation,
-        "compensation_delay": -1.0
-        if actuator.compensation_delay is None
-        else float(actuator.compensation_delay),
-        "step_size": dt,
-    }
-    p: dict[str, float | str] = {
-        "stiffness": float(structure.stiffness),
-        "mass": float(structure.mass),
-        "preset": specimen.preset,
-        "energy_normalisation": specimen.energy_normalisation,
-    }
-    if boucwen.PRESETS.get(specimen.preset) is not None:
-        if yield_displacement is None:
-            raise RthsInputError(f"the {specimen.preset} specimen needs a yield displacement")
-        p["yield_displacement"] = float(yield_displacement)
-    for name, value in (specimen.overrides or {}).items():
-        p["lambda_" if name == "lambda" else name] = float(value)
-    return {"structure": s, "actuator": a, "specimen": p}
+    resolved = specimen.resolve(structure, yield_displacement)
+    # the mapping the FMU engine uses, so an export runs what rths runs
+    return fmu_parameters(System(structure, resolved, actuator, integrator, dt))
 
 
 # ----------------------------------------------------------------------------- SSP

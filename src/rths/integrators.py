@@ -62,6 +62,12 @@ INTEGRATORS = {
     "central-difference": CENTRAL_DIFFERENCE,
 }
 
+# Indices into the packed structure tuple (see :func:`pack`); numba reads
+# these module-level ints as compile-time constants.
+S_CODE, S_DT, S_C_OVER_M, S_INV_MASS, S_ALPHA, S_NEWMARK_DENOMINATOR = range(6)
+#: Length of the packed structure tuple.
+S_SIZE = 6
+
 #: Default integration time step [s].
 DEFAULT_DT = 1.0 / 1024.0
 
@@ -160,14 +166,21 @@ def pack(
     alpha = 4.0 / (4.0 + 2.0 * dt * c_over_m + dt * dt * omega * omega)
     check_resolution(integrator, dt, f)
     require_finite("alpha", alpha)
-    return (float(code), dt, c_over_m, 1.0 / m, alpha, 1.0 + 0.5 * c_over_m * dt)
+    values = [0.0] * S_SIZE
+    values[S_CODE] = float(code)
+    values[S_DT] = dt
+    values[S_C_OVER_M] = c_over_m
+    values[S_INV_MASS] = 1.0 / m
+    values[S_ALPHA] = alpha
+    values[S_NEWMARK_DENOMINATOR] = 1.0 + 0.5 * c_over_m * dt
+    return tuple(values)
 
 
 @kernel
 def structure_start(S, x0, v0, r0, ag0):
     """State at t_0 from the initial conditions and the inputs at t_0."""
-    a0 = -ag0 - S[2] * v0 - r0 * S[3]
-    dt = S[1]
+    a0 = -ag0 - S[S_C_OVER_M] * v0 - r0 * S[S_INV_MASS]
+    dt = S[S_DT]
     x_old = x0 - dt * v0 + 0.5 * dt * dt * a0
     return x0, v0, a0, x_old, v0
 
@@ -176,10 +189,10 @@ def structure_start(S, x0, v0, r0, ag0):
 def structure_predict(S, state):
     """Advance to t_{i+1}: the command displacement x_{i+1} and the explicit velocity."""
     x, v, a, x_old, v_star = state
-    dt = S[1]
-    code = S[0]
+    dt = S[S_DT]
+    code = S[S_CODE]
     if code == 0.0:  # CR
-        alpha = S[4]
+        alpha = S[S_ALPHA]
         return x + dt * v + alpha * dt * dt * a, v + alpha * dt * a, a, x, v_star
     if code == 1.0:  # explicit Newmark
         return x + dt * v + 0.5 * dt * dt * a, v, a, x, v + 0.5 * dt * a
@@ -191,13 +204,13 @@ def structure_predict(S, state):
 def structure_correct(S, state, r, ag):
     """Equilibrium at t_{i+1} with the restoring force r_{i+1} [N] and a_g,{i+1} [m/s2]."""
     x, v, a, x_old, v_star = state
-    code = S[0]
+    code = S[S_CODE]
     if code == 0.0:  # CR: velocity already explicit
-        return x, v, -ag - S[2] * v - r * S[3], x_old, v_star
-    dt = S[1]
+        return x, v, -ag - S[S_C_OVER_M] * v - r * S[S_INV_MASS], x_old, v_star
+    dt = S[S_DT]
     if code == 1.0:
         vp = v_star
     else:
         vp = (x - x_old) / dt
-    a_new = (-ag - S[2] * vp - r * S[3]) / S[5]
+    a_new = (-ag - S[S_C_OVER_M] * vp - r * S[S_INV_MASS]) / S[S_NEWMARK_DENOMINATOR]
     return x, vp + 0.5 * dt * a_new, a_new, x_old, v_star

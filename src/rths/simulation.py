@@ -21,50 +21,16 @@ from typing import Protocol
 
 import numpy as np
 
-from . import actuators, boucwen, integrators
+from . import boucwen, integrators
 from .actuators import Actuator
 from .engine import NativeEngine, RawRun
-from .errors import RthsInputError, require_nonnegative, require_positive
+from .errors import RthsInputError, require_positive
 from .motions import MAX_PGA_G, G
+from .system import ResolvedSpecimen, Structure, System
 
 #: A run whose displacement exceeds this multiple of max(exact peak, u_y) is
 #: declared unstable and stopped.
 DIVERGENCE_FACTOR = 100.0
-
-
-@dataclass(frozen=True)
-class Structure:
-    """The SDOF structure (analytical mass and damping, specimen stiffness).
-
-    Attributes
-    ----------
-    natural_frequency : float
-        f [Hz]; k = m (2 pi f)**2.
-    damping_ratio : float
-        zeta [1].
-    mass : float
-        m [kg].
-    """
-
-    natural_frequency: float
-    damping_ratio: float = 0.02
-    mass: float = 1.0
-
-    def validate(self) -> Structure:
-        require_positive("natural frequency", self.natural_frequency)
-        require_nonnegative("damping ratio", self.damping_ratio)
-        require_positive("mass", self.mass)
-        return self
-
-    @property
-    def omega(self) -> float:
-        """Natural circular frequency [rad/s]."""
-        return 2.0 * math.pi * self.natural_frequency
-
-    @property
-    def stiffness(self) -> float:
-        """Initial stiffness k = m omega**2 [N/m]."""
-        return self.mass * self.omega**2
 
 
 @dataclass(frozen=True)
@@ -120,6 +86,17 @@ class Specimen:
     def parameters(self) -> boucwen.BoucWenParameters | None:
         return boucwen.preset_parameters(self.preset, self.overrides)
 
+    def resolve(self, structure: Structure, yield_displacement: float | None) -> ResolvedSpecimen:
+        """This specimen on ``structure`` with its u_y [m] resolved (None for linear)."""
+        return ResolvedSpecimen(
+            self.preset,
+            self.parameters,
+            structure.stiffness,
+            structure.omega,
+            yield_displacement,
+            self.energy_normalisation,
+        )
+
 
 @dataclass
 class RunSummary:
@@ -158,7 +135,13 @@ class RunResult:
 class Engine(Protocol):
     name: str
 
-    def run(self, ag, S, P, A, x_exact=None, record=False, limit=math.inf) -> RawRun: ...
+    def run(
+        self,
+        system: System,
+        x_exact: np.ndarray | None = None,
+        record: bool = False,
+        limit: float = math.inf,
+    ) -> RawRun: ...
 
 
 def get_engine(name: str, coupling: str = "gauss-seidel") -> Engine:
@@ -209,12 +192,10 @@ def resolve_yield_displacement(
     if specimen.strength_ratio is None:
         return None
     engine = engine or NativeEngine()
-    S = integrators.pack(
-        integrator, dt, structure.natural_frequency, structure.damping_ratio, structure.mass
+    elastic_system = System(
+        structure, ResolvedSpecimen.linear(structure), Actuator(), integrator, dt, ag
     )
-    P = boucwen.pack(None, structure.stiffness, structure.omega, 1.0)
-    A = actuators.pack(Actuator(), dt)
-    elastic = engine.run(ag, S, P, A)
+    elastic = engine.run(elastic_system)
     peak = elastic.summary["peak_displacement"]
     if not peak > 0.0:
         raise RthsInputError(
@@ -225,10 +206,12 @@ def resolve_yield_displacement(
 
 @dataclass
 class PreparedRun:
-    """Everything packed for repeated runs of one structure + specimen + motion.
+    """One structure + specimen + motion, ready for repeated runs.
 
     The exact (zero-delay) run is computed once; :meth:`run` then evaluates
     any actuator against it. This is what the critical-delay search reuses.
+    ``system`` is the exact run's :class:`~rths.system.System` (perfect
+    actuator); :meth:`run` swaps the actuator in.
     """
 
     ag: np.ndarray
@@ -237,8 +220,7 @@ class PreparedRun:
     specimen: Specimen
     integrator: str
     engine: Engine
-    S: tuple
-    P: tuple
+    system: System
     yield_displacement: float | None
     exact: RawRun
     exact_displacement: np.ndarray
@@ -247,12 +229,8 @@ class PreparedRun:
     def run(self, actuator: Actuator, record: bool = False) -> tuple[RunSummary, RawRun]:
         """Run with ``actuator``; returns the summary and the raw engine output."""
         actuator.validate()
-        A = actuators.pack(actuator, self.dt)
         raw = self.engine.run(
-            self.ag,
-            self.S,
-            self.P,
-            A,
+            self.system.with_actuator(actuator),
             x_exact=self.exact_displacement,
             record=record,
             limit=self.limit,
@@ -285,6 +263,7 @@ class PreparedRun:
             else 0.0
         )
         uy = self.yield_displacement
+        specimen = self.system.specimen
         return RunSummary(
             max_error_pct=max_err,
             rms_error_pct=rms,
@@ -293,8 +272,8 @@ class PreparedRun:
             ductility=None if uy is None else s["peak_displacement"] / uy,
             exact_ductility=None if uy is None else peak_exact / uy,
             yield_displacement=uy,
-            hysteretic_energy=boucwen.hysteretic_energy(self.P, s["energy_state"]),
-            exact_hysteretic_energy=boucwen.hysteretic_energy(self.P, e["energy_state"]),
+            hysteretic_energy=specimen.hysteretic_energy(s["energy_state"]),
+            exact_hysteretic_energy=specimen.hysteretic_energy(e["energy_state"]),
             stable=bool(s["stable"]),
             steps=int(s["steps"]),
             exact_steps=int(e["steps"]),
@@ -309,7 +288,7 @@ def prepare(
     integrator: str = "CR",
     engine: str | Engine = "native",
 ) -> PreparedRun:
-    """Pack a structure, specimen and motion and compute the exact run.
+    """Resolve a structure, specimen and motion into a System and compute the exact run.
 
     Parameters
     ----------
@@ -322,22 +301,14 @@ def prepare(
     structure.validate()
     specimen.validate()
     eng = get_engine(engine) if isinstance(engine, str) else engine
-    S = integrators.pack(
-        integrator, dt, structure.natural_frequency, structure.damping_ratio, structure.mass
-    )
     uy = resolve_yield_displacement(ag, dt, structure, specimen, integrator, eng)
-    P = boucwen.pack(
-        specimen.parameters,
-        structure.stiffness,
-        structure.omega,
-        uy if uy is not None else 1.0,
-        specimen.energy_normalisation,
-    )
-    A0 = actuators.pack(Actuator(), dt)
+    system = System(
+        structure, specimen.resolve(structure, uy), Actuator(), integrator, dt, ag
+    ).validate()
     # the exact run itself may not blow up; a generous bound catches a broken model
     peak_ag = float(np.max(np.abs(ag)))
     scale = max(uy or 0.0, peak_ag / structure.omega**2, 1e-12)
-    exact = eng.run(ag, S, P, A0, record=True, limit=1e6 * scale)
+    exact = eng.run(system, record=True, limit=1e6 * scale)
     if not exact.summary["stable"]:
         raise RthsInputError(
             f"the exact (zero-delay) run diverged at t = {exact.summary['steps'] * dt:.3f} s: "
@@ -351,8 +322,7 @@ def prepare(
         specimen,
         integrator,
         eng,
-        S,
-        P,
+        system,
         uy,
         exact,
         np.ascontiguousarray(exact.history[0]),
@@ -399,9 +369,11 @@ __all__ = [
     "Actuator",
     "PreparedRun",
     "RunResult",
+    "ResolvedSpecimen",
     "RunSummary",
     "Specimen",
     "Structure",
+    "System",
     "prepare",
     "simulate",
     "simulate_acceleration",

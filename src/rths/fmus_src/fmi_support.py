@@ -53,6 +53,7 @@ UNITS = {
     "1": {},
     "s": {"s": 1},
     "Hz": {"s": -1},
+    "rad/s": {"s": -1},
     "kg": {"kg": 1},
     "m": {"m": 1},
     "m/s": {"m": 1, "s": -1},
@@ -454,3 +455,80 @@ class RthsSlaveAccessors:
     set_string = set_string
     get_string = get_string
     to_xml = to_xml
+
+
+class RthsSlave(RthsSlaveAccessors, Fmi2Slave):
+    """Base of every rths slave: the FMI life cycle, once.
+
+    A slave sets :attr:`model_name` and :attr:`checked_inputs`, registers its
+    variables in ``__init__`` (after ``super().__init__``) and implements the
+    physics only:
+
+    ``initialise()``
+        Pack the parameters (raise :class:`RthsInputError` when they are
+        invalid), reset the state and set the outputs at the start time;
+        return the FMU's fixed step [s], or None when any communication step
+        works (rate-independent FMUs).
+    ``step(time, substeps)``
+        Take ``substeps`` internal steps from ``time`` with the inputs held;
+        return True, or :func:`fail` (False) when the physics fails.
+
+    This class does the rest: ``setup_experiment`` starts the step clock;
+    ``exit_initialization_mode`` turns an exception of ``initialise`` into
+    the FMU's initialisation error and then refuses later parameter changes;
+    ``do_step`` refuses a step after a failure, checks the communication step
+    and point (:class:`StepClock`, :func:`refuse_step`), checks that the
+    inputs in :attr:`checked_inputs` are finite and reports an exception of
+    ``step`` through the logger instead of letting it escape.
+
+    pythonfmu's builder takes the ``Fmi2Slave`` subclass of a script with the
+    longest hierarchy, so the slave script's own class wins over this base
+    (which the scripts reach as ``fs.RthsSlave``, not by name).
+    """
+
+    #: The FMU's model name, used in messages (``Structure``, ...).
+    model_name = "rths"
+    #: Inputs that must be finite for a step, checked in this order.
+    checked_inputs: tuple[str, ...] = ()
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        setup(self, self.model_name)
+        self._clock = StepClock(None)
+
+    # -- to implement
+    def initialise(self) -> float | None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def step(self, time: float, substeps: int) -> bool:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    # -- FMI
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._clock.start(start_time)
+
+    def exit_initialization_mode(self):
+        try:
+            dt = self.initialise()
+        except Exception as exc:
+            raise initialisation_error(self, exc) from None
+        self._clock.dt = dt
+        finish_initialisation(self)
+
+    def do_step(self, current_time, step_size):
+        if self._fmi_failed is not None:
+            return refuse(self, current_time)
+        n = self._clock.advance(current_time, step_size)
+        if n.__class__ is str:
+            refuse_step(self, current_time, n)
+        for name in self.checked_inputs:
+            value = getattr(self, name)
+            if not _isfinite(value):
+                return not_finite(self, current_time, name, value)
+        try:
+            return self.step(current_time, n)
+        except Exception as exc:  # an FMU must report, never raise, inside a step
+            return fail(self, current_time, describe(exc))
+
+
+_isfinite = math.isfinite

@@ -17,21 +17,19 @@ history then steps once per communication step); any other step is refused.
 
 from __future__ import annotations
 
-import math
-
 from pythonfmu.default_experiment import DefaultExperiment
-from pythonfmu.fmi2slave import Fmi2Slave
 from rths_actuator_physics import actuators
 from rths_actuator_physics import fmi_support as fs
 from rths_actuator_physics.integrators import DEFAULT_DT
 
-_isfinite = math.isfinite
 _step = actuators.actuator_step
 
 
-class Actuator(fs.RthsSlaveAccessors, Fmi2Slave):
+class Actuator(fs.RthsSlave):
     """Delayed actuator of a real-time hybrid simulation (rths)."""
 
+    model_name = "Actuator"
+    checked_inputs = ("command",)
     author = "rths"
     description = (
         "Servo-hydraulic actuator of a real-time hybrid simulation: pure delay (linear "
@@ -41,7 +39,6 @@ class Actuator(fs.RthsSlaveAccessors, Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        fs.setup(self, "Actuator")
         self.default_experiment = DefaultExperiment(start_time=0.0, step_size=DEFAULT_DT)
         fs.parameter(
             self,
@@ -85,50 +82,33 @@ class Actuator(fs.RthsSlaveAccessors, Fmi2Slave):
         self._raw = None
         self._count = 0
         self._lag = 0.0
-        self._clock = fs.StepClock(None)
 
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self._clock.start(start_time)
-
-    def exit_initialization_mode(self):
+    # -- the physics (the FMI life cycle is fs.RthsSlave's)
+    def initialise(self):
         tau_c = self.compensation_delay
-        try:
-            model = actuators.Actuator(
-                delay=self.delay,
-                model=self.model,
-                compensation=self.compensation,
-                compensation_delay=None if tau_c < 0.0 else tau_c,
-            )
-            A = actuators.pack(model, self.step_size)
-        except Exception as exc:
-            raise fs.initialisation_error(self, exc) from None
+        model = actuators.Actuator(
+            delay=self.delay,
+            model=self.model,
+            compensation=self.compensation,
+            compensation_delay=None if tau_c < 0.0 else tau_c,
+        )
+        A = actuators.pack(model, self.step_size)
         self._A = A
-        self._clock.dt = A[2]
         # plain lists: the kernel only indexes them
         self._sent = [0.0] * actuators.history_length(A)
         self._raw = [0.0] * actuators.RAW_LENGTH
         # t_0: the structure is at rest, its history starts with the command 0
         measured, self._count, self._lag = _step(A, self._sent, self._raw, 0, 0.0, 0.0)
         self.measured_displacement = measured
-        fs.finish_initialisation(self)
+        return A[actuators.A_DT]
 
-    def do_step(self, current_time, step_size):
-        if self._fmi_failed is not None:
-            return fs.refuse(self, current_time)
-        n = self._clock.advance(current_time, step_size)
-        if n.__class__ is str:
-            fs.refuse_step(self, current_time, n)
+    def step(self, current_time, n):
         command = self.command
-        if not _isfinite(command):
-            return fs.not_finite(self, current_time, "command", command)
         A, sent, raw = self._A, self._sent, self._raw
         count, lag = self._count, self._lag
-        try:
-            # N internal steps with the command held (zero-order hold)
-            for _ in range(n):
-                measured, count, lag = _step(A, sent, raw, count, lag, command)
-        except Exception as exc:
-            return fs.fail(self, current_time, fs.describe(exc))
+        # N internal steps with the command held (zero-order hold)
+        for _ in range(n):
+            measured, count, lag = _step(A, sent, raw, count, lag, command)
         self._count, self._lag = count, lag
         self.measured_displacement = measured
         return True

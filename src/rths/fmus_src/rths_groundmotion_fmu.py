@@ -15,7 +15,6 @@ import math
 import os
 
 from pythonfmu.default_experiment import DefaultExperiment
-from pythonfmu.fmi2slave import Fmi2Slave
 from rths_groundmotion_physics import fmi_support as fs
 from rths_groundmotion_physics.errors import RthsInputError
 
@@ -60,14 +59,14 @@ def read_motion(path: str) -> tuple[str, float, list[float]]:
     return description, dt, values
 
 
-class GroundMotion(fs.RthsSlaveAccessors, Fmi2Slave):
+class GroundMotion(fs.RthsSlave):
     """Ground acceleration record of a real-time hybrid simulation (rths)."""
 
+    model_name = "GroundMotion"
     author = "rths"
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        fs.setup(self, "GroundMotion")
         description, dt, values = read_motion(os.path.join(self.resources, CSV_NAME))
         self._dt = dt
         self._values = values
@@ -87,22 +86,15 @@ class GroundMotion(fs.RthsSlaveAccessors, Fmi2Slave):
             "Ground acceleration at the end of the step (the record's sample; 0 after its end)",
         )
         self.ground_acceleration = values[0]
-        self._clock = fs.StepClock(dt)
+        self._clock.dt = dt
 
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self._clock.start(start_time)
-
-    def exit_initialization_mode(self):
+    # -- the physics (the FMI life cycle is fs.RthsSlave's)
+    def initialise(self):
         self._k = 0
         self.ground_acceleration = self._values[0]
-        fs.finish_initialisation(self)
+        return self._dt
 
-    def do_step(self, current_time, step_size):
-        if self._fmi_failed is not None:
-            return fs.refuse(self, current_time)
-        n = self._clock.advance(current_time, step_size)
-        if n.__class__ is str:
-            fs.refuse_step(self, current_time, n)
+    def step(self, current_time, n):
         # N samples on: the output is the record's sample at the new point, exactly
         k = self._k + n
         self._k = k

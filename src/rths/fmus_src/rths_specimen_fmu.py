@@ -9,7 +9,10 @@ any communication step size works.
 Parameters: ``preset`` is one of the degradation cases of rths
 (:data:`boucwen.PRESETS`; ``linear`` is the elastic spring k x_m); any of the
 13 Bouc-Wen parameters set to a finite value overrides the preset's (NaN, the
-default, means "use the preset").
+default, means "use the preset"). ``omega`` is the circular frequency in the
+degradation energy; left NaN it is sqrt(stiffness / mass). rths's master sets
+``omega`` itself (the structure's 2 pi f), so the FMU packs exactly the
+native engine's coefficients.
 """
 
 from __future__ import annotations
@@ -17,7 +20,6 @@ from __future__ import annotations
 import math
 
 from pythonfmu.default_experiment import DefaultExperiment
-from pythonfmu.fmi2slave import Fmi2Slave
 from rths_specimen_physics import boucwen
 from rths_specimen_physics import fmi_support as fs
 from rths_specimen_physics.errors import RthsInputError
@@ -25,6 +27,9 @@ from rths_specimen_physics.integrators import DEFAULT_DT
 
 _isfinite = math.isfinite
 _step = boucwen.specimen_step
+_KIND = boucwen.P_KIND
+_SCALE = boucwen.P_SCALE
+_SUBSTEP = boucwen.P_SUBSTEP
 
 #: More Runge-Kutta sub-steps than this in one step means the run has diverged
 #: (an increment of 2e4 yield displacements): fail instead of computing for hours.
@@ -47,9 +52,11 @@ _DESCRIPTIONS = {
 }
 
 
-class Specimen(fs.RthsSlaveAccessors, Fmi2Slave):
+class Specimen(fs.RthsSlave):
     """Generalized Bouc-Wen specimen of a real-time hybrid simulation (rths)."""
 
+    model_name = "Specimen"
+    checked_inputs = ("displacement",)
     author = "rths"
     description = (
         "Experimental substructure of a real-time hybrid simulation: generalized Bouc-Wen "
@@ -59,7 +66,6 @@ class Specimen(fs.RthsSlaveAccessors, Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        fs.setup(self, "Specimen")
         self.default_experiment = DefaultExperiment(start_time=0.0, step_size=DEFAULT_DT)
         fs.parameter(
             self,
@@ -73,7 +79,15 @@ class Specimen(fs.RthsSlaveAccessors, Fmi2Slave):
             "mass",
             1.0,
             "kg",
-            "Mass of the structure; omega = sqrt(k / m) enters the degradation energy",
+            "Mass of the structure; omega = sqrt(k / m) when omega is NaN",
+        )
+        fs.parameter(
+            self,
+            "omega",
+            math.nan,
+            "rad/s",
+            "Circular frequency entering the degradation energy (energy_normalisation = model); "
+            "NaN: sqrt(stiffness / mass)",
         )
         fs.parameter(
             self,
@@ -102,6 +116,13 @@ class Specimen(fs.RthsSlaveAccessors, Fmi2Slave):
             "model",
             "Normalisation of the degradation energy: model or dimensionless",
         )
+        fs.parameter(
+            self,
+            "substep",
+            math.nan,
+            "1",
+            "Longest Runge-Kutta sub-step of the hysteresis, in model units; NaN: z_u / 100",
+        )
         fs.input(self, "displacement", 0.0, "m", "Displacement x_m imposed on the specimen")
         fs.output(self, "restoring_force", "N", "Restoring force r of the specimen")
         fs.output(
@@ -122,63 +143,55 @@ class Specimen(fs.RthsSlaveAccessors, Fmi2Slave):
         self._z = 0.0
         self._eps = 0.0
         self._xm = 0.0
-        self._clock = fs.StepClock(None)
 
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self._clock.start(start_time)
-
-    def exit_initialization_mode(self):
-        try:
-            overrides = {}
-            for name in boucwen.PARAMETER_NAMES:
-                value = getattr(self, name)
-                if value == value:  # NaN: keep the preset's value
-                    overrides[name] = value
-            parameters = boucwen.preset_parameters(self.preset, overrides)
-            k = self.stiffness
+    # -- the physics (the FMI life cycle is fs.RthsSlave's)
+    def initialise(self):
+        overrides = {}
+        for name in boucwen.PARAMETER_NAMES:
+            value = getattr(self, name)
+            if value == value:  # NaN: keep the preset's value
+                overrides[name] = value
+        parameters = boucwen.preset_parameters(self.preset, overrides)
+        k = self.stiffness
+        omega = self.omega
+        if omega != omega:  # NaN: from the structure's mass
             mass = self.mass
             if not (mass > 0.0 and _isfinite(mass)):
                 raise RthsInputError(f"mass must be finite and > 0, got {mass!r}")
             omega = math.sqrt(k / mass) if k > 0.0 else k
-            self._P = boucwen.pack(
-                parameters, k, omega, self.yield_displacement, self.energy_normalisation
-            )
-        except Exception as exc:
-            raise fs.initialisation_error(self, exc) from None
+        substep = self.substep
+        self._P = boucwen.pack(
+            parameters,
+            k,
+            omega,
+            self.yield_displacement,
+            self.energy_normalisation,
+            None if substep != substep else substep,
+        )
         self._z = 0.0
         self._eps = 0.0
         self._xm = 0.0
         self.restoring_force = 0.0
-        fs.finish_initialisation(self)
+        return None  # rate-independent: any communication step
 
-    def do_step(self, current_time, step_size):
-        if self._fmi_failed is not None:
-            return fs.refuse(self, current_time)
-        problem = self._clock.advance(current_time, step_size)
-        if problem.__class__ is str:
-            fs.refuse_step(self, current_time, problem)
+    def step(self, current_time, n):
         xm = self.displacement
-        if not _isfinite(xm):
-            return fs.not_finite(self, current_time, "displacement", xm)
         P = self._P
-        if P[17] != 0.0 and abs(xm - self._xm) > MAX_SUBSTEPS * P[16] * P[14]:
+        if P[_KIND] != 0.0 and abs(xm - self._xm) > MAX_SUBSTEPS * P[_SUBSTEP] * P[_SCALE]:
             return fs.fail(
                 self,
                 current_time,
                 f"displacement increment {xm - self._xm!r} m needs more than {MAX_SUBSTEPS} "
                 "Runge-Kutta sub-steps: the run has diverged",
             )
-        try:
-            r, self._z, self._eps = _step(P, self._z, self._eps, self._xm, xm)
-        except Exception as exc:
-            return fs.fail(self, current_time, fs.describe(exc))
+        r, self._z, self._eps = _step(P, self._z, self._eps, self._xm, xm)
         self._xm = xm
         self.restoring_force = r
         return True
 
     def _hysteretic_displacement(self):
         P = self._P
-        return 0.0 if P is None else self._z * P[14]
+        return 0.0 if P is None else self._z * P[_SCALE]
 
     def _hysteretic_energy(self):
         P = self._P

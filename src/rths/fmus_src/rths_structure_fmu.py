@@ -27,7 +27,6 @@ from __future__ import annotations
 import math
 
 from pythonfmu.default_experiment import DefaultExperiment
-from pythonfmu.fmi2slave import Fmi2Slave
 from rths_structure_physics import fmi_support as fs
 from rths_structure_physics import integrators
 
@@ -35,11 +34,14 @@ _isfinite = math.isfinite
 _start = integrators.structure_start
 _predict = integrators.structure_predict
 _correct = integrators.structure_correct
+_DT = integrators.S_DT
 
 
-class Structure(fs.RthsSlaveAccessors, Fmi2Slave):
+class Structure(fs.RthsSlave):
     """SDOF structure of a real-time hybrid simulation (rths)."""
 
+    model_name = "Structure"
+    checked_inputs = ("restoring_force", "ground_acceleration")
     author = "rths"
     description = (
         "Analytical substructure of a real-time hybrid simulation: SDOF mass and damping, "
@@ -49,7 +51,6 @@ class Structure(fs.RthsSlaveAccessors, Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        fs.setup(self, "Structure")
         self.default_experiment = DefaultExperiment(
             start_time=0.0, step_size=integrators.DEFAULT_DT
         )
@@ -118,46 +119,29 @@ class Structure(fs.RthsSlaveAccessors, Fmi2Slave):
         )
         self._S = None
         self._state = None
-        self._clock = fs.StepClock(None)
 
-    # -- FMI
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self._clock.start(start_time)
-
-    def exit_initialization_mode(self):
-        try:
-            self._S = integrators.pack(
-                self.integrator,
-                self.step_size,
-                self.natural_frequency,
-                self.damping_ratio,
-                self.mass,
-            )
-        except Exception as exc:
-            raise fs.initialisation_error(self, exc) from None
-        self._clock.dt = self._S[1]
+    # -- the physics (the FMI life cycle is fs.RthsSlave's)
+    def initialise(self):
+        self._S = integrators.pack(
+            self.integrator,
+            self.step_size,
+            self.natural_frequency,
+            self.damping_ratio,
+            self.mass,
+        )
         self._state = None
         self.displacement = 0.0
-        fs.finish_initialisation(self)
+        return self._S[_DT]
 
-    def do_step(self, current_time, step_size):
-        if self._fmi_failed is not None:
-            return fs.refuse(self, current_time)
-        n = self._clock.advance(current_time, step_size)
-        if n.__class__ is str:
-            fs.refuse_step(self, current_time, n)
+    def step(self, current_time, n):
         r = self.restoring_force
         ag = self.ground_acceleration
-        if not _isfinite(r):
-            return fs.not_finite(self, current_time, "restoring_force", r)
-        if not _isfinite(ag):
-            return fs.not_finite(self, current_time, "ground_acceleration", ag)
         S = self._S
         state = self._state
         t = current_time
         try:
             # N internal steps with the inputs held (zero-order hold); N = 1 is
-            # the master stepping at step_size, exactly as before
+            # the master stepping at step_size
             for k in range(n):
                 state = _start(S, 0.0, 0.0, r, ag) if state is None else _correct(S, state, r, ag)
                 if not _isfinite(state[2]):
@@ -169,8 +153,8 @@ class Structure(fs.RthsSlaveAccessors, Fmi2Slave):
                     )
                 state = _predict(S, state)
                 self._state = state
-                t = current_time + (k + 1) * S[1]
-        except Exception as exc:  # an FMU must report, never raise, inside a step
+                t = current_time + (k + 1) * S[_DT]
+        except Exception as exc:  # reported at the internal step's time
             return fs.fail(self, t, fs.describe(exc))
         self.displacement = state[0]
         return True

@@ -1,0 +1,213 @@
+"""The typed description of one RTHS system, the input of both engines.
+
+>>> from rths.system import Structure, ResolvedSpecimen, System
+
+A :class:`System` is everything one run needs, resolved and frozen: the
+structure, the specimen with its yield displacement u_y already resolved (a
+strength ratio has been turned into u_y by an elastic run), the actuator,
+the integrator, the time step and the ground motion. Both engines take it:
+
+* the native engine packs it into the flat tuples its compiled kernels read,
+  in one place (:func:`rths.engine.pack`);
+* the FMU engine maps it forward to FMU parameters, in one place
+  (:func:`rths.cosim.fmu_parameters`); each FMU's own ``pack`` of those
+  parameters gives the very tuples of the native engine, bit for bit (the
+  FMUs receive the values packing needs, e.g. the specimen's ``omega``, so
+  nothing has to be searched for).
+
+This module is not bundled into the FMUs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from . import actuators, boucwen, integrators
+from .actuators import Actuator
+from .errors import RthsInputError, require_nonnegative, require_positive
+
+
+@dataclass(frozen=True)
+class Structure:
+    """The SDOF structure (analytical mass and damping, specimen stiffness).
+
+    Attributes
+    ----------
+    natural_frequency : float
+        f [Hz]; k = m (2 pi f)**2.
+    damping_ratio : float
+        zeta [1].
+    mass : float
+        m [kg].
+    """
+
+    natural_frequency: float
+    damping_ratio: float = 0.02
+    mass: float = 1.0
+
+    def validate(self) -> Structure:
+        require_positive("natural frequency", self.natural_frequency)
+        require_nonnegative("damping ratio", self.damping_ratio)
+        require_positive("mass", self.mass)
+        return self
+
+    @property
+    def omega(self) -> float:
+        """Natural circular frequency [rad/s]."""
+        return 2.0 * math.pi * self.natural_frequency
+
+    @property
+    def stiffness(self) -> float:
+        """Initial stiffness k = m omega**2 [N/m]."""
+        return self.mass * self.omega**2
+
+
+@dataclass(frozen=True)
+class ResolvedSpecimen:
+    """A specimen with every value its kernel needs resolved.
+
+    Attributes
+    ----------
+    preset : str
+        The preset it came from (``linear`` is the spring k x_m).
+    parameters : BoucWenParameters or None
+        The Bouc-Wen parameters (preset with overrides applied); None for linear.
+    stiffness : float
+        Initial stiffness k [N/m].
+    omega : float
+        Circular frequency [rad/s] entering the degradation energy (the
+        structure's, with ``energy_normalisation="model"``).
+    yield_displacement : float or None
+        u_y [m], mapped onto z_u; None for linear.
+    energy_normalisation : {"model", "dimensionless"}
+    substep : float or None
+        Longest Runge-Kutta sub-step in model units (None: z_u / 100).
+    """
+
+    preset: str
+    parameters: boucwen.BoucWenParameters | None
+    stiffness: float
+    omega: float
+    yield_displacement: float | None = None
+    energy_normalisation: str = "model"
+    substep: float | None = None
+
+    @classmethod
+    def linear(cls, structure: Structure) -> ResolvedSpecimen:
+        """The elastic spring k x_m of ``structure``'s stiffness."""
+        return cls("linear", None, structure.stiffness, structure.omega)
+
+    @property
+    def is_linear(self) -> bool:
+        return self.parameters is None
+
+    def validate(self) -> ResolvedSpecimen:
+        """Raise :class:`RthsInputError` naming the first value out of range."""
+        if self.parameters is not None and self.yield_displacement is None:
+            raise RthsInputError(f"the {self.preset} specimen needs a yield displacement")
+        self.pack()
+        return self
+
+    def pack(self) -> tuple:
+        """The tuple :func:`rths.boucwen.specimen_step` reads (:func:`rths.boucwen.pack`)."""
+        uy = self.yield_displacement
+        return boucwen.pack(
+            self.parameters,
+            self.stiffness,
+            self.omega,
+            1.0 if uy is None else uy,
+            self.energy_normalisation,
+            self.substep,
+        )
+
+    def hysteretic_energy(self, energy_state: float) -> float:
+        """Hysteretic energy [J] from the kernel's energy state eps (model units)."""
+        return boucwen.hysteretic_energy(self.pack(), energy_state)
+
+    def energy_state(self, hysteretic_energy: float) -> float:
+        """The kernel's energy state eps from the hysteretic energy [J] (inverse of the above)."""
+        P = self.pack()
+        ceps = P[boucwen.P_ENERGY_COEFFICIENT]
+        if P[boucwen.P_KIND] == boucwen.LINEAR or ceps == 0.0:
+            return 0.0
+        alpha, k, scale = P[boucwen.P_ALPHA], P[boucwen.P_STIFFNESS], P[boucwen.P_SCALE]
+        return hysteretic_energy * ceps / ((1.0 - alpha) * k * scale * scale)
+
+    @property
+    def displacement_scale(self) -> float:
+        """u_y / z_u [m per model unit]: physical over model displacement (1 for linear)."""
+        return self.pack()[boucwen.P_SCALE] if self.parameters is not None else 1.0
+
+
+def _frozen_motion(ag) -> np.ndarray | None:
+    """``ag`` as a read-only contiguous float64 array (copied unless it already is one)."""
+    if ag is None:
+        return None
+    if (
+        isinstance(ag, np.ndarray)
+        and ag.dtype == np.float64
+        and ag.flags.c_contiguous
+        and not ag.flags.writeable
+    ):
+        return ag
+    out = np.array(ag, dtype=np.float64, order="C", copy=True)
+    out.flags.writeable = False
+    return out
+
+
+@dataclass(frozen=True)
+class System:
+    """One RTHS system: what both engines run.
+
+    Attributes
+    ----------
+    structure : Structure
+    specimen : ResolvedSpecimen
+    actuator : Actuator
+    integrator : str
+        One of :data:`rths.integrators.INTEGRATORS`.
+    dt : float
+        Time step [s]: the integration step and the motion's sampling.
+    ground_acceleration : numpy.ndarray or None
+        a_g [m/s2] at t_i = i dt (read-only; not part of equality or hashing).
+        None describes the system without a motion (FMU parameters, SSP export).
+    """
+
+    structure: Structure
+    specimen: ResolvedSpecimen
+    actuator: Actuator = field(default_factory=Actuator)
+    integrator: str = "CR"
+    dt: float = integrators.DEFAULT_DT
+    ground_acceleration: np.ndarray | None = field(default=None, compare=False, repr=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "ground_acceleration", _frozen_motion(self.ground_acceleration))
+
+    def validate(self) -> System:
+        """Raise :class:`RthsInputError` naming the first value out of range."""
+        self.structure.validate()
+        self.specimen.validate()
+        self.actuator.validate()
+        self.pack_structure()
+        return self
+
+    def with_actuator(self, actuator: Actuator) -> System:
+        """The same system with another actuator (the motion is shared, not copied)."""
+        return replace(self, actuator=actuator)
+
+    def pack_structure(self) -> tuple:
+        """The tuple the integrator kernels read (:func:`rths.integrators.pack`)."""
+        s = self.structure
+        return integrators.pack(
+            self.integrator, self.dt, s.natural_frequency, s.damping_ratio, s.mass
+        )
+
+    def pack_actuator(self) -> tuple:
+        """The tuple :func:`rths.actuators.actuator_step` reads (:func:`rths.actuators.pack`)."""
+        return actuators.pack(self.actuator, self.dt)
+
+
+__all__ = ["ResolvedSpecimen", "Structure", "System"]
