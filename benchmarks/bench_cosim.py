@@ -8,7 +8,7 @@ Not a test: it asserts nothing about speed, it prints tables.
 
 What is timed
 -------------
-``FmuEngine().run(ag, S, P, A, x_exact, limit=...)`` exactly as
+``FmuEngine().run(system, x_exact, limit=...)`` exactly as
 :meth:`rths.simulation.PreparedRun.run` calls it (no histories): the three
 FMUs reset and initialised, then one communication step per sample through
 fmpy's low-level FMI 2.0 functions (Gauss-Seidel; Jacobi for comparison).
@@ -43,10 +43,11 @@ import time
 
 import numpy as np
 
-from rths import actuators, boucwen, integrators
+from rths import boucwen
 from rths.actuators import Actuator
-from rths.cosim import FmuEngine
+from rths.cosim import FmuEngine, fmu_parameters
 from rths.engine import NativeEngine
+from rths.system import ResolvedSpecimen, Structure, System
 
 DT = 1.0 / 1024.0
 TARGET_STEPS = 44 * 15 * 30 * 1024
@@ -73,17 +74,16 @@ def motion(duration: float, seed: int = 7) -> np.ndarray:
     return acc * (3.0 / np.max(np.abs(acc)))
 
 
-def packed(ag: np.ndarray, preset: str, delay: float):
-    S = integrators.pack("CR", DT, 1.0, 0.02, 1.0)
-    omega = 2 * math.pi
-    k = omega**2
+def make_system(ag: np.ndarray, preset: str, delay: float) -> System:
+    structure = Structure(1.0, 0.02, 1.0)
     elastic = NativeEngine().run(
-        ag, S, boucwen.pack(None, k, omega, 1.0), actuators.pack(Actuator(), DT)
+        System(structure, ResolvedSpecimen.linear(structure), Actuator(), "CR", DT, ag)
     )
     uy = elastic.summary["peak_displacement"] / 4.0
-    P = boucwen.pack(boucwen.PRESETS[preset], k, omega, uy)
-    A = actuators.pack(Actuator(delay), DT)
-    return S, P, A
+    specimen = ResolvedSpecimen(
+        preset, boucwen.PRESETS[preset], structure.stiffness, structure.omega, uy
+    )
+    return System(structure, specimen, Actuator(delay), "CR", DT, ag)
 
 
 def best_of(fn, reps: int) -> float:
@@ -95,10 +95,11 @@ def best_of(fn, reps: int) -> float:
     return best
 
 
-def master_only(engine: FmuEngine, ag, S, P, A, exact, reps: int) -> float:
+def master_only(engine: FmuEngine, system_: System, exact, reps: int) -> float:
     """Seconds of one run with every hot-loop FMI function a Python no-op."""
     system = engine.system()
-    engine.run(ag, S, P, A, x_exact=exact)  # configured, outputs at t_0 in the buffer
+    ag = system_.ground_acceleration
+    engine.run(system_, x_exact=exact)  # configured, outputs at t_0 in the buffer
 
     def ok(*args):
         return 0
@@ -114,11 +115,14 @@ def master_only(engine: FmuEngine, ag, S, P, A, exact, reps: int) -> float:
             inst.set_real, inst.do_step, inst.get_real = s, d, g
 
 
-def per_fmu(engine: FmuEngine, ag, S, P, A, steps: int) -> dict[str, tuple[float, float, float]]:
+def per_fmu(
+    engine: FmuEngine, system_: System, steps: int
+) -> dict[str, tuple[float, float, float]]:
     """us per call of set/doStep/get of each FMU, replaying a real run's inputs."""
     import ctypes
 
-    raw = engine.run(ag, S, P, A, record=True)
+    ag = system_.ground_acceleration
+    raw = engine.run(system_, record=True)
     hist = raw.history
     system = engine.system()
     out = {}
@@ -128,8 +132,8 @@ def per_fmu(engine: FmuEngine, ag, S, P, A, steps: int) -> dict[str, tuple[float
         ("Specimen", system.specimen, "displacement", 1, "restoring_force"),
     )
     for name, inst, input_name, row, output in cases:
-        engine.run(ag, S, P, A)  # reset and initialise everything again
-        inst.initialize(engine_parameters(S, P, A)[inst.instance_name])
+        engine.run(system_)  # reset and initialise everything again
+        inst.initialize(fmu_parameters(system_)[inst.instance_name])
         vin, nin = inst.refs(input_name)
         vout, nout = inst.refs(output)
         values = ag[:steps] if row is None else hist[row, 1 : steps + 1]
@@ -154,12 +158,6 @@ def per_fmu(engine: FmuEngine, ag, S, P, A, steps: int) -> dict[str, tuple[float
     return out
 
 
-def engine_parameters(S, P, A):
-    from rths.cosim import parameters_from_packed
-
-    return parameters_from_packed(S, P, A)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--duration", type=float, default=30.0, help="motion duration [s]")
@@ -179,16 +177,14 @@ def main() -> None:
     worst = 0.0
     for preset in ("linear", "none", "stiffness-significant"):
         for delay in (0.0, 0.008):
-            S, P, A = packed(ag, preset, delay)
-            exact = native.run(ag, S, P, actuators.pack(Actuator(), DT), record=True).history[0]
-            native.run(ag, S, P, A, x_exact=exact)  # JIT / cache load
-            gs.run(ag, S, P, A, x_exact=exact)  # extraction, instantiation
-            t_gs = best_of(lambda S=S, P=P, A=A, e=exact: gs.run(ag, S, P, A, x_exact=e), args.reps)
-            t_j = best_of(lambda S=S, P=P, A=A, e=exact: jac.run(ag, S, P, A, x_exact=e), args.reps)
-            t_n = best_of(
-                lambda S=S, P=P, A=A, e=exact: native.run(ag, S, P, A, x_exact=e), args.reps
-            )
-            t_m = master_only(gs, ag, S, P, A, exact, args.reps)
+            sy = make_system(ag, preset, delay)
+            exact = native.run(sy.with_actuator(Actuator()), record=True).history[0]
+            native.run(sy, x_exact=exact)  # JIT / cache load
+            gs.run(sy, x_exact=exact)  # extraction, instantiation
+            t_gs = best_of(lambda sy=sy, e=exact: gs.run(sy, x_exact=e), args.reps)
+            t_j = best_of(lambda sy=sy, e=exact: jac.run(sy, x_exact=e), args.reps)
+            t_n = best_of(lambda sy=sy, e=exact: native.run(sy, x_exact=e), args.reps)
+            t_m = master_only(gs, sy, exact, args.reps)
             us = t_gs / steps * 1e6
             um = t_m / steps * 1e6
             worst = max(worst, us)
@@ -198,8 +194,8 @@ def main() -> None:
                 f"{t_gs / t_n:>10.0f}x"
             )
     print("\nper FMU, us per call (stiffness-significant, 8 ms), inputs of a real run replayed:")
-    S, P, A = packed(ag, "stiffness-significant", 0.008)
-    for name, (a, b, c) in per_fmu(gs, ag, S, P, A, min(steps, 20000)).items():
+    sy = make_system(ag, "stiffness-significant", 0.008)
+    for name, (a, b, c) in per_fmu(gs, sy, min(steps, 20000)).items():
         print(f"  {name:<10} fmi2SetReal {a:6.2f}   fmi2DoStep {b:6.2f}   fmi2GetReal {c:6.2f}")
     minutes = TARGET_STEPS * worst * 1e-6 / PROCESSES / 60.0
     print(

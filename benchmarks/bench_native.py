@@ -8,10 +8,10 @@ Not a test: it asserts nothing about speed, it prints a table.
 
 What is timed
 -------------
-``NativeEngine().run(ag, S, P, A, x_exact, limit=...)``: one whole run of the
-numba kernel (:func:`rths.engine._run_kernel`) on the packed structure ``S``,
-specimen ``P`` and actuator ``A``, exactly as :meth:`rths.simulation.PreparedRun.run`
-calls it. The first call of the session (JIT compilation, or loading numba's
+``NativeEngine().run(system, x_exact, limit=...)``: one whole run of the
+numba kernel (:func:`rths.engine._run_kernel`) on the structure ``S``,
+specimen ``P`` and actuator ``A`` tuples of :func:`rths.engine.pack`, exactly
+as :meth:`rths.simulation.PreparedRun.run` calls it. The first call of the session (JIT compilation, or loading numba's
 on-disk cache) is made and discarded before any timing.
 
 Beside it, ``benchmarks/c/rths_loop.c``: the same algorithms equation by
@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import dataclasses
 import json
 import math
 import os
@@ -101,8 +102,8 @@ def synthetic_motion(duration: float = DURATION, dt: float = DT, seed: int = SEE
 
 def build_cases(ag: np.ndarray) -> list[dict]:
     """Pack every (specimen, delay) case; the exact run comes from :func:`rths.simulation.prepare`."""
-    from rths import actuators
     from rths.actuators import Actuator
+    from rths.engine import pack
     from rths.simulation import Specimen, Structure, prepare
 
     structure = Structure(FREQUENCY, DAMPING, MASS)
@@ -115,15 +116,16 @@ def build_cases(ag: np.ndarray) -> list[dict]:
         prepared = prepare(ag, DT, structure, specimen, "CR")
         for tau in DELAYS:
             actuator = Actuator(delay=tau, model="pure-delay", compensation="none")
+            system = prepared.system.with_actuator(actuator)
+            S, P, A = pack(system)
             cases.append(
                 {
                     "specimen": preset,
                     "tau": tau,
                     "prepared": prepared,
                     "actuator": actuator,
-                    "S": np.asarray(prepared.S, dtype=np.float64),
-                    "P": np.asarray(prepared.P, dtype=np.float64),
-                    "A": np.asarray(actuators.pack(actuator, DT), dtype=np.float64),
+                    "system": system,
+                    "P": P,
                 }
             )
     return cases
@@ -164,17 +166,15 @@ class CEngine:
     def __init__(self, dll: ctypes.CDLL):
         self.dll = dll
 
-    def run(self, ag, S, P, A, x_exact=None, record=False, limit=math.inf):
+    def run(self, system, x_exact=None, record=False, limit=math.inf):
         """Same arguments as :meth:`rths.engine.NativeEngine.run`; returns a RawRun."""
-        from rths import actuators, engine
-        from rths.engine import SUMMARY_FIELDS, RawRun
+        from rths import actuators
+        from rths.engine import HISTORY_ROWS, SUMMARY_FIELDS, RawRun, pack
 
-        rows = len(getattr(engine, "HISTORY_ROWS", (0, 1, 2)))
-        ag = np.ascontiguousarray(ag, dtype=np.float64)
+        rows = len(HISTORY_ROWS)
+        ag = np.ascontiguousarray(system.ground_acceleration, dtype=np.float64)
         n = ag.shape[0]
-        S = np.ascontiguousarray(S, dtype=np.float64)
-        P = np.ascontiguousarray(P, dtype=np.float64)
-        A = np.ascontiguousarray(A, dtype=np.float64)
+        S, P, A = (np.ascontiguousarray(t, dtype=np.float64) for t in pack(system))
         sent = np.zeros(actuators.history_length(A))
         raw = np.zeros(actuators.RAW_LENGTH)
         exact = np.empty(0) if x_exact is None else np.ascontiguousarray(x_exact, dtype=np.float64)
@@ -211,14 +211,7 @@ class CEngine:
 def _time_once(engine, ag, case) -> tuple[float, dict]:
     prepared = case["prepared"]
     t0 = time.perf_counter_ns()
-    out = engine.run(
-        ag,
-        case["S"],
-        case["P"],
-        case["A"],
-        x_exact=prepared.exact_displacement,
-        limit=prepared.limit,
-    )
+    out = engine.run(case["system"], x_exact=prepared.exact_displacement, limit=prepared.limit)
     elapsed = time.perf_counter_ns() - t0
     return float(elapsed), out.summary
 
@@ -237,11 +230,10 @@ def relative_mismatch(a: dict, b: dict) -> float:
 
 def history_mismatch(native, c_engine, ag, case) -> float:
     """Largest |native - C| / max|native| over the rows of the recorded histories."""
-    args = (ag, case["S"], case["P"], case["A"])
     prepared = case["prepared"]
     kw = {"x_exact": prepared.exact_displacement, "limit": prepared.limit, "record": True}
-    hn = native.run(*args, **kw).history
-    hc = c_engine.run(*args, **kw).history
+    hn = native.run(case["system"], **kw).history
+    hc = c_engine.run(case["system"], **kw).history
     if hn.shape != hc.shape:
         return math.inf
     worst = 0.0
@@ -255,12 +247,14 @@ def history_mismatch(native, c_engine, ag, case) -> float:
 
 def substeps_per_step(case) -> float:
     """Mean number of RK4 sub-steps per step (nsub rule of the kernel) in the timed run."""
+    from rths.boucwen import LINEAR, P_KIND, P_SCALE, P_SUBSTEP
+
     P = case["P"]
-    if P[17] == 0.0:
+    if P[P_KIND] == LINEAR:
         return 0.0
     raw = case["prepared"].run(case["actuator"], record=True)[1]
-    dx = np.diff(raw.history[1]) / P[14]
-    nsub = np.where(dx == 0.0, 0, np.maximum(np.ceil(np.abs(dx) / P[16]), 1))
+    dx = np.diff(raw.history[1]) / P[P_SCALE]
+    nsub = np.where(dx == 0.0, 0, np.maximum(np.ceil(np.abs(dx) / P[P_SUBSTEP]), 1))
     return float(np.mean(nsub))
 
 
@@ -327,10 +321,7 @@ def pure_python_worker(seconds: float) -> None:
         for _ in range(PURE_REPS):
             t0 = time.perf_counter_ns()
             engine.run(
-                short,
-                case["S"],
-                case["P"],
-                case["A"],
+                dataclasses.replace(case["system"], ground_acceleration=short),
                 x_exact=case["prepared"].exact_displacement[:n],
                 limit=case["prepared"].limit,
             )

@@ -102,15 +102,17 @@ def test_bad_actuators_are_rejected(kwargs, needle):
 
 
 def test_native_batch_equals_single_runs(quake):
-    from rths import boucwen, integrators
+    from rths import boucwen
     from rths.engine import NativeEngine
+    from rths.system import ResolvedSpecimen, Structure, System
 
-    S = integrators.pack("CR", DT, 2.0, 0.02, 1.0)
-    P = boucwen.pack(boucwen.PRESETS["none"], (2 * math.pi * 2) ** 2, 2 * math.pi * 2, 0.01)
+    w = 2 * math.pi * 2
+    specimen = ResolvedSpecimen("none", boucwen.PRESETS["none"], w**2, w, 0.01)
+    system = System(Structure(2.0, 0.02, 1.0), specimen, Actuator(), "CR", DT, quake)
     engine = NativeEngine()
-    exact = engine.run(quake, S, P, actuators.pack(Actuator(), DT), record=True).history[0]
-    packs = [actuators.pack(Actuator(d), DT) for d in (0.001, 0.0025, 0.004)]
-    batch = engine.run_batch(quake, S, P, packs, x_exact=exact)
-    single = [engine.run(quake, S, P, A, x_exact=exact).summary for A in packs]
+    exact = engine.run(system, record=True).history[0]
+    candidates = [Actuator(d) for d in (0.001, 0.0025, 0.004)]
+    batch = engine.run_batch(system, candidates, x_exact=exact)
+    single = [engine.run(system.with_actuator(a), x_exact=exact).summary for a in candidates]
     assert batch == single
     assert batch[0]["max_abs_error"] < batch[1]["max_abs_error"] < batch[2]["max_abs_error"]
