@@ -324,20 +324,42 @@ def test_random_systems_run_bit_for_bit_in_the_fmus(fmu_paths):
     """The FMUs really pack what fmu_parameters says: short random runs equal the native ones."""
     rng = np.random.default_rng(8)
     ag = synthetic_motion(duration=0.25, dt=DT, seed=2, pga_g=0.4)
-    for preset, norm in [
-        ("linear", "model"),
-        ("none", "dimensionless"),
-        ("stiffness-moderate", "model"),
+    for preset, norm, substep in [
+        ("linear", "model", None),
+        ("none", "dimensionless", None),
+        ("stiffness-moderate", "model", None),
+        ("strength-significant", "model", 0.0037),  # model units: z_u = 0.1
     ]:
         system = random_system(rng, "CR", preset, norm)
         system = dataclasses.replace(
-            system, dt=DT, structure=Structure(1.0 + rng.random(), 0.02, system.structure.mass)
+            system,
+            dt=DT,
+            structure=Structure(1.0 + rng.random(), 0.02, system.structure.mass),
+            specimen=dataclasses.replace(system.specimen, substep=substep),
+            ground_acceleration=ag,
         )
-        system = dataclasses.replace(system, ground_acceleration=ag)
         native = NativeEngine().run(system, record=True)
         fmu = FmuEngine().run(system, record=True)
         assert np.array_equal(native.history, fmu.history), preset
         assert_same_run(native, fmu, 1e-12)
+
+
+def test_specimen_fmu_without_omega_takes_it_from_the_mass(fmu_paths, motion):
+    """Other FMI tools may leave omega unset: omega = sqrt(stiffness / mass) then."""
+    structure = Structure(1.1, 0.02, 3.0)
+    specimen = Specimen("stiffness-significant", yield_displacement=0.004)
+    params = fmus.system_parameters(structure, specimen, Actuator(0.005), 0.004, "CR", DT)
+    system = get_system(fmu_paths)
+    system.configure(params)
+    given = system.run(motion, record=True).history["restoring_force"]
+    del params["specimen"]["omega"]
+    params["specimen"]["mass"] = structure.mass
+    system.configure(params)
+    from_mass = system.run(motion, record=True).history["restoring_force"]
+    assert rel(given, from_mass) <= 1e-12  # sqrt(m omega^2 / m) is omega to an ulp
+    params["specimen"]["mass"] = 4 * structure.mass  # half the omega: less degradation
+    system.configure(params)
+    assert rel(given, system.run(motion, record=True).history["restoring_force"]) > 1e-6
 
 
 # --------------------------------------------------------------------------- errors

@@ -62,9 +62,11 @@ EXPECTED = {
     "Specimen": {
         "stiffness": ("parameter", "N/m"),
         "mass": ("parameter", "kg"),
+        "omega": ("parameter", "rad/s"),
         "yield_displacement": ("parameter", "m"),
         "preset": ("parameter", None),
         "energy_normalisation": ("parameter", None),
+        "substep": ("parameter", "1"),
         **{
             name: ("parameter", "1")
             for name in (
