@@ -332,7 +332,7 @@ def _dissipation_steps(params, seed):
     dissipated = []
     for x_old, x_new in zip(path[:-1], path[1:], strict=True):
         _, z, eps = boucwen.specimen_step(P, z, eps, x_old, x_new)
-        dissipated.append(eps / P[15] - z * z / (2 * params.A))
+        dissipated.append(eps / P[boucwen.P_ENERGY_COEFFICIENT] - z * z / (2 * params.A))
     return np.diff(dissipated)
 
 
@@ -360,7 +360,7 @@ def test_dissipated_energy_never_decreases(seed):
     rng = np.random.default_rng(seed)
     path = _random_path(rng, params.ultimate_displacement)
     z = eps = 0.0
-    ceps = P[15]
+    ceps = P[boucwen.P_ENERGY_COEFFICIENT]
     dissipated = []
     for x_old, x_new in zip(path[:-1], path[1:], strict=True):
         _, z, eps = boucwen.specimen_step(P, z, eps, x_old, x_new)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -113,6 +114,11 @@ class ResolvedSpecimen:
 
     def pack(self) -> tuple:
         """The tuple :func:`rths.boucwen.specimen_step` reads (:func:`rths.boucwen.pack`)."""
+        return self._packed
+
+    @cached_property
+    def _packed(self) -> tuple:
+        # packed once per specimen: every run of a critical-delay search reuses it
         uy = self.yield_displacement
         return boucwen.pack(
             self.parameters,

@@ -24,6 +24,10 @@ What it adds to pythonfmu
   refuses any other step, or a jump in time, instead of silently running.
 * Failures reported through the FMU logger with the FMU, the instance, the
   variable or step and the simulation time.
+* :class:`RthsSlave`, the base of every slave: the experiment setup, the
+  initialisation and the ``do_step`` prologue (failure latch, step clock,
+  finite inputs) written once; a slave implements only ``initialise`` and
+  ``step``, its physics.
 
 Status mapping (pythonfmu 0.7): ``do_step`` returning False gives
 ``fmi2Discard``; any Python exception escaping a slave method gives
