@@ -112,10 +112,13 @@ def test_qualitative_conclusions_of_the_quick_run(quick_run: dict) -> None:
 def test_fit_summary_sd_is_the_fitted_lognormals_standard_deviation() -> None:
     from scipy.stats import lognorm
 
+    from rths.fits import GroupEntry
     from rths.reproduce import _fit_summary
 
     mu, sigma = -6.2, 0.45
-    g = {"n": 44, "n_censored": 0, "median_s": math.exp(mu), "mu": mu, "sigma": sigma}
+    g = GroupEntry(
+        group={}, n=44, n_censored=0, median_s=math.exp(mu), mu=mu, sigma=sigma, target_pct=10.0
+    )
     ref = 1e3 * lognorm(s=sigma, scale=math.exp(mu)).std()
     assert _fit_summary(g)["sd_ms"] == pytest.approx(ref, rel=1e-3)
 

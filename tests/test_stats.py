@@ -461,7 +461,7 @@ def fits_doc():
         n_resamples=400,
         excluded=excluded,
     )
-    return json.loads(json.dumps(stats._nan_to_none(doc)))  # as read back from a file
+    return json.loads(doc.dumps())  # as read back from a file
 
 
 def test_select_group(fits_doc):

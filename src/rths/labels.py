@@ -22,7 +22,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from .stats import ductility_bin_range, group_sort_key
+from .fits import ductility_bin_range, group_sort_key, reading_order
 
 __all__ = [
     "DASH",
@@ -155,28 +155,14 @@ def group_label(group: Mapping[str, Any]) -> str:
     return ", ".join(value_label(k, v) for k, v in group.items())
 
 
-def sort_groups(groups: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Fit groups (of a fits document) in reading order.
+def sort_groups(groups: list[Any]) -> list[Any]:
+    """Fit groups (of a fits document) in reading order: :func:`rths.fits.reading_order`.
 
     The pooled group first, then per grouping level (the same columns) in the
     order the document has them, each level sorted by
     :func:`rths.stats.group_sort_key` of its values (bins by their lower edge).
     """
-    levels: list[tuple[str, ...]] = []
-    for g in groups:
-        cols = tuple(g["group"])
-        if cols not in levels:
-            levels.append(cols)
-
-    def key(g: dict[str, Any]) -> tuple:
-        cols = tuple(g["group"])
-        return (
-            len(cols) > 0,
-            levels.index(cols),
-            tuple(group_sort_key(c, g["group"][c]) for c in cols),
-        )
-
-    return sorted(groups, key=key)
+    return reading_order(groups)
 
 
 def format_probability(p: Any) -> str:

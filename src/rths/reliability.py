@@ -29,17 +29,21 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from scipy import stats as sps
 
 from .errors import RthsInputError, require_delay, require_positive
+from .fits import DuctilityRegression, FitsDocument, GroupEntry, describe_group
 
 __all__ = [
+    "DuctilityLaw",
     "allowable_delay",
     "assess",
     "describe_group",
+    "ductility_law",
     "fit_parameters",
     "probability_of_exceedance",
     "regression_parameters",
@@ -98,44 +102,7 @@ def allowable_delay(probability: Any, mu: Any, sigma: Any) -> Any:
 # --------------------------------------------------------------------------- #
 # Picking the fit
 # --------------------------------------------------------------------------- #
-def describe_group(group: Mapping[str, Any]) -> str:
-    """``"preset=moderate natural_frequency=1"``, or ``"(all)"`` for the pooled group."""
-    if not group:
-        return "(all)"
-    return " ".join(f"{k}={_fmt_value(v)}" for k, v in group.items())
-
-
-def _fmt_value(v: Any) -> str:
-    if v is None:
-        return "null"
-    if isinstance(v, float):
-        return f"{v:g}"
-    return str(v).replace(" ", "")
-
-
-def _matches(stored: Any, text: str, bin_range: Sequence[Any] | None = None) -> bool:
-    """Does a group's stored value match a KEY=VALUE text from the command line?"""
-    t = text.strip()
-    if stored is None:
-        return t.lower() in ("null", "none", "nan", "")
-    if isinstance(stored, bool):
-        return t.lower() in (("true", "1", "yes") if stored else ("false", "0", "no"))
-    if isinstance(stored, (int, float)):
-        try:
-            return math.isclose(float(stored), float(t), rel_tol=1e-9, abs_tol=1e-12)
-        except ValueError:
-            return False
-    if str(stored).replace(" ", "") == t.replace(" ", ""):
-        return True
-    if bin_range is not None:
-        # A ductility bin also matches a ductility value inside it.
-        try:
-            x = float(t)
-        except ValueError:
-            return False
-        lo, hi = bin_range
-        return (lo is None or x >= lo) and (hi is None or x < hi)
-    return False
+# describe_group (from rths.fits, imported above) names a group in messages.
 
 
 def parse_group_args(items: Sequence[str] | None) -> dict[str, str]:
@@ -149,44 +116,22 @@ def parse_group_args(items: Sequence[str] | None) -> dict[str, str]:
     return out
 
 
-def _target_groups(fits: Mapping[str, Any], target_pct: float | None) -> list[dict[str, Any]]:
-    groups = list(fits.get("groups") or [])
-    targets = sorted({float(g["target_pct"]) for g in groups})
-    if not groups:
-        raise RthsInputError("the fits file has no groups")
-    if target_pct is None:
-        if len(targets) > 1:
-            raise RthsInputError(
-                "the fits file holds several targets ("
-                + ", ".join(f"{t:g}" for t in targets)
-                + " %); choose one with --target"
-            )
-        return groups
-    sel = [g for g in groups if math.isclose(float(g["target_pct"]), float(target_pct))]
-    if not sel:
-        raise RthsInputError(
-            f"no fit for target {target_pct:g} % (targets: "
-            + ", ".join(f"{t:g}" for t in targets)
-            + ")"
-        )
-    return sel
-
-
 def select_group(
-    fits: Mapping[str, Any],
+    fits: FitsDocument | Mapping[str, Any],
     criteria: Mapping[str, str] | None = None,
     *,
     target_pct: float | None = None,
-) -> dict[str, Any]:
+) -> GroupEntry:
     """The fit group whose ``group`` keys are exactly ``criteria``'s and match their values.
 
     Without criteria the pooled group (``group == {}``) is used. Values are
     compared as numbers where the stored value is numeric; a ``ductility_bin``
-    group also matches a ductility value inside the bin.
+    group also matches a ductility value inside the bin
+    (:meth:`rths.fits.FitsDocument.group`, for a document or its dict).
 
     Parameters
     ----------
-    fits : mapping
+    fits : FitsDocument or mapping
         A fits document (:func:`rths.stats.read_fits`).
     criteria : mapping of str to str, optional
         ``{column: value}`` as typed on the command line.
@@ -195,7 +140,7 @@ def select_group(
 
     Returns
     -------
-    dict
+    GroupEntry
         The group entry.
 
     Raises
@@ -203,32 +148,16 @@ def select_group(
     RthsInputError
         If no group, or more than one, matches.
     """
-    groups = _target_groups(fits, target_pct)
-    crit = dict(criteria or {})
-    found = [
-        g
-        for g in groups
-        if set(g["group"]) == set(crit)
-        and all(
-            _matches(
-                g["group"][k], v, g.get("ductility_bin_range") if k == "ductility_bin" else None
-            )
-            for k, v in crit.items()
-        )
-    ]
-    if len(found) == 1:
-        return found[0]
-    avail = "; ".join(describe_group(g["group"]) for g in groups)
-    want = describe_group(crit) if crit else "(all)"
-    skipped = [describe_group(s["group"]) for s in fits.get("skipped") or []]
-    extra = f" (not fitted: {'; '.join(skipped)})" if skipped else ""
-    if not found:
-        raise RthsInputError(f"no fit group {want}; groups: {avail}{extra}")
-    raise RthsInputError(f"group {want} is ambiguous; groups: {avail}")
+    return FitsDocument.coerce(fits).group(criteria, target_pct=target_pct)
 
 
-def fit_parameters(group: Mapping[str, Any]) -> dict[str, Any]:
+def fit_parameters(group: GroupEntry | Mapping[str, Any]) -> dict[str, Any]:
     """``mu``, ``sigma`` and their uncertainty description from a group entry.
+
+    Parameters
+    ----------
+    group : GroupEntry or mapping
+        A group of a fits document (or its dict).
 
     Returns
     -------
@@ -236,19 +165,17 @@ def fit_parameters(group: Mapping[str, Any]) -> dict[str, Any]:
         ``mu``, ``sigma``, ``mu_reps``/``sigma_reps`` (ndarray or None),
         ``mu_ci``/``sigma_ci`` (pair or None), ``confidence_level``.
     """
-    mu, sigma = group.get("mu"), group.get("sigma")
+    g = GroupEntry.from_dict(group)
+    mu, sigma = g.mu, g.sigma
     if mu is None or sigma is None or not sigma > 0:
-        raise RthsInputError(f"group {describe_group(group['group'])} has no usable fit")
-    ci = group.get("ci") or {}
-    reps = group.get("replicates") or {}
-    mu_r = np.asarray(reps.get("mu") or [], float)
-    sg_r = np.asarray(reps.get("sigma") or [], float)
-    ok = mu_r.size > 0 and mu_r.size == sg_r.size
+        raise RthsInputError(f"group {g.label} has no usable fit")
+    ci = g.ci or {}
+    reps = g.replicate_arrays()
     return {
         "mu": float(mu),
         "sigma": float(sigma),
-        "mu_reps": mu_r if ok else None,
-        "sigma_reps": sg_r if ok else None,
+        "mu_reps": None if reps is None else reps[0],
+        "sigma_reps": None if reps is None else reps[1],
         "mu_ci": ci.get("mu"),
         "sigma_ci": ci.get("sigma"),
         "confidence_level": ci.get("confidence_level"),
@@ -256,14 +183,17 @@ def fit_parameters(group: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def regression_parameters(
-    reg: Mapping[str, Any], ductility: float, frequency_hz: float | None = None
+    reg: DuctilityRegression | Mapping[str, Any],
+    ductility: float,
+    frequency_hz: float | None = None,
 ) -> dict[str, Any]:
     """``mu(D)``, ``sigma(D)`` (and replicates) from a ductility-regression block.
 
     Parameters
     ----------
-    reg : mapping
-        The ``ductility_regression`` block of a fits document.
+    reg : DuctilityRegression or mapping
+        The ``ductility_regression`` of a fits document (or its dict, as
+        :func:`rths.stats.fit_ductility_regression` returns it).
     ductility : float
         Ductility demand D (-), > 0.
     frequency_hz : float, optional
@@ -277,10 +207,11 @@ def regression_parameters(
     """
     if not ductility > 0:
         raise RthsInputError(f"ductility must be > 0, got {ductility!r}")
-    covs = list(reg.get("covariates") or [])
+    reg = DuctilityRegression.from_dict(reg)
+    covs = list(reg.covariates or [])
     x = {"intercept": 1.0, "ln_ductility": math.log(ductility)}
-    extrapolated = not _inside(ductility, reg.get("ductility_range"))
-    if "ln_natural_frequency" in covs:
+    extrapolated = not _inside(ductility, reg.ductility_range)
+    if reg.uses_frequency:
         if frequency_hz is None:
             raise RthsInputError(
                 "the ductility regression also depends on natural frequency: give --freq"
@@ -288,26 +219,26 @@ def regression_parameters(
         if not frequency_hz > 0:
             raise RthsInputError(f"frequency must be > 0 Hz, got {frequency_hz!r}")
         x["ln_natural_frequency"] = math.log(frequency_hz)
-        extrapolated |= not _inside(frequency_hz, reg.get("natural_frequency_range"))
+        extrapolated |= not _inside(frequency_hz, reg.natural_frequency_range)
     names = ["intercept", *covs]
-    coef = reg["coefficients"]
+    coef = reg.coefficients
     mu = sum(float(coef[nm]) * x[nm] for nm in names)
     xs = np.array([1.0, x["ln_ductility"]])
-    model = reg.get("sigma_model", "constant")
+    model = reg.sigma_model
 
     def sigma_of(sig: Any, sc: Any) -> Any:
         if model == "abs-residual":
             return np.asarray(sc[0]) * xs[0] + np.asarray(sc[1]) * xs[1]
         return np.asarray(sig, float)
 
-    sc = reg.get("sigma_coefficients") or {}
-    sigma = float(sigma_of(reg["sigma"], (sc.get("intercept"), sc.get("ln_ductility"))))
+    sc = reg.sigma_coefficients or {}
+    sigma = float(sigma_of(reg.sigma, (sc.get("intercept"), sc.get("ln_ductility"))))
     if not sigma > 0:
         raise RthsInputError(
             f"the sigma model gives sigma = {sigma:.3g} <= 0 at ductility {ductility:g} "
-            f"(fitted range {reg.get('ductility_range')})"
+            f"(fitted range {reg.ductility_range})"
         )
-    reps = reg.get("replicates") or {}
+    reps = reg.replicates or {}
     mu_r = sg_r = None
     if reps.get("coefficients") and reps.get("sigma"):
         rc = reps["coefficients"]
@@ -317,7 +248,7 @@ def regression_parameters(
         sg_r = np.asarray(sg_r, float)
         keep = np.isfinite(mu_r) & np.isfinite(sg_r) & (sg_r > 0)
         mu_r, sg_r = mu_r[keep], sg_r[keep]
-    ci = reg.get("ci") or {}
+    ci = reg.ci or {}
     return {
         "mu": float(mu),
         "sigma": sigma,
@@ -360,7 +291,7 @@ def _bounds(
 
 
 def probability_bounds(
-    group: Mapping[str, Any], delay_s: float, confidence_level: float | None = None
+    group: GroupEntry | Mapping[str, Any], delay_s: float, confidence_level: float | None = None
 ) -> tuple[list[float] | None, str | None]:
     """Confidence bounds of P(MAX error > target | delay) for one fitted group.
 
@@ -370,7 +301,7 @@ def probability_bounds(
 
     Parameters
     ----------
-    group : mapping
+    group : GroupEntry or mapping
         A group entry of a fits document.
     delay_s : float
         Actuator delay d > 0 [s].
@@ -384,7 +315,7 @@ def probability_bounds(
 
 
 def assess(
-    fits: Mapping[str, Any],
+    fits: FitsDocument | Mapping[str, Any],
     delay_s: float | None = None,
     *,
     group: Mapping[str, str] | None = None,
@@ -399,7 +330,7 @@ def assess(
 
     Parameters
     ----------
-    fits : mapping
+    fits : FitsDocument or mapping
         A fits document (:func:`rths.stats.read_fits`).
     delay_s : float, optional
         Observed actuator delay, s (> 0).
@@ -437,6 +368,7 @@ def assess(
         delay_s = require_delay("delay", delay_s, positive=True)
     if probability is not None and not 0 < probability < 1:
         raise RthsInputError(f"probability must be in (0, 1), got {probability!r}")
+    doc = FitsDocument.coerce(fits)
     out: dict[str, Any] = {}
     if ductility is not None:
         if group:
@@ -444,12 +376,12 @@ def assess(
                 "a ductility (--ductility or --yield-disp) selects the ductility regression; "
                 "give either it or --group, not both"
             )
-        reg = fits.get("ductility_regression")
-        if not reg:
+        reg = doc.ductility_regression
+        if reg is None:
             raise RthsInputError(
                 "the fits file has no ductility regression (fit with ductility data)"
             )
-        tgt = float(reg["target_pct"])
+        tgt = float(reg.target_pct)
         if target_pct is not None and not math.isclose(tgt, float(target_pct)):
             raise RthsInputError(f"the ductility regression is for target {tgt:g} %")
         params = regression_parameters(reg, ductility, frequency_hz)
@@ -458,13 +390,11 @@ def assess(
             out["frequency_hz"] = float(frequency_hz)
         out["extrapolated"] = params["extrapolated"]
     else:
-        g = select_group(fits, group, target_pct=target_pct)
+        g = doc.group(group, target_pct=target_pct)
         params = fit_parameters(g)
-        tgt = float(g["target_pct"])
-        out.update(fit="group", group=dict(g["group"]))
-    conf = params.get("confidence_level") or (fits.get("bootstrap") or {}).get(
-        "confidence_level", 0.95
-    )
+        tgt = float(g.target_pct)
+        out.update(fit="group", group=dict(g.group))
+    conf = params.get("confidence_level") or (doc.bootstrap or {}).get("confidence_level", 0.95)
     mu, sigma = params["mu"], params["sigma"]
     out.update(
         target_pct=tgt,
@@ -500,3 +430,77 @@ def assess(
         method = method or m2
     out["bounds_method"] = method
     return out
+
+
+# --------------------------------------------------------------------------- #
+# The law at a ductility (the per-scale Table 4)
+# --------------------------------------------------------------------------- #
+@dataclass(frozen=True)
+class DuctilityLaw:
+    """``(mu, sigma)`` of ``ln tau_c`` at a ductility demand, from a fits document.
+
+    From the document's ductility regression (``mu(D)``, ``sigma(D)``,
+    :func:`regression_parameters`) when it has one for its target, else the
+    pooled group's ``mu``, ``sigma`` for every ductility. Made by
+    :func:`ductility_law`.
+
+    Attributes
+    ----------
+    source : str
+        ``"ductility_regression"`` or ``"pooled group"``.
+    regression : DuctilityRegression or None
+    pooled : GroupEntry or None
+        The pooled group (when there is no regression).
+    """
+
+    source: str
+    regression: DuctilityRegression | None = None
+    pooled: GroupEntry | None = None
+
+    @property
+    def uses_frequency(self) -> bool:
+        """True if ``mu(D)`` also needs the natural frequency (regression covariate)."""
+        return self.regression is not None and self.regression.uses_frequency
+
+    def parameters(
+        self, ductility: float, frequency_hz: float | None = None
+    ) -> tuple[float, float]:
+        """``(mu, sigma)`` at ductility demand ``ductility`` (-) [and frequency, Hz].
+
+        ``(nan, nan)`` for a non-finite ductility with the regression (no run
+        of that scale had a ductility).
+        """
+        if self.regression is None:
+            return float(self.pooled.mu), float(self.pooled.sigma)
+        if not math.isfinite(ductility):
+            return math.nan, math.nan
+        par = regression_parameters(self.regression, ductility, frequency_hz)
+        return par["mu"], par["sigma"]
+
+    def probability(
+        self, delay_s: float, ductility: float, frequency_hz: float | None = None
+    ) -> float:
+        """P(MAX error > target | delay ``delay_s`` [s], ductility demand) (NaN if unknown)."""
+        mu, sigma = self.parameters(ductility, frequency_hz)
+        return probability_of_exceedance(delay_s, mu, sigma) if math.isfinite(mu) else math.nan
+
+
+def ductility_law(fits: FitsDocument | Mapping[str, Any]) -> DuctilityLaw:
+    """The :class:`DuctilityLaw` of a fits document: its regression, else its pooled group.
+
+    Raises
+    ------
+    RthsInputError
+        If the document has neither a ductility regression for its target nor
+        a pooled group.
+    """
+    doc = FitsDocument.coerce(fits)
+    reg = doc.regression_for(doc.target_pct)
+    if reg is not None:
+        return DuctilityLaw("ductility_regression", regression=reg)
+    pooled = doc.pooled()
+    if pooled is None:
+        raise RthsInputError(
+            "the fits document has neither a ductility regression nor a pooled group"
+        )
+    return DuctilityLaw("pooled group", pooled=pooled)

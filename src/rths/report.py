@@ -41,6 +41,7 @@ import pandas as pd
 
 from . import __version__, labels, reliability, reportfigures, stats
 from .errors import RthsInputError
+from .fits import FitsDocument, GroupEntry
 
 __all__ = [
     "DEFAULT_DELAYS_S",
@@ -244,10 +245,10 @@ def _ms_key(d_s: float) -> str:
     return f"{d_s * _MS:g}".replace(".", "p").replace("-", "m")
 
 
-def _group_columns(groups: Sequence[dict[str, Any]]) -> list[str]:
+def _group_columns(groups: Sequence[GroupEntry]) -> list[str]:
     cols: list[str] = []
     for g in groups:
-        for k in g["group"]:
+        for k in g.group:
             if k not in cols:
                 cols.append(k)
     return cols
@@ -271,13 +272,13 @@ def _group_display_columns(cols: list[str]) -> list[Column]:
     return out
 
 
-def _group_frame(groups: Sequence[dict[str, Any]], cols: list[str]) -> pd.DataFrame:
+def _group_frame(groups: Sequence[GroupEntry], cols: list[str]) -> pd.DataFrame:
     recs = []
     for g in groups:
-        rec: dict[str, Any] = {"group": reliability.describe_group(g["group"])}
+        rec: dict[str, Any] = {"group": g.label}
         for c in cols:
-            rec[c] = g["group"].get(c)
-            rec[f"_has_{c}"] = c in g["group"]
+            rec[c] = g.group.get(c)
+            rec[f"_has_{c}"] = c in g.group
         recs.append(rec)
     return pd.DataFrame(recs, columns=["group", *cols, *[f"_has_{c}" for c in cols]])
 
@@ -287,15 +288,7 @@ def _csv_frame(t: Table) -> pd.DataFrame:
     return t.data[[c for c in t.data.columns if not str(c).startswith("_")]]
 
 
-def _target_groups(doc: dict[str, Any]) -> list[dict[str, Any]]:
-    tgt = float(doc["target_pct"]) if doc.get("target_pct") is not None else None
-    groups = [g for g in doc["groups"] if tgt is None or math.isclose(g["target_pct"], tgt)]
-    if not groups:
-        raise RthsInputError("the fits document has no group for its target")
-    return labels.sort_groups(groups)
-
-
-def fit_table(doc: dict[str, Any]) -> Table:
+def fit_table(doc: FitsDocument | dict[str, Any]) -> Table:
     """Table of the lognormal fits of every group of a fits document.
 
     Columns: the group columns, ``n``, ``n_censored``, ``n_clusters``, ``mu``,
@@ -305,21 +298,22 @@ def fit_table(doc: dict[str, Any]) -> Table:
 
     Parameters
     ----------
-    doc : dict
+    doc : FitsDocument or dict
         A fits document (:func:`rths.stats.fit_results`).
     """
-    groups = _target_groups(doc)
+    doc = FitsDocument.coerce(doc)
+    groups = doc.for_target(doc.target_pct)
     cols = _group_columns(groups)
     df = _group_frame(groups, cols)
     conf = math.nan
-    for k, name in (("n", "n"), ("n_censored", "n_censored"), ("n_clusters", "n_clusters")):
-        df[name] = [int(g.get(k, 0) or 0) for g in groups]
-    df["mu"] = [float(g["mu"]) for g in groups]
-    df["sigma"] = [float(g["sigma"]) for g in groups]
-    df["median_ms"] = [float(g.get("median_s") or math.exp(g["mu"])) * _MS for g in groups]
+    for name in ("n", "n_censored", "n_clusters"):
+        df[name] = [int(getattr(g, name) or 0) for g in groups]
+    df["mu"] = [float(g.mu) for g in groups]
+    df["sigma"] = [float(g.sigma) for g in groups]
+    df["median_ms"] = [float(g.median_s or math.exp(g.mu)) * _MS for g in groups]
     lo, hi = [], []
     for g in groups:
-        ci = g.get("ci") or {}
+        ci = g.ci or {}
         m = ci.get("median_s") or [None, None]
         lo.append(math.nan if m[0] is None else float(m[0]) * _MS)
         hi.append(math.nan if m[1] is None else float(m[1]) * _MS)
@@ -327,7 +321,7 @@ def fit_table(doc: dict[str, Any]) -> Table:
             conf = float(ci["confidence_level"])
     df["median_ci_low_ms"] = lo
     df["median_ci_high_ms"] = hi
-    df["gof_pvalue"] = [float((g.get("gof") or {}).get("pvalue", math.nan)) for g in groups]
+    df["gof_pvalue"] = [float((g.gof or {}).get("pvalue", math.nan)) for g in groups]
     ctext = f"{conf:.0%}" if math.isfinite(conf) else ""
 
     def ci_text(r: pd.Series) -> str:
@@ -350,7 +344,7 @@ def fit_table(doc: dict[str, Any]) -> Table:
             "GoF p-value", "GoF $p$-value", lambda r: labels.format_probability(r["gof_pvalue"])
         ),
     ]
-    gof = next((g["gof"]["test"] for g in groups if g.get("gof")), None)
+    gof = next((g.gof["test"] for g in groups if g.gof), None)
     note = (
         "μ, σ: mean and standard deviation of ln(τc / 1 s), maximum likelihood "
         "(censored runs through the survival function); median = exp(μ). "
@@ -359,14 +353,16 @@ def fit_table(doc: dict[str, Any]) -> Table:
     )
     return Table(
         "fits",
-        f"Lognormal fits of critical delays (MAX error {doc['target_pct']:g} %)",
+        f"Lognormal fits of critical delays (MAX error {doc.target_pct:g} %)",
         df,
         columns,
         note=note.strip(),
     )
 
 
-def exceedance_table(doc: dict[str, Any], delays_s: Sequence[float] = DEFAULT_DELAYS_S) -> Table:
+def exceedance_table(
+    doc: FitsDocument | dict[str, Any], delays_s: Sequence[float] = DEFAULT_DELAYS_S
+) -> Table:
     """Probability of exceedance ``Phi((ln d - mu) / sigma)`` per group and delay.
 
     Data columns: the group columns, ``mu``, ``sigma`` and ``p_exceed_<d>ms``
@@ -375,19 +371,20 @@ def exceedance_table(doc: dict[str, Any], delays_s: Sequence[float] = DEFAULT_DE
 
     Parameters
     ----------
-    doc : dict
+    doc : FitsDocument or dict
         A fits document.
     delays_s : sequence of float
         Actuator delays d, s.
     """
+    doc = FitsDocument.coerce(doc)
     delays = [float(d) for d in delays_s]
     if not delays or any(not d > 0 for d in delays):
         raise RthsInputError(f"delays must be > 0 s, got {list(delays_s)}")
-    groups = _target_groups(doc)
+    groups = doc.for_target(doc.target_pct)
     cols = _group_columns(groups)
     df = _group_frame(groups, cols)
-    df["mu"] = [float(g["mu"]) for g in groups]
-    df["sigma"] = [float(g["sigma"]) for g in groups]
+    df["mu"] = [float(g.mu) for g in groups]
+    df["sigma"] = [float(g.sigma) for g in groups]
     columns = _group_display_columns(cols) + [
         Column("μ", "$\\mu$", lambda r: _num(r["mu"], ".4f")),
         Column("σ", "$\\sigma$", lambda r: _num(r["sigma"], ".3f")),
@@ -409,7 +406,7 @@ def exceedance_table(doc: dict[str, Any], delays_s: Sequence[float] = DEFAULT_DE
                 lambda r, k=key: _p_with_bounds(r[k], r[f"{k}_lo"], r[f"{k}_hi"]),
             )
         )
-    level = next((g["ci"]["confidence_level"] for g in groups if g.get("ci")), None)
+    level = next((g.ci["confidence_level"] for g in groups if g.ci), None)
     note = "P(MAX error > target | d) = P(τc < d) = Φ((ln d − μ) / σ), d in s."
     if how:
         note += (
@@ -417,7 +414,7 @@ def exceedance_table(doc: dict[str, Any], delays_s: Sequence[float] = DEFAULT_DE
         )
     return Table(
         "exceedance",
-        f"Probability that the MAX error exceeds {doc['target_pct']:g} % at actuator delay d",
+        f"Probability that the MAX error exceeds {doc.target_pct:g} % at actuator delay d",
         df,
         columns,
         note=note,
@@ -436,14 +433,14 @@ def _p_text(p: Any) -> str:
     return labels.format_probability(p)
 
 
-def regression_table(doc: dict[str, Any]) -> Table | None:
+def regression_table(doc: FitsDocument | dict[str, Any]) -> Table | None:
     """Coefficients of the ductility regression (None if the document has none)."""
-    reg = doc.get("ductility_regression")
-    if not reg:
+    reg = FitsDocument.coerce(doc).ductility_regression
+    if reg is None:
         return None
-    ci = (reg.get("ci") or {}).get("coefficients") or {}
+    ci = (reg.ci or {}).get("coefficients") or {}
     recs = []
-    for name, v in reg["coefficients"].items():
+    for name, v in reg.coefficients.items():
         lo, hi = ci.get(name, [None, None])
         recs.append(
             {
@@ -453,17 +450,17 @@ def regression_table(doc: dict[str, Any]) -> Table | None:
                 "ci_high": math.nan if hi is None else float(hi),
             }
         )
-    slo, shi = (reg.get("ci") or {}).get("sigma") or [None, None]
+    slo, shi = (reg.ci or {}).get("sigma") or [None, None]
     recs.append(
         {
             "parameter": "sigma",
-            "estimate": float(reg["sigma"]),
+            "estimate": float(reg.sigma),
             "ci_low": math.nan if slo is None else float(slo),
             "ci_high": math.nan if shi is None else float(shi),
         }
     )
     df = pd.DataFrame(recs)
-    conf = (reg.get("ci") or {}).get("confidence_level")
+    conf = (reg.ci or {}).get("confidence_level")
     ctext = f"{conf:.0%} CI" if conf else "CI"
 
     def ci_text(r: pd.Series) -> str:
@@ -481,14 +478,14 @@ def regression_table(doc: dict[str, Any]) -> Table | None:
         Column("estimate", "estimate", lambda r: _num(r["estimate"], ".4f")),
         Column(ctext, tex_escape(ctext), ci_text),
     ]
-    rng = reg.get("ductility_range") or [math.nan, math.nan]
+    rng = reg.ductility_range or [math.nan, math.nan]
     terms = " + ".join(
         f"{_REGRESSION_SYMBOLS.get(c, c)} {_REGRESSION_COVARIATES.get(c, c)}"
-        for c in reg["coefficients"]
+        for c in reg.coefficients
         if c != "intercept"
     )
-    model = f"ln(τc / 1 s) = b0 + {terms} + σ ε" if terms else str(reg.get("model", ""))
-    sigma_model = reg.get("sigma_model", "constant")
+    model = f"ln(τc / 1 s) = b0 + {terms} + σ ε" if terms else str(reg.model or "")
+    sigma_model = reg.sigma_model
     return Table(
         "ductility_regression",
         "Regression of ln(critical delay) on ln(ductility demand)",
@@ -496,7 +493,7 @@ def regression_table(doc: dict[str, Any]) -> Table | None:
         cols,
         note=f"{model}, ε standard normal; right-censored runs through the survival function "
         f"(Tobit maximum likelihood); σ {sigma_model}; "
-        f"n = {reg.get('n')} runs, ductility demand D {_num(rng[0])} to {_num(rng[1])}.",
+        f"n = {reg.n} runs, ductility demand D {_num(rng[0])} to {_num(rng[1])}.",
     )
 
 
@@ -531,7 +528,7 @@ def _scale_label(s: float) -> str:
 
 
 def table4(
-    rows_df: pd.DataFrame, fits_doc: dict[str, Any], delays_s: Sequence[float]
+    rows_df: pd.DataFrame, fits_doc: FitsDocument | dict[str, Any], delays_s: Sequence[float]
 ) -> pd.DataFrame:
     """Table-4-style summary per ground-motion scale: ductility, P(exceedance), MAX error.
 
@@ -545,11 +542,10 @@ def table4(
       because ductility demands over a suite are skewed, and it is what the
       lognormal regression is centred on;
     * probability of exceedance ``Phi((ln d - mu(D)) / sigma(D))`` with
-      ``mu(D)``, ``sigma(D)`` from the fits' ductility regression
-      (:func:`rths.reliability.regression_parameters`, at the median natural
-      frequency of the scale if the regression has a frequency term) when the
-      document has one, else from the pooled group (then the same for all
-      scales);
+      ``mu(D)``, ``sigma(D)`` from the fits' ductility regression (at the
+      median natural frequency of the scale if the regression has a frequency
+      term) when the document has one, else from the pooled group (then the
+      same for all scales): :func:`rths.reliability.ductility_law`;
     * MAX error: median over the runs at scale ``s`` of the probe column
       ``max_error_pct_at_<d>ms`` (NaN if the results have no such column).
 
@@ -561,7 +557,7 @@ def table4(
     ----------
     rows_df : DataFrame
         Results rows with ``scale``, ``ductility`` and probe columns.
-    fits_doc : dict
+    fits_doc : FitsDocument or dict
         A fits document (:func:`rths.stats.fit_results`).
     delays_s : sequence of float
         Delays d, s (> 0).
@@ -588,10 +584,11 @@ def table4(
     delays = [float(d) for d in delays_s]
     if not delays or any(not d > 0 for d in delays):
         raise RthsInputError(f"delays must be > 0 s, got {list(delays_s)}")
+    fits_doc = FitsDocument.coerce(fits_doc)
     df = rows_df
     if "status" in df.columns:
         df = df.loc[df["status"].astype(str).eq("ok")]
-    target = fits_doc.get("target_pct")
+    target = fits_doc.target_pct
     if target is not None and "target_pct" in df.columns:
         df = df.loc[np.isclose(pd.to_numeric(df["target_pct"], errors="coerce"), float(target))]
     scale = pd.to_numeric(df["scale"], errors="coerce")
@@ -600,17 +597,7 @@ def table4(
         raise RthsInputError("no usable rows with a scale for the per-scale table")
     scales = sorted(float(s) for s in pd.unique(pd.to_numeric(df["scale"])))
     probes = probe_columns(df.columns)
-    reg = fits_doc.get("ductility_regression")
-    if reg and target is not None and not math.isclose(float(reg["target_pct"]), float(target)):
-        reg = None
-    pooled = None
-    if not reg:
-        pooled = next((g for g in _target_groups(fits_doc) if g["group"] == {}), None)
-        if pooled is None:
-            raise RthsInputError(
-                "the fits document has neither a ductility regression nor a pooled group"
-            )
-
+    law = reliability.ductility_law(fits_doc)
     by_scale = {s: df.loc[np.isclose(pd.to_numeric(df["scale"]), s)] for s in scales}
 
     def median_ductility(sub: pd.DataFrame, column: str) -> float:
@@ -618,17 +605,10 @@ def table4(
         dd = dd[dd > 0]
         return float(dd.median()) if dd.size else math.nan
 
-    def law(sub: pd.DataFrame, ductility: float) -> tuple[float, float]:
-        """(mu, sigma) of ln(critical delay) at ``ductility``."""
-        if not reg:
-            return float(pooled["mu"]), float(pooled["sigma"])
-        if not math.isfinite(ductility):
-            return math.nan, math.nan
-        freq = None
-        if "ln_natural_frequency" in (reg.get("covariates") or []):
-            freq = float(pd.to_numeric(sub["natural_frequency"], errors="coerce").median())
-        par = reliability.regression_parameters(reg, ductility, freq)
-        return par["mu"], par["sigma"]
+    def median_frequency(sub: pd.DataFrame) -> float | None:
+        if not law.uses_frequency:
+            return None
+        return float(pd.to_numeric(sub["natural_frequency"], errors="coerce").median())
 
     recs = []
     delayed_ductility = True
@@ -646,12 +626,7 @@ def table4(
             key = _scale_label(s)
             sub = by_scale[s]
             r_d[key] = median_ductility(sub, dcol)
-            mu, sigma = law(sub, r_d[key])
-            r_p[key] = (
-                reliability.probability_of_exceedance(d, mu, sigma)
-                if math.isfinite(mu)
-                else math.nan
-            )
+            r_p[key] = law.probability(d, r_d[key], median_frequency(sub))
             if col is None:
                 r_e[key] = math.nan
             else:
@@ -660,7 +635,7 @@ def table4(
         recs += [r_d, r_p, r_e]
     out = pd.DataFrame(recs, columns=["delay_ms", "quantity", *map(_scale_label, scales)])
     out.attrs.update(
-        p_source="ductility_regression" if reg else "pooled group",
+        p_source=law.source,
         ductility_source="delayed run" if delayed_ductility else "exact run",
         target_pct=target,
         scales=scales,
@@ -822,27 +797,25 @@ def _obtain_fits(
     target_pct: float | None,
     n_resamples: int,
     seed: int,
-) -> tuple[dict[str, Any], str, list[str]]:
+) -> tuple[FitsDocument, str, list[str]]:
     """The fits document: the given or study's fits.json, else fitted now."""
     notes: list[str] = []
     default = results_file.parent / "fits.json"
     path = fits_path if fits_path is not None else (default if default.is_file() else None)
     if path is not None:
         doc = stats.read_fits(path)
-        doc_by = list(doc.get("by") or [])
+        doc_by = list(doc.by or [])
         wants_refit = by is not None and set(by) != set(doc_by)
-        if target_pct is not None and not math.isclose(float(doc["target_pct"]), target_pct):
-            raise RthsInputError(
-                f"{path} is for target {doc['target_pct']:g} %, not {target_pct:g} %"
-            )
+        if target_pct is not None and not math.isclose(float(doc.target_pct), target_pct):
+            raise RthsInputError(f"{path} is for target {doc.target_pct:g} %, not {target_pct:g} %")
         if not wants_refit:
             return doc, str(path), notes
         notes.append(
             f"{path.name} is grouped by {', '.join(doc_by) or 'nothing'}; "
             f"fitted by {', '.join(by) or 'nothing'} for this report instead"
         )
-        bins = bins if bins is not None else doc.get("ductility_bins")
-        target_pct = float(doc["target_pct"]) if target_pct is None else target_pct
+        bins = bins if bins is not None else doc.ductility_bins
+        target_pct = float(doc.target_pct) if target_pct is None else target_pct
     by = list(by or [])
     plain = [b for b in by if b != "ductility_bin"]
     if "ductility_bin" in by and bins is None:
@@ -863,29 +836,27 @@ def _obtain_fits(
     return doc, "fitted on the fly (written to report/fits.json)", notes
 
 
-def _comparison_columns(doc: dict[str, Any], rows: pd.DataFrame) -> list[str]:
-    cols = [c for c in doc.get("by") or [] if c != "ductility_bin"]
+def _comparison_columns(doc: FitsDocument, rows: pd.DataFrame) -> list[str]:
+    cols = [c for c in doc.by or [] if c != "ductility_bin"]
     if not cols:
         # Nothing grouped: still compare the usual study dimensions that vary.
         cols = [c for c in ("preset", "natural_frequency") if c in rows and rows[c].nunique() > 1]
-    if doc.get("ductility_bins") and "ductility" in rows:
+    if doc.ductility_bins and "ductility" in rows:
         cols.append("ductility_bin")
     return cols
 
 
 def _comparison_curves(
-    doc: dict[str, Any], rows: pd.DataFrame, col: str
+    doc: FitsDocument, rows: pd.DataFrame, col: str
 ) -> tuple[list[tuple[Any, float, float]], str]:
     """(value, mu, sigma) per value of ``col``: from the document, else a plain MLE."""
-    own = [g for g in _target_groups(doc) if set(g["group"]) == {col}]
+    own = doc.groups_by(col)
     if own:
-        return [(g["group"][col], float(g["mu"]), float(g["sigma"])) for g in own], "fits"
+        return [(v, float(g.mu), float(g.sigma)) for v, g in own.items()], "fits"
     work = rows
     if col == "ductility_bin":
         work = rows.assign(
-            ductility_bin=stats.ductility_bin_labels(
-                rows["ductility"], doc["ductility_bins"]
-            ).values
+            ductility_bin=stats.ductility_bin_labels(rows["ductility"], doc.ductility_bins).values
         )
     out = []
     for v, sub in work.groupby(col, sort=True, dropna=True):
@@ -966,7 +937,7 @@ def build_report(
         doc_bins = None
         fp = Path(fits_path) if fits_path is not None else results_file.parent / "fits.json"
         if bins is None and fp.is_file():
-            doc_bins = stats.read_fits(fp).get("ductility_bins")
+            doc_bins = stats.read_fits(fp).ductility_bins
         _check_by(by, list(rows.columns), bins if bins is not None else doc_bins)
     doc, fits_source, notes = _obtain_fits(
         rows,
@@ -979,20 +950,18 @@ def build_report(
         n_resamples,
         seed,
     )
-    target = float(doc["target_pct"])
+    target = float(doc.target_pct)
     rows = rows.loc[np.isclose(rows["target_pct"].to_numpy(dtype=float), target)]
-    if doc.get("ductility_bins") and "ductility" in rows:
+    if doc.ductility_bins and "ductility" in rows:
         rows = rows.assign(
-            ductility_bin=stats.ductility_bin_labels(
-                rows["ductility"], doc["ductility_bins"]
-            ).values
+            ductility_bin=stats.ductility_bin_labels(rows["ductility"], doc.ductility_bins).values
         )
 
     out = results_file.parent / "report"
     out.mkdir(parents=True, exist_ok=True)
     rep = Report(out_dir=out, fits_source=fits_source, notes=list(notes))
     if fits_source.startswith("fitted"):
-        rep.files.append(stats.write_fits(doc, out / "fits.json"))
+        rep.files.append(doc.write(out / "fits.json"))
 
     # ---- tables
     tables = [fit_table(doc), exceedance_table(doc, delays_s)]
@@ -1014,27 +983,27 @@ def build_report(
 
     # ---- figures (only drawn for the formats that show them: drawing dominates the run time)
     figs: list[_Fig] = []
-    groups = _target_groups(doc)
+    groups = doc.for_target(doc.target_pct)
     study = _study_name(results_file, raw)
     draw = "md" in fmts or "html" in fmts
     for k, g in enumerate(groups[:_MAX_GROUP_FIGURES] if draw else []):
-        sub = rows.loc[_group_mask(rows, g["group"])]
+        sub = rows.loc[_group_mask(rows, g.group)]
         if sub.empty:
             continue
-        label = reliability.describe_group(g["group"])  # file names stay as before
-        title = labels.group_label(g["group"])
+        label = g.label  # file names stay as before
+        title = labels.group_label(g.group)
         fig = reportfigures.distribution_figure(
             sub["critical_delay_s"],
             sub["censored"],
-            float(g["mu"]),
-            float(g["sigma"]),
+            float(g.mu),
+            float(g.sigma),
             target_pct=target,
             title=f"{study}: {title}",
         )
         figs.append(
             _Fig(
                 f"distribution_{k:02d}_{_slug(label)}",
-                f"Critical delays of {_runs_of(g['group'])}: histogram with the fitted "
+                f"Critical delays of {_runs_of(g.group)}: histogram with the fitted "
                 "lognormal pdf, "
                 "and normal Q-Q plot of ln τc (points on the 1:1 line agree with the fit).",
                 reportfigures.figure_png(fig),
@@ -1044,10 +1013,10 @@ def build_report(
         rep.notes.append(
             f"distribution figures drawn for the first {_MAX_GROUP_FIGURES} of {len(groups)} groups"
         )
-    pooled = next((g for g in groups if g["group"] == {}), groups[0])
+    pooled = doc.pooled() or groups[0]
     figs += _summary_figures(doc, rows, pooled, target, delays_s, study) if draw else []
     if draw:
-        example, note = _example_run_figures(results_file.parent, rows, float(pooled["mu"]), target)
+        example, note = _example_run_figures(results_file.parent, rows, float(pooled.mu), target)
         figs += example
         if note:
             rep.notes.append(note)
@@ -1140,22 +1109,22 @@ def _example_run_figures(
 
 
 def _summary_figures(
-    doc: dict[str, Any],
+    doc: FitsDocument,
     rows: pd.DataFrame,
-    pooled: dict[str, Any],
+    pooled: GroupEntry,
     target: float,
     delays_s: Sequence[float],
     study: str = "",
 ) -> list[_Fig]:
     """The failure-area figure of the pooled fit and the pdf comparisons."""
     figs: list[_Fig] = []
-    d_area = _area_delay(float(pooled["mu"]), float(pooled["sigma"]), list(delays_s))
+    d_area = _area_delay(float(pooled.mu), float(pooled.sigma), list(delays_s))
     fig = reportfigures.failure_area_figure(
-        float(pooled["mu"]),
-        float(pooled["sigma"]),
+        float(pooled.mu),
+        float(pooled.sigma),
         d_area,
         target_pct=target,
-        title=f"{study}: {labels.group_label(pooled['group'])}" if study else "",
+        title=f"{study}: {labels.group_label(pooled.group)}" if study else "",
     )
     figs.append(
         _Fig(
@@ -1196,7 +1165,7 @@ def _write(
     fmts: list[str],
     tables: list[Table],
     figs: list[_Fig],
-    doc: dict[str, Any],
+    doc: FitsDocument,
     results_file: Path,
     rows: pd.DataFrame,
     excluded: dict[str, int],
@@ -1217,10 +1186,8 @@ def _write(
             rep.files.append(p)
     header = _header(doc, rep.fits_source, results_file, rows, excluded)
     title = _report_title(study, doc)
-    skipped = [
-        f"{_runs_of(s['group'])} not fitted: {s['reason']}" for s in doc.get("skipped") or []
-    ]
-    all_notes = rep.notes + list(doc.get("notes") or []) + skipped
+    skipped = [f"{_runs_of(s['group'])} not fitted: {s['reason']}" for s in doc.skipped or []]
+    all_notes = rep.notes + list(doc.notes or []) + skipped
     if "md" in fmts:
         (out / "figures").mkdir(exist_ok=True)
         for f in figs:
@@ -1238,21 +1205,21 @@ def _write(
 
 
 def _header(
-    doc: dict[str, Any],
+    doc: FitsDocument,
     fits_source: str,
     results_file: Path,
     rows: pd.DataFrame,
     excluded: dict[str, int],
 ) -> list[tuple[str, str]]:
-    ex = ", ".join(f"{k} {v}" for k, v in (doc.get("excluded") or excluded).items() if v)
+    ex = ", ".join(f"{k} {v}" for k, v in (doc.excluded or excluded).items() if v)
     return [
         ("results", str(results_file)),
         ("fits", fits_source),
-        ("MAX-error target", f"{doc['target_pct']:g} %"),
+        ("MAX-error target", f"{doc.target_pct:g} %"),
         ("runs used", f"{len(rows)}" + (f" (excluded: {ex})" if ex else "")),
         ("grouping", _grouping_text(doc) or "none (all runs pooled)"),
-        ("estimator", str(doc.get("estimator", ""))),
-        ("rths", f"{__version__} (fits by {doc.get('rths_version', '?')})"),
+        ("estimator", str(doc.estimator or "")),
+        ("rths", f"{__version__} (fits by {doc.rths_version or '?'})"),
     ]
 
 
@@ -1264,9 +1231,9 @@ def _runs_of(group: dict[str, Any]) -> str:
     return f"the runs with {labels.group_label(group)}" if group else "all runs"
 
 
-def _grouping_text(doc: dict[str, Any]) -> str:
+def _grouping_text(doc: FitsDocument) -> str:
     """``"Bouc-Wen specimen (preset) and ductility demand D"``: the fits' grouping in words."""
-    names = [labels.quantity_name(b) for b in doc.get("by") or []]
+    names = [labels.quantity_name(b) for b in doc.by or []]
     return " and ".join(names) if len(names) < 3 else ", ".join(names)
 
 
@@ -1292,7 +1259,7 @@ def _study_name(results_file: Path, raw: pd.DataFrame) -> str:
     return results_file.parent.resolve().name or str(results_file)
 
 
-def _report_title(study: str, doc: dict[str, Any]) -> str:
+def _report_title(study: str, doc: FitsDocument) -> str:
     """``"Critical delays of paper-fig12-ductility by ductility demand D"``: one per report."""
     by = _grouping_text(doc)
     what = f"Critical delays of {study}" if study else "Critical delays"

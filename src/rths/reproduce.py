@@ -59,6 +59,7 @@ except ModuleNotFoundError:  # Python 3.10
 
 from . import __version__
 from .errors import RthsInputError
+from .fits import FitsDocument, GroupEntry
 
 __all__ = [
     "EXPERIMENTS",
@@ -313,45 +314,35 @@ def _r(x: Any, nd: int = 4) -> float | None:
     return round(x, nd) if math.isfinite(x) else None
 
 
-def _groups(doc: dict[str, Any], column: str | None = None) -> dict[Any, dict[str, Any]]:
-    """Fitted groups of a fits document keyed by the value of ``column``.
+def _groups(doc: FitsDocument | dict[str, Any], column: str | None = None) -> dict[Any, GroupEntry]:
+    """Fitted groups of a fits document keyed by the value of ``column``, in reading order.
 
     With ``column=None`` the pooled group under key ``"all"``.
     """
-    from .stats import group_sort_key
-
-    out: dict[Any, dict[str, Any]] = {}
-    # reading order ("<1", "[1, 2)", ..., ">=8"), whatever the document's order
-    groups = doc.get("groups", [])
-    if column is not None:
-        groups = sorted(groups, key=lambda g: group_sort_key(column, g["group"].get(column)))
-    for g in groups:
-        grp = g["group"]
-        if column is None:
-            if grp == {}:
-                out["all"] = g
-        elif set(grp) == {column}:
-            out[grp[column]] = g
-    return out
+    doc = FitsDocument.coerce(doc)
+    if column is None:
+        pooled = doc.pooled()
+        return {} if pooled is None else {"all": pooled}
+    return doc.groups_by(column)
 
 
-def _fit_summary(g: dict[str, Any]) -> dict[str, Any]:
+def _fit_summary(g: GroupEntry) -> dict[str, Any]:
     """Key numbers of one fitted group (delays in ms).
 
     ``sd_ms`` is the standard deviation of the fitted lognormal itself,
     ``exp(mu + sigma**2 / 2) * sqrt(exp(sigma**2) - 1)``: the width of the
     pdf as the seed's figures draw it, over the delay in ms.
     """
-    gof = g.get("gof") or {}
-    mu, sigma = float(g["mu"]), float(g["sigma"])
+    gof = g.gof or {}
+    mu, sigma = float(g.mu), float(g.sigma)
     sd = math.exp(mu + 0.5 * sigma * sigma) * math.sqrt(math.expm1(sigma * sigma))
     return {
-        "n": int(g["n"]),
-        "n_censored": int(g["n_censored"]),
-        "median_ms": _r(1e3 * float(g["median_s"]), 3),
+        "n": int(g.n),
+        "n_censored": int(g.n_censored),
+        "median_ms": _r(1e3 * float(g.median_s), 3),
         "sd_ms": _r(1e3 * sd, 3),
-        "mu": _r(g["mu"]),
-        "sigma": _r(g["sigma"]),
+        "mu": _r(g.mu),
+        "sigma": _r(g.sigma),
         "gof_pvalue": _r(gof.get("pvalue"), 3),
     }
 
@@ -1087,8 +1078,9 @@ def _checks(res: dict[str, Any]) -> dict[str, Any]:
 _LEVELS = ("slight", "moderate", "significant")
 
 
-def _study_numbers(exp: Experiment, rows: pd.DataFrame, doc: dict[str, Any]) -> dict[str, Any]:
-    out: dict[str, Any] = {"all": _fit_summary(_groups(doc)["all"])} if _groups(doc) else {}
+def _study_numbers(exp: Experiment, rows: pd.DataFrame, doc: FitsDocument) -> dict[str, Any]:
+    pooled = doc.pooled()
+    out: dict[str, Any] = {"all": _fit_summary(pooled)} if pooled is not None else {}
     if "natural_frequency" in exp.by:
         out["by_frequency"] = {
             f"{k:g}": _fit_summary(g) for k, g in _groups(doc, "natural_frequency").items()
@@ -1099,14 +1091,14 @@ def _study_numbers(exp: Experiment, rows: pd.DataFrame, doc: dict[str, Any]) -> 
         out["by_ductility_bin"] = {
             k: _fit_summary(g) for k, g in _groups(doc, "ductility_bin").items()
         }
-        reg = doc.get("ductility_regression")
-        if reg:
+        reg = doc.ductility_regression
+        if reg is not None:
             out["regression"] = {
-                "coefficients": {k: _r(v) for k, v in reg["coefficients"].items()},
-                "sigma": _r(reg["sigma"]),
-                "n": reg["n"],
-                "n_censored": reg["n_censored"],
-                "ductility_range": [_r(x, 3) for x in reg["ductility_range"]],
+                "coefficients": {k: _r(v) for k, v in reg.coefficients.items()},
+                "sigma": _r(reg.sigma),
+                "n": reg.n,
+                "n_censored": reg.n_censored,
+                "ductility_range": [_r(x, 3) for x in reg.ductility_range],
             }
         d = pd.to_numeric(rows["ductility"], errors="coerce")
         out["ductility_by_scale"] = {

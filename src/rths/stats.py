@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
 import sys
 import warnings
 import zlib
@@ -44,11 +43,21 @@ from scipy import stats as sps
 
 from . import __version__
 from .errors import RthsInputError
+from .fits import (
+    FITS_FORMAT,
+    FITS_FORMAT_VERSION,
+    DuctilityRegression,
+    FitsDocument,
+    GroupEntry,
+    ductility_bin_range,
+    group_sort_key,
+)
 
 __all__ = [
     "ESTIMATOR",
     "FITS_FORMAT",
     "BootstrapSummary",
+    "FitsDocument",
     "GroupFit",
     "censored_normal_mle",
     "cluster_bootstrap",
@@ -68,9 +77,9 @@ __all__ = [
     "write_fits",
 ]
 
-#: Name and version of the fits JSON format written by :func:`write_fits`.
-FITS_FORMAT = "rths-fits"
-FITS_FORMAT_VERSION = 1
+# FITS_FORMAT, FITS_FORMAT_VERSION (name and version of the fits JSON format),
+# ductility_bin_range and group_sort_key live in rths.fits, with the document;
+# they are imported above and stay available here.
 
 #: The estimator, as recorded in the fits JSON (top-level key ``estimator``).
 ESTIMATOR = (
@@ -801,44 +810,6 @@ def _g(x: float) -> str:
     return f"{x:g}"
 
 
-def ductility_bin_range(label: str) -> list[float | None]:
-    """``[lo, hi]`` of a :func:`ductility_bin_labels` label (None for an open end)."""
-    if label.startswith("<"):
-        return [None, float(label[1:])]
-    if label.startswith(">="):
-        return [float(label[2:]), None]
-    lo, hi = label.strip("[)").split(",")
-    return [float(lo), float(hi)]
-
-
-def group_sort_key(column: str, value: Any) -> tuple:
-    """Sort key of a group value in reading order, the same everywhere groups are listed.
-
-    Ductility bins (:func:`ductility_bin_labels`) by their lower edge, so
-    ``"<1", "[1, 2)", ..., ">=8"``; Bouc-Wen presets as
-    :data:`rths.boucwen.PRESETS` lists them (none, then slight, moderate,
-    significant); numbers by value; text alphabetically; missing values last.
-    """
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return (3, 0.0, "")
-    if column == "preset" and isinstance(value, str):
-        from .boucwen import PRESETS  # here: boucwen is not needed to fit
-
-        known = list(PRESETS)
-        if value in known:
-            return (1, float(known.index(value)), "")
-        return (1, math.inf, value)
-    if column == "ductility_bin" and isinstance(value, str):
-        try:
-            lo, _ = ductility_bin_range(value)
-        except ValueError:
-            return (2, 0.0, value)
-        return (0, -math.inf if lo is None else lo, value)
-    if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
-        return (0, float(value), "")
-    return (1, 0.0, str(value))
-
-
 # --------------------------------------------------------------------------- #
 # Group fits
 # --------------------------------------------------------------------------- #
@@ -1207,8 +1178,8 @@ def fit_results(
     source: str | None = None,
     excluded: dict[str, int] | None = None,
     progress: bool = False,
-) -> dict[str, Any]:
-    """Fit every group of a results table and build the fits JSON document.
+) -> FitsDocument:
+    """Fit every group of a results table and build the fits document.
 
     Groups: one pooled group of all rows (``group == {}``), then one per
     combination of the ``by`` columns, then, when ``ductility_bins`` is given,
@@ -1296,8 +1267,9 @@ def fit_results(
 
     Returns
     -------
-    dict
-        The fits document.
+    FitsDocument
+        The fits document (:mod:`rths.fits`): typed, with its JSON I/O
+        (:meth:`~rths.fits.FitsDocument.write`) and selection of groups.
     """
     rows = rows.copy()
     excluded = dict(excluded or {})
@@ -1348,7 +1320,7 @@ def fit_results(
         method=method,
         gof_statistic=gof_statistic,
     )
-    groups: list[dict[str, Any]] = []
+    groups: list[GroupEntry] = []
     skipped: list[dict[str, Any]] = []
 
     def add(sub: pd.DataFrame, key: dict[str, Any]) -> None:
@@ -1364,7 +1336,7 @@ def fit_results(
                 }
             )
             return
-        groups.append(fit.to_dict(replicates=replicates))
+        groups.append(GroupEntry.from_dict(fit.to_dict(replicates=replicates)))
 
     jobs: list[tuple[pd.DataFrame, dict[str, Any]]] = [(rows, {})]
     # Levels: the by-columns alone, then (with bins) the by-columns x ductility bin.
@@ -1418,17 +1390,17 @@ def fit_results(
             notes.append(f"no ductility regression: {exc}")
     if bar is not None:
         bar.close()
-    return {
-        "format": FITS_FORMAT,
-        "format_version": FITS_FORMAT_VERSION,
-        "estimator": ESTIMATOR,
-        "rths_version": __version__,
-        "source": source,
-        "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "target_pct": target,
-        "by": by,
-        "ductility_bins": list(map(float, ductility_bins)) if ductility_bins else None,
-        "bootstrap": {
+    return FitsDocument(
+        format=FITS_FORMAT,
+        format_version=FITS_FORMAT_VERSION,
+        estimator=ESTIMATOR,
+        rths_version=__version__,
+        source=source,
+        created_utc=datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        target_pct=target,
+        by=by,
+        ductility_bins=list(map(float, ductility_bins)) if ductility_bins else None,
+        bootstrap={
             "confidence_level": float(confidence_level),
             "method": method,
             "n_resamples": int(n_resamples),
@@ -1436,85 +1408,44 @@ def fit_results(
             "cluster": "record (record set from record_id + record number; "
             "components a/b together)",
         },
-        "excluded": excluded,
-        "groups": groups,
-        "skipped": skipped,
-        "ductility_regression": reg_block,
-        "notes": notes,
-    }
+        excluded=excluded,
+        groups=tuple(groups),
+        skipped=skipped,
+        ductility_regression=None
+        if reg_block is None
+        else DuctilityRegression.from_dict(reg_block),
+        notes=notes,
+    )
 
 
 def _progress_bar(total: int, unit: str, enabled: bool):
     """A tqdm bar on stderr, or None when disabled or stderr is not a terminal."""
     if not enabled or not sys.stderr.isatty():
         return None
-    from tqdm import tqdm
+    from tqdm import tqdm  # here: only with a bar on a terminal; keeps `import rths.stats` lean
 
     return tqdm(total=total, unit=unit, file=sys.stderr, dynamic_ncols=True, leave=False)
 
 
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.generic,)):
-        return o.item()
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
-
-
-def _nan_to_none(o: Any) -> Any:
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    if isinstance(o, dict):
-        return {k: _nan_to_none(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_nan_to_none(v) for v in o]
-    return o
-
-
-_NUMBER_LIST = re.compile(
-    r"\[\s*((?:-?[0-9][0-9.eE+-]*|null)(?:,\s*(?:-?[0-9][0-9.eE+-]*|null))*)\s*\]"
-)
-
-
-def write_fits(doc: dict[str, Any], path: str | Path) -> Path:
+def write_fits(doc: FitsDocument | dict[str, Any], path: str | Path) -> Path:
     """Write a fits document (see :func:`fit_results`) as JSON; NaN becomes null.
 
-    Lists of numbers are written on one line (the bootstrap replicates would
-    otherwise take one line per number).
+    :meth:`rths.fits.FitsDocument.write`, also for a document given as a dict
+    (checked first).
     """
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(_nan_to_none(doc), indent=1, default=_json_default, allow_nan=False)
-    text = _NUMBER_LIST.sub(
-        lambda m: "[" + re.sub(r"\s+", "", m.group(1)).replace(",", ", ") + "]", text
-    )
-    p.write_text(text + "\n", encoding="utf-8")
-    return p
+    return FitsDocument.coerce(doc).write(path)
 
 
-def read_fits(path: str | Path) -> dict[str, Any]:
-    """Read and check a fits JSON document written by :func:`write_fits`.
+def read_fits(path: str | Path) -> FitsDocument:
+    """Read and check a fits JSON document: :meth:`rths.fits.FitsDocument.read`.
 
     Raises
     ------
     RthsInputError
-        If the file is missing, not JSON, or not a fits document.
+        If the file is missing, not JSON, or not a fits document of a known
+        format version (the message names the file).
     """
-    p = Path(path)
-    if not p.is_file():
-        raise RthsInputError(f"fits file not found: {p}")
-    try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise RthsInputError(f"cannot read {p} as JSON: {exc}") from None
-    if not isinstance(doc, dict) or not isinstance(doc.get("groups"), list):
-        raise RthsInputError(f"{p} is not an rths fits file (no 'groups' list)")
-    for k, g in enumerate(doc["groups"]):
-        if not isinstance(g, dict) or not all(
-            key in g for key in ("group", "mu", "sigma", "target_pct")
-        ):
-            raise RthsInputError(f"{p}: group {k} lacks group/mu/sigma/target_pct")
-    return doc
+    return FitsDocument.read(path)
 
 
 # --------------------------------------------------------------------------- #

@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from typing import Any
 
 from ..errors import RthsInputError, require_delay, require_positive
+from ..fits import describe_group, jsonable
 from ..units import parse_time
 from ._options import add_alias
 
@@ -87,7 +87,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``rths assess``."""
-    from .. import experiment, reliability, stats  # pandas/scipy: only when run
+    # here, not at the top: they import pandas/scipy, which `rths` does not load to start
+    from .. import experiment, reliability, stats
 
     # every option's own value first, then the combinations, then the files: a
     # bad value is reported as itself, not hidden behind a missing partner
@@ -155,21 +156,11 @@ def run(args: argparse.Namespace) -> int:
         result["experiment"] = exp_info
     result["fits_file"] = str(args.fit)
     if args.json:
-        json.dump(_clean(result), sys.stdout, indent=1)
+        json.dump(jsonable(result), sys.stdout, indent=1)
         sys.stdout.write("\n")
     else:
         _print_text(result)
     return 0
-
-
-def _clean(o: Any) -> Any:
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    if isinstance(o, dict):
-        return {k: _clean(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_clean(v) for v in o]
-    return o
 
 
 def _ms(x: float | None) -> str:
@@ -177,11 +168,9 @@ def _ms(x: float | None) -> str:
 
 
 def _print_text(r: dict[str, Any]) -> None:
-    from .. import reliability
-
     conf = f"{r['confidence_level']:.0%}"
     if r["fit"] == "group":
-        which = f"group {reliability.describe_group(r['group'])}"
+        which = f"group {describe_group(r['group'])}"
     else:
         which = f"ductility regression at ductility {r['ductility']:.3g}"
         if r.get("extrapolated"):

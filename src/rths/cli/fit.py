@@ -13,6 +13,7 @@ import math
 from pathlib import Path
 
 from ..errors import RthsInputError, check_writable, writing
+from ..fits import FitsDocument, describe_group
 from ..units import parse_float_list
 from ._options import add_alias
 
@@ -124,7 +125,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``rths fit``."""
-    from .. import stats  # pandas/scipy: only when run
+    # here, not at the top: stats imports pandas/scipy, which `rths` does not load to start
+    from .. import stats
 
     if not 0 < args.confidence < 1:
         raise RthsInputError(f"--confidence must be in (0, 1), got {args.confidence}")
@@ -159,53 +161,48 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
     )
     with writing(out, out_option):
-        stats.write_fits(doc, out)
+        doc.write(out)
     _print_summary(doc, out)
     return 0
 
 
-def _print_summary(doc: dict, out: Path) -> None:
-    from ..reliability import describe_group
-
-    ex = doc["excluded"]
+def _print_summary(doc: FitsDocument, out: Path) -> None:
+    ex = doc.excluded
     n_ex = sum(ex.values())
     print(
-        f"target {doc['target_pct']:g} %: {len(doc['groups'])} group(s) fitted"
+        f"target {doc.target_pct:g} %: {len(doc.groups)} group(s) fitted"
         + (
             f"; excluded {n_ex} row(s) (" + ", ".join(f"{k} {v}" for k, v in ex.items() if v) + ")"
             if n_ex
             else ""
         )
     )
-    conf = doc["bootstrap"]["confidence_level"]
+    conf = doc.bootstrap["confidence_level"]
     head = f"{'group':<36} {'n':>4} {'cens':>4} {'mu':>8} {'sigma':>6} {'median':>10}"
     head += f"  {f'{conf:.0%} CI median':>22}  {'GoF p':>6}"
     print(head)
-    for g in doc["groups"]:
-        ci = g.get("ci")
+    for g in doc.groups:
+        ci = g.ci
         ci_txt = (
             f"[{ci['median_s'][0] * 1e3:.3g}, {ci['median_s'][1] * 1e3:.3g}] ms"
             if ci and ci["median_s"][0] is not None
             else "-"
         )
-        gof = g.get("gof")
-        p_txt = f"{gof['pvalue']:.3f}" if gof else "-"
+        p_txt = f"{g.gof['pvalue']:.3f}" if g.gof else "-"
         print(
-            f"{describe_group(g['group']):<36} {g['n']:>4} {g['n_censored']:>4} "
-            f"{g['mu']:>8.4f} {g['sigma']:>6.3f} {g['median_s'] * 1e3:>7.3g} ms"
+            f"{g.label:<36} {g.n:>4} {g.n_censored:>4} "
+            f"{g.mu:>8.4f} {g.sigma:>6.3f} {g.median_s * 1e3:>7.3g} ms"
             f"  {ci_txt:>22}  {p_txt:>6}"
         )
-    for s in doc["skipped"]:
+    for s in doc.skipped:
         print(f"skipped {describe_group(s['group'])}: {s['reason']}")
-    reg = doc.get("ductility_regression")
-    if reg:
-        terms = " ".join(
-            f"{v:+.4f} {k}" for k, v in reg["coefficients"].items() if k != "intercept"
-        )
+    reg = doc.ductility_regression
+    if reg is not None:
+        terms = " ".join(f"{v:+.4f} {k}" for k, v in reg.coefficients.items() if k != "intercept")
         print(
-            f"ductility regression: ln tau = {reg['coefficients']['intercept']:.4f} {terms}, "
-            f"sigma {reg['sigma']:.3f} ({reg['sigma_model']}), n {reg['n']}"
+            f"ductility regression: ln tau = {reg.coefficients['intercept']:.4f} {terms}, "
+            f"sigma {reg.sigma:.3f} ({reg.sigma_model}), n {reg.n}"
         )
-    for note in doc.get("notes") or []:
+    for note in doc.notes or []:
         print(f"note: {note}")
     print(f"wrote {out}")

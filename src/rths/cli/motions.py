@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import RthsInputError
+from ..fits import jsonable
 from ..motions import (
     SETS,
     UNITS,
@@ -236,22 +237,10 @@ def _no_action(parser: argparse.ArgumentParser) -> int:
     return 2
 
 
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
 def _cmd_list(args: argparse.Namespace) -> int:
     rows = list_motions(args.set)
     if args.json:
-        print(json.dumps(_jsonable(rows), indent=1))
+        print(json.dumps(jsonable(rows), indent=1))
         return 0
     header = (
         "ID",
@@ -324,7 +313,7 @@ def _cmd_show(args: argparse.Namespace) -> int:
         _plot(m, args.plot)
         info["plot"] = args.plot
     if args.json:
-        print(json.dumps(_jsonable(info), indent=1))
+        print(json.dumps(jsonable(info), indent=1))
         return 0
     width = max(len(k) for k in info)
     for key, value in info.items():
