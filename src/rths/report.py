@@ -39,6 +39,11 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
 from . import __version__, labels, reliability, reportfigures, stats
 from .errors import RthsInputError
 from .fits import FitsDocument, GroupEntry
@@ -1245,11 +1250,6 @@ def _study_name(results_file: Path, raw: pd.DataFrame) -> str:
             return names[0]
     study_file = results_file.parent / "study.toml"
     if study_file.is_file():
-        try:
-            import tomllib
-        except ModuleNotFoundError:  # Python 3.10
-            import tomli as tomllib
-
         try:
             name = tomllib.loads(study_file.read_text(encoding="utf-8")).get("name")
         except (tomllib.TOMLDecodeError, OSError, UnicodeDecodeError):
