@@ -17,7 +17,8 @@ Richardson, ICASP12 2015). This module
   the regression of ``ln tau_c`` on ``ln`` (ductility demand)
   (:func:`fit_ductility_regression`);
 * reads and writes the fits JSON document (:func:`write_fits`,
-  :func:`read_fits`; format in :func:`fit_results`).
+  :func:`read_fits`; format in :func:`fit_results`), a
+  :class:`rths.fits.FitsDocument`.
 
 Delays are in seconds throughout; ``mu`` is the mean of ``ln(tau / 1 s)``.
 Turning a fit into a probability of exceedance is :mod:`rths.reliability`.
@@ -816,6 +817,9 @@ def _g(x: float) -> str:
 @dataclass
 class GroupFit:
     """Lognormal fit of the critical delays of one group of runs.
+
+    The fit as computed (with the full bootstrap result); the fits document
+    stores it as a :class:`rths.fits.GroupEntry` (:meth:`to_dict`).
 
     Attributes
     ----------
