@@ -14,6 +14,7 @@ import json
 import sys
 from typing import Any
 
+from .. import reliability
 from ..errors import RthsInputError, require_delay, require_positive
 from ..fits import describe_group, jsonable
 from ..units import parse_time
@@ -87,8 +88,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``rths assess``."""
-    # here, not at the top: they import pandas/scipy, which `rths` does not load to start
-    from .. import experiment, reliability, stats
+    # here, not at the top: they import pandas, which `rths` does not load to start
+    from .. import experiment, stats
 
     # every option's own value first, then the combinations, then the files: a
     # bad value is reported as itself, not hidden behind a missing partner

@@ -125,7 +125,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``rths fit``."""
-    # here, not at the top: stats imports pandas/scipy, which `rths` does not load to start
+    # here, not at the top: stats imports pandas, which `rths` does not load to start
     from .. import stats
 
     if not 0 < args.confidence < 1:
