@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import RthsInputError
+from ..fits import jsonable
 from ..motions import (
     SETS,
     UNITS,
@@ -29,6 +30,7 @@ from ..motions import (
     scale_to_pga,
     scale_to_sa,
 )
+from ..spectra import response_spectrum
 from ..units import parse_time
 from ._options import add_alias
 
@@ -236,22 +238,10 @@ def _no_action(parser: argparse.ArgumentParser) -> int:
     return 2
 
 
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
 def _cmd_list(args: argparse.Namespace) -> int:
     rows = list_motions(args.set)
     if args.json:
-        print(json.dumps(_jsonable(rows), indent=1))
+        print(json.dumps(jsonable(rows), indent=1))
         return 0
     header = (
         "ID",
@@ -300,8 +290,6 @@ def _cmd_list(args: argparse.Namespace) -> int:
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
-    from ..spectra import response_spectrum
-
     dt = _optional_time(args, "motion_dt", "--motion-dt")
     names = resolve_suite(args.motion)
     if len(names) != 1:
@@ -324,7 +312,7 @@ def _cmd_show(args: argparse.Namespace) -> int:
         _plot(m, args.plot)
         info["plot"] = args.plot
     if args.json:
-        print(json.dumps(_jsonable(info), indent=1))
+        print(json.dumps(jsonable(info), indent=1))
         return 0
     width = max(len(k) for k in info)
     for key, value in info.items():
@@ -336,11 +324,10 @@ def _cmd_show(args: argparse.Namespace) -> int:
 
 def _plot(m: Motion, path: str) -> None:
     # Figure + the Agg canvas directly: no pyplot, so no global backend state
-    # is touched in the calling process.
+    # is touched in the calling process. Imported here: matplotlib takes longer
+    # to load than `rths` needs to start, and only --plot draws.
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-
-    from ..spectra import response_spectrum
 
     periods = np.geomspace(0.02, 5.0, 120)
     sa = response_spectrum(m.acceleration, m.dt, periods)
