@@ -290,3 +290,25 @@ def test_report_of_a_real_study_redraws_an_example_run(tmp_path):
     # named as an engineer names it: the record by event, station and component, the structure
     assert "Northridge 1994, Canyon Country-WLC, component" in caption
     assert "f = 1 Hz, damping 2 %, none (no degradation)" in caption
+
+
+def test_the_example_run_of_a_study_with_params_and_mass_is_its_task(tmp_path):
+    """The re-run behind Figs. 1, 2 and 6 is the task of the results: overrides and mass included."""
+    study = tmp_path / "pm.toml"
+    study.write_text(
+        'motions = ["farfield/2"]\nfrequencies = [1.0]\npresets = ["none"]\n'
+        "strength_ratios = [4.0]\nparams = {alpha = 0.5}\nmass = 2.0\n"
+    )
+    out = tmp_path / "run"
+    assert main(["study", str(study), "--out", str(out), "--workers", "1", "--no-progress"]) == 0
+    rows = pd.read_parquet(out / "results.parquet")
+    assert main(["report", str(out), "--format", "md", "--resamples", "200"]) == 0
+    md = (out / "report" / "report.md").read_text()
+    caption = next(line for line in md.splitlines() if "Example task nearest" in line)
+    delay_ms = float(re.search(r"actuator delay ([0-9.]+) ms", caption).group(1))
+    (row,) = [
+        r for _, r in rows.iterrows() if f"{r['critical_delay_s'] * 1e3:.3g}" == f"{delay_ms:g}"
+    ]
+    # at the task's critical delay the re-run has the task's MAX error, not another model's
+    max_error = float(re.search(r"MAX error ([0-9.]+) %", caption).group(1))
+    assert f"{max_error:.1f}" == f"{row['max_error_at_critical_pct']:.1f}"

@@ -364,3 +364,36 @@ def test_params_apply_to_the_non_linear_presets_only():
     # an empty table is fine with only linear presets: there is nothing to override
     only_linear = 'motions = ["farfield/2"]\nfrequencies = [1.0]\npresets = ["linear"]\n'
     assert _ids(only_linear + "params = {}\n") == _ids(only_linear)
+
+
+# --------------------------------------------------------------------------
+# A task's run
+# --------------------------------------------------------------------------
+def test_a_task_composes_its_parts_and_prepares_its_own_run():
+    import numpy as np
+
+    from rths.motions import G, load_motion
+    from rths.simulation import Specimen, Structure, prepare
+
+    text = BASE + "params = {alpha = 0.5}\nmass = 2.0\nscales = [1.5]\nprobe_delays = ['5ms']\n"
+    task = parse_study(text).tasks()[0]
+    assert task.structure == Structure(1.0, 0.02, 2.0)
+    assert task.specimen.specimen() == Specimen("none", {"alpha": 0.5}, strength_ratio=4.0)
+    assert task.scaling.scale == 1.5 and task.search.probe_delays == (0.005,)
+    # the flat names read the parts
+    assert (task.mass, task.overrides, task.scale) == (2.0, {"alpha": 0.5}, 1.5)
+    loaded, scaled = task.load_motion()
+    assert scaled.pga == pytest.approx(1.5 * loaded.pga)
+    prepared = task.prepare()
+    assert prepared.system.structure.mass == 2.0
+    assert prepared.system.specimen.parameters.alpha == 0.5
+    # the very run one builds by hand from what the task says
+    ag = load_motion(task.motion.spec).scaled(1.5).resampled(task.dt).acceleration
+    direct = prepare(
+        ag, task.dt, Structure(1.0, 0.02, 2.0), Specimen("none", {"alpha": 0.5}, strength_ratio=4.0)
+    )
+    assert prepared.yield_displacement == direct.yield_displacement
+    np.testing.assert_array_equal(prepared.exact_displacement, direct.exact_displacement)
+    # a target PGA scales to that PGA
+    pga = parse_study(BASE + "scale_to_pga = [0.3]\n").tasks()[0]
+    assert pga.load_motion()[1].pga / G == pytest.approx(0.3)

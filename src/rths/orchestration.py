@@ -81,7 +81,7 @@ import pyarrow.parquet as pq
 
 from . import __version__
 from .errors import RthsInputError, check_writable, output_error
-from .motions import G, Motion, fema_normalized, load_motion, scale_to_pga
+from .motions import G, Motion, load_motion
 from .study import Study, Task, probe_column, probe_ductility_column
 
 __all__ = [
@@ -232,8 +232,7 @@ def _engine(name: str):
 
 def _task_row_base(task: Task) -> dict[str, Any]:
     """The columns of a task's rows that the inputs fix."""
-    m = task.motion
-    act = task.actuator
+    m, sc, st, sp, act = task.motion, task.scaling, task.structure, task.specimen, task.actuator
     return {
         "task_id": task.task_id,
         "task_index": task.index,
@@ -241,39 +240,28 @@ def _task_row_base(task: Task) -> dict[str, Any]:
         "record_id": m.record_id,
         "record": m.record,
         "component": m.component,
-        "scale": task.scale,
-        "scale_to_pga_g": task.scale_to_pga_g,
-        "fema_normalized": task.fema_normalize,
-        "natural_frequency": task.natural_frequency,
-        "damping_ratio": task.damping_ratio,
-        "mass": task.mass,
-        "preset": task.preset,
+        "scale": sc.scale,
+        "scale_to_pga_g": sc.scale_to_pga_g,
+        "fema_normalized": sc.fema_normalize,
+        "natural_frequency": st.natural_frequency,
+        "damping_ratio": st.damping_ratio,
+        "mass": st.mass,
+        "preset": sp.preset,
         # JSON so that one string column holds any set of overrides
-        "params": json.dumps(task.overrides),
-        "yield_displacement": task.yield_displacement,
-        "strength_ratio": task.strength_ratio,
-        "energy_normalisation": task.energy_normalisation,
+        "params": json.dumps(sp.overrides),
+        "yield_displacement": sp.yield_displacement,
+        "strength_ratio": sp.strength_ratio,
+        "energy_normalisation": sp.energy_normalisation,
         "actuator": act.label,
         "actuator_model": act.model,
         "compensation": act.compensation,
         "compensation_delay_s": act.compensation_delay,
         "integrator": task.integrator,
         "dt": task.dt,
-        "max_delay_s": task.max_delay,
+        "max_delay_s": task.search.max_delay,
         "engine": task.engine,
         "rths_version": __version__,
     }
-
-
-def _scaled_motion(task: Task) -> tuple[Motion, Motion]:
-    """(motion as loaded, motion scaled as the task says)."""
-    loaded = _load_motion(task.motion.spec)
-    m = fema_normalized(loaded) if task.fema_normalize else loaded
-    if task.scale_to_pga_g is not None:
-        m = scale_to_pga(m, task.scale_to_pga_g)
-    elif task.scale is not None and task.scale != 1.0:
-        m = m.scaled(task.scale)
-    return loaded, m
 
 
 def run_task(task: Task) -> list[dict[str, Any]]:
@@ -295,13 +283,12 @@ def run_task(task: Task) -> list[dict[str, Any]]:
         columns of :func:`results_schema`.
     """
     from .criticaldelay import find_critical_delays  # heavy (scipy): in the worker
-    from .simulation import Specimen, Structure, prepare
 
     t0 = time.perf_counter()
     base = _task_row_base(task)
     probes = _empty_probes(task)
     try:
-        loaded, motion = _scaled_motion(task)
+        loaded, motion = task.load_motion(_load_motion)
         meta = loaded.metadata
         base.update(
             component_name=meta.get("component"),
@@ -313,33 +300,20 @@ def run_task(task: Task) -> list[dict[str, Any]]:
             duration=loaded.duration,
             applied_scale=float(motion.metadata.get("scale", 1.0)) / float(meta.get("scale", 1.0)),
         )
-        ag = motion.resampled(task.dt).acceleration
-        structure = Structure(task.natural_frequency, task.damping_ratio, task.mass)
-        specimen = Specimen(
-            preset=task.preset,
-            overrides=task.overrides,
-            yield_displacement=task.yield_displacement,
-            strength_ratio=task.strength_ratio,
-            energy_normalisation=task.energy_normalisation,
-        )
-        prepared = prepare(ag, task.dt, structure, specimen, task.integrator, _engine(task.engine))
+        prepared = task.prepare(_engine(task.engine), motion)
         actuator = task.actuator.actuator()
-        kwargs: dict[str, Any] = {}
-        if task.search_grid is not None:
-            kwargs["grid"] = task.search_grid
-        if task.rtol is not None:
-            kwargs["rtol"] = task.rtol
+        search = task.search
         results, _ = find_critical_delays(
-            prepared, actuator, task.targets_pct, task.max_delay, **kwargs
+            prepared, actuator, search.targets_pct, search.max_delay, **search.options()
         )
-        for d in task.probe_delays:
+        for d in search.probe_delays:
             summary, _ = prepared.run(replace(actuator, delay=d))
             probes[probe_column(d)] = float(summary.max_error_pct)
             if summary.ductility is not None:
                 probes[probe_ductility_column(d)] = float(summary.ductility)
         base["resolved_yield_displacement"] = prepared.yield_displacement
         base["exact_peak_displacement"] = float(prepared.exact.summary["peak_displacement"])
-        del prepared, ag  # nothing of the runs outlives the task but the summaries
+        del prepared, motion  # nothing of the runs outlives the task but the summaries
         elapsed = time.perf_counter() - t0
         return [
             {

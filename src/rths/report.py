@@ -1065,8 +1065,6 @@ def _example_run_figures(
     """
     from .criticaldelay import max_error_curve
     from .figures import delay_sweep_figure, run_figure
-    from .orchestration import _scaled_motion
-    from .simulation import Specimen, Structure, prepare
     from .study import load_study
 
     study_file = study_dir / "study.toml"
@@ -1077,20 +1075,9 @@ def _example_run_figures(
     try:
         tasks = {t.task_id: t for t in load_study(study_file).tasks(engine="native")}
         task = tasks[str(pick["task_id"])]
-        loaded, motion = _scaled_motion(task)
-        prepared = prepare(
-            motion.resampled(task.dt).acceleration,
-            task.dt,
-            Structure(task.natural_frequency, task.damping_ratio),
-            Specimen(
-                preset=task.preset,
-                yield_displacement=task.yield_displacement,
-                strength_ratio=task.strength_ratio,
-                energy_normalisation=task.energy_normalisation,
-            ),
-            task.integrator,
-            "native",
-        )
+        # the task's own run (structure, specimen with its overrides, scaling)
+        loaded, motion = task.load_motion()
+        prepared = task.prepare(motion=motion)
     except (RthsInputError, KeyError, OSError) as exc:
         return [], f"no example-run figures (Figs. 1, 2, 6): the task cannot be rebuilt ({exc})"
     tau_c = float(pick["critical_delay_s"])

@@ -58,8 +58,9 @@ import json
 import math
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -67,7 +68,18 @@ from .actuators import COMPENSATIONS, MODELS, Actuator
 from .boucwen import ENERGY_NORMALISATIONS, PARAMETER_NAMES, PRESETS, preset_parameters
 from .errors import RthsInputError, require_delay
 from .integrators import DEFAULT_DT, INTEGRATORS, check_resolution
-from .motions import MAX_UNDERSAMPLING, SETS, _builtin_index, resolve_suite
+from .motions import (
+    MAX_UNDERSAMPLING,
+    SETS,
+    Motion,
+    _builtin_index,
+    fema_normalized,
+    load_motion,
+    resolve_suite,
+    scale_to_pga,
+)
+from .simulation import Engine, PreparedRun, Specimen, prepare
+from .system import Structure
 from .units import parse_time
 
 if sys.version_info >= (3, 11):
@@ -80,6 +92,9 @@ __all__ = [
     "TASK_FORMAT",
     "ActuatorSpec",
     "MotionRef",
+    "MotionScaling",
+    "SearchSpec",
+    "SpecimenSpec",
     "Study",
     "Task",
     "load_study",
@@ -195,68 +210,264 @@ class MotionRef:
 
 
 @dataclass(frozen=True)
-class Task:
-    """One point of a study: a motion through one configuration, all targets.
+class MotionScaling:
+    """How a task scales its ground motion.
 
-    Lengths in m, times in s, frequencies in Hz, MAX-error targets in %.
-    Exactly one of ``scale``/``scale_to_pga_g`` is set, and at most one of
-    ``yield_displacement``/``strength_ratio`` (neither for a linear specimen
-    without a strength).
+    The record is first FEMA P695 normalised (``fema_normalize``), then
+    scaled by ``scale`` or to the PGA ``scale_to_pga_g``; exactly one of
+    these two is set.
+
+    Attributes
+    ----------
+    scale : float or None
+        Factor applied to the record [-] (None with ``scale_to_pga_g``).
+    scale_to_pga_g : float or None
+        Target PGA [g] (None with ``scale``).
+    fema_normalize : bool
+        Apply the record's FEMA P695 normalisation factor first.
     """
 
-    index: int
-    task_id: str
-    study: str
-    motion: MotionRef
-    scale: float | None
-    scale_to_pga_g: float | None
-    fema_normalize: bool
-    natural_frequency: float
-    damping_ratio: float
+    scale: float | None = 1.0
+    scale_to_pga_g: float | None = None
+    fema_normalize: bool = False
+
+    def apply(self, motion: Motion) -> Motion:
+        """``motion`` scaled as this says (the record as loaded when nothing is to do)."""
+        m = fema_normalized(motion) if self.fema_normalize else motion
+        if self.scale_to_pga_g is not None:
+            return scale_to_pga(m, self.scale_to_pga_g)
+        if self.scale is not None and self.scale != 1.0:
+            return m.scaled(self.scale)
+        return m
+
+
+@dataclass(frozen=True)
+class SpecimenSpec:
+    """The specimen a task asks for: preset, overrides and strength.
+
+    Its u_y is resolved against the motion only when the task is prepared
+    (:meth:`Task.prepare`), so a spec is what a study file says, not yet a
+    :class:`rths.system.ResolvedSpecimen`.
+
+    Attributes
+    ----------
+    preset : str
+        One of :data:`rths.boucwen.PRESETS`.
+    params : tuple of (str, float)
+        Bouc-Wen overrides in the order of :data:`rths.boucwen.PARAMETER_NAMES`
+        (empty for ``linear``); a tuple, so that a task stays hashable.
+    yield_displacement : float or None
+        u_y [m] given by the study (None with ``strength_ratio``).
+    strength_ratio : float or None
+        R [-] given by the study (None with ``yield_displacement``).
+    energy_normalisation : {"model", "dimensionless"}
+    """
+
     preset: str
-    yield_displacement: float | None
-    strength_ratio: float | None
-    actuator: ActuatorSpec
-    energy_normalisation: str
-    integrator: str
-    dt: float
-    targets_pct: tuple[float, ...]
-    max_delay: float
-    probe_delays: tuple[float, ...]
-    search_grid: tuple[float, ...] | None
-    rtol: float | None
-    engine: str
     params: tuple[tuple[str, float], ...] = ()
-    mass: float = _DEFAULT_MASS
+    yield_displacement: float | None = None
+    strength_ratio: float | None = None
+    energy_normalisation: str = "model"
 
     @property
     def overrides(self) -> dict[str, float]:
-        """The Bouc-Wen overrides of this task's specimen (empty for ``linear``)."""
+        """The Bouc-Wen overrides as a dict (empty for ``linear``)."""
         return dict(self.params)
 
+    def specimen(self) -> Specimen:
+        """The :class:`rths.simulation.Specimen` this asks for."""
+        return Specimen(
+            preset=self.preset,
+            overrides=self.overrides,
+            yield_displacement=self.yield_displacement,
+            strength_ratio=self.strength_ratio,
+            energy_normalisation=self.energy_normalisation,
+        )
+
+
+@dataclass(frozen=True)
+class SearchSpec:
+    """The critical-delay search of a task (:func:`rths.criticaldelay.find_critical_delays`).
+
+    Attributes
+    ----------
+    targets_pct : tuple of float
+        MAX-error targets [%].
+    max_delay : float
+        Search bound [s].
+    probe_delays : tuple of float
+        Delays [s] at which the MAX error (and ductility) is recorded.
+    grid : tuple of float or None
+        Bracketing grid [s] (None: the search's default).
+    rtol : float or None
+        Relative tolerance on the critical delay (None: the search's default).
+    """
+
+    targets_pct: tuple[float, ...]
+    max_delay: float
+    probe_delays: tuple[float, ...] = ()
+    grid: tuple[float, ...] | None = None
+    rtol: float | None = None
+
+    def options(self) -> dict[str, Any]:
+        """The optional keyword arguments of ``find_critical_delays`` this sets."""
+        kwargs: dict[str, Any] = {}
+        if self.grid is not None:
+            kwargs["grid"] = self.grid
+        if self.rtol is not None:
+            kwargs["rtol"] = self.rtol
+        return kwargs
+
+
+def _alias(part: str, name: str) -> property:
+    """A read-only shorthand ``task.<name>`` for ``task.<part>.<name>``."""
+    return property(
+        lambda self: getattr(getattr(self, part), name),
+        doc=f"Shorthand for ``{part}.{name}``.",
+    )
+
+
+@dataclass(frozen=True)
+class Task:
+    """One point of a study: a motion through one configuration, all targets.
+
+    A task composes typed parts: the motion (:class:`MotionRef`) and how it
+    is scaled (:class:`MotionScaling`), the structure
+    (:class:`rths.system.Structure`), the specimen asked for
+    (:class:`SpecimenSpec`), the actuator (:class:`ActuatorSpec`), the
+    integrator and step, and the search (:class:`SearchSpec`).
+    :meth:`prepare` is the one way to build its run; the flat names of older
+    versions (``task.natural_frequency``, ``task.targets_pct``, ...) remain
+    as read-only shorthands for the parts' attributes.
+
+    Lengths in m, times in s, frequencies in Hz, MAX-error targets in %.
+    """
+
+    index: int
+    study: str
+    motion: MotionRef
+    scaling: MotionScaling
+    structure: Structure
+    specimen: SpecimenSpec
+    actuator: ActuatorSpec
+    integrator: str
+    dt: float
+    search: SearchSpec
+    engine: str
+
+    scale = _alias("scaling", "scale")
+    scale_to_pga_g = _alias("scaling", "scale_to_pga_g")
+    fema_normalize = _alias("scaling", "fema_normalize")
+    natural_frequency = _alias("structure", "natural_frequency")
+    damping_ratio = _alias("structure", "damping_ratio")
+    mass = _alias("structure", "mass")
+    preset = _alias("specimen", "preset")
+    params = _alias("specimen", "params")
+    overrides = _alias("specimen", "overrides")
+    yield_displacement = _alias("specimen", "yield_displacement")
+    strength_ratio = _alias("specimen", "strength_ratio")
+    energy_normalisation = _alias("specimen", "energy_normalisation")
+    targets_pct = _alias("search", "targets_pct")
+    max_delay = _alias("search", "max_delay")
+    probe_delays = _alias("search", "probe_delays")
+    search_grid = _alias("search", "grid")
+    rtol = _alias("search", "rtol")
+
+    @cached_property
+    def task_id(self) -> str:
+        """The hash of :meth:`inputs` (:func:`task_id`)."""
+        return task_id(self.inputs())
+
     def inputs(self) -> dict[str, Any]:
-        """The inputs that determine the task's numbers (what its id hashes)."""
-        return _task_inputs(
+        """The inputs that determine the task's numbers (what its id hashes).
+
+        Built-ins are named by their ID; files by their content (plus the
+        name shown in the results), so that moving a study with its records
+        keeps its ids but editing a record file does not reuse stale results.
+        """
+        m, sc, st, sp, a, se = (
             self.motion,
-            self.scale,
-            self.scale_to_pga_g,
-            self.fema_normalize,
-            self.natural_frequency,
-            self.damping_ratio,
-            self.preset,
-            self.yield_displacement,
-            self.strength_ratio,
+            self.scaling,
+            self.structure,
+            self.specimen,
             self.actuator,
-            self.energy_normalisation,
-            self.integrator,
+            self.search,
+        )
+        inputs = {
+            "format": TASK_FORMAT,
+            "motion": m.record_id if m.sha256 is None else m.sha256,
+            "record_id": m.record_id,
+            "scale": sc.scale,
+            "scale_to_pga_g": sc.scale_to_pga_g,
+            "fema_normalize": bool(sc.fema_normalize),
+            "natural_frequency": st.natural_frequency,
+            "damping_ratio": st.damping_ratio,
+            "preset": sp.preset,
+            "yield_displacement": sp.yield_displacement,
+            "strength_ratio": sp.strength_ratio,
+            "actuator": {
+                "model": a.model,
+                "compensation": a.compensation,
+                "compensation_delay": a.compensation_delay,
+            },
+            "energy_normalisation": sp.energy_normalisation,
+            "integrator": self.integrator,
+            "dt": self.dt,
+            "targets_pct": list(se.targets_pct),
+            "max_delay": se.max_delay,
+            "probe_delays": list(se.probe_delays),
+            "search_grid": None if se.grid is None else list(se.grid),
+            "rtol": se.rtol,
+        }
+        # Keys added after TASK_FORMAT 1: hashed only when they differ from the
+        # default, so that the tasks of studies that do not use them keep their
+        # ids (and their finished results) instead of being recomputed.
+        if sp.params:
+            inputs["params"] = dict(sp.params)
+        if st.mass != _DEFAULT_MASS:
+            inputs["mass"] = st.mass
+        return inputs
+
+    def load_motion(self, load: Callable[[str], Motion] = load_motion) -> tuple[Motion, Motion]:
+        """The task's motion: (as loaded, scaled as the task says).
+
+        Parameters
+        ----------
+        load : callable
+            Loads a motion from :attr:`MotionRef.spec` (default
+            :func:`rths.motions.load_motion`; a study's workers pass a cached one).
+        """
+        loaded = load(self.motion.spec)
+        return loaded, self.scaling.apply(loaded)
+
+    def prepare(
+        self, engine: str | Engine | None = None, motion: Motion | None = None
+    ) -> PreparedRun:
+        """The task's run, ready for the search: u_y resolved, exact run computed.
+
+        Parameters
+        ----------
+        engine : str or Engine, optional
+            Engine name or instance (default: the task's :attr:`engine`).
+        motion : Motion, optional
+            The scaled motion if already loaded (the second item of
+            :meth:`load_motion`); loaded otherwise.
+
+        Raises
+        ------
+        RthsInputError
+            A motion that cannot be loaded, a specimen that cannot be
+            resolved, an exact run that diverges.
+        """
+        if motion is None:
+            _, motion = self.load_motion()
+        return prepare(
+            motion.resampled(self.dt).acceleration,
             self.dt,
-            self.targets_pct,
-            self.max_delay,
-            self.probe_delays,
-            self.search_grid,
-            self.rtol,
-            self.params,
-            self.mass,
+            self.structure,
+            self.specimen.specimen(),
+            self.integrator,
+            self.engine if engine is None else engine,
         )
 
 
@@ -361,54 +572,21 @@ class Study:
             # The linear specimen has no Bouc-Wen parameters: its tasks run (and
             # are identified) without the overrides, whatever ``params`` says.
             params = () if PRESETS[preset] is None else self.params
-            inputs = _task_inputs(
-                motion,
-                scale,
-                pga,
-                self.fema_normalize,
-                freq,
-                zeta,
-                preset,
-                uy,
-                ratio,
-                act,
-                self.energy_normalisation,
-                self.integrator,
-                self.dt,
-                self.targets,
-                self.max_delay,
-                self.probe_delays,
-                self.search_grid,
-                self.rtol,
-                params,
-                self.mass,
-            )
             tasks.append(
                 Task(
                     index=index,
-                    task_id=task_id(inputs),
                     study=self.name,
                     motion=motion,
-                    scale=scale,
-                    scale_to_pga_g=pga,
-                    fema_normalize=self.fema_normalize,
-                    natural_frequency=freq,
-                    damping_ratio=zeta,
-                    preset=preset,
-                    yield_displacement=uy,
-                    strength_ratio=ratio,
+                    scaling=MotionScaling(scale, pga, self.fema_normalize),
+                    structure=Structure(freq, zeta, self.mass),
+                    specimen=SpecimenSpec(preset, params, uy, ratio, self.energy_normalisation),
                     actuator=act,
-                    energy_normalisation=self.energy_normalisation,
                     integrator=self.integrator,
                     dt=self.dt,
-                    targets_pct=self.targets,
-                    max_delay=self.max_delay,
-                    probe_delays=self.probe_delays,
-                    search_grid=self.search_grid,
-                    rtol=self.rtol,
+                    search=SearchSpec(
+                        self.targets, self.max_delay, self.probe_delays, self.search_grid, self.rtol
+                    ),
                     engine=engine,
-                    params=params,
-                    mass=self.mass,
                 )
             )
         self._tasks[:] = tasks
@@ -431,67 +609,6 @@ class Study:
 # --------------------------------------------------------------------------
 # Task inputs and ids
 # --------------------------------------------------------------------------
-def _task_inputs(
-    motion: MotionRef,
-    scale: float | None,
-    scale_to_pga_g: float | None,
-    fema_normalize: bool,
-    natural_frequency: float,
-    damping_ratio: float,
-    preset: str,
-    yield_displacement: float | None,
-    strength_ratio: float | None,
-    actuator: ActuatorSpec,
-    energy_normalisation: str,
-    integrator: str,
-    dt: float,
-    targets_pct: Sequence[float],
-    max_delay: float,
-    probe_delays: Sequence[float],
-    search_grid: Sequence[float] | None,
-    rtol: float | None,
-    params: Sequence[tuple[str, float]] = (),
-    mass: float = _DEFAULT_MASS,
-) -> dict[str, Any]:
-    # Built-ins are named by their ID; files by their content (plus the name
-    # shown in the results), so that moving a study with its records keeps
-    # its ids but editing a record file does not reuse stale results.
-    inputs = {
-        "format": TASK_FORMAT,
-        "motion": motion.record_id if motion.sha256 is None else motion.sha256,
-        "record_id": motion.record_id,
-        "scale": scale,
-        "scale_to_pga_g": scale_to_pga_g,
-        "fema_normalize": bool(fema_normalize),
-        "natural_frequency": natural_frequency,
-        "damping_ratio": damping_ratio,
-        "preset": preset,
-        "yield_displacement": yield_displacement,
-        "strength_ratio": strength_ratio,
-        "actuator": {
-            "model": actuator.model,
-            "compensation": actuator.compensation,
-            "compensation_delay": actuator.compensation_delay,
-        },
-        "energy_normalisation": energy_normalisation,
-        "integrator": integrator,
-        "dt": dt,
-        "targets_pct": list(targets_pct),
-        "max_delay": max_delay,
-        "probe_delays": list(probe_delays),
-        "search_grid": None if search_grid is None else list(search_grid),
-        "rtol": rtol,
-    }
-    # Keys added after TASK_FORMAT 1: hashed only when they differ from the
-    # default, so that the tasks of studies that do not use them keep their
-    # ids (and their finished results) instead of being recomputed.
-    if params:
-        inputs["params"] = dict(params)
-    if mass != _DEFAULT_MASS:
-        inputs["mass"] = mass
-    return inputs
-
-
 def task_id(inputs: dict[str, Any]) -> str:
     """First 16 hex digits of the SHA-256 of ``inputs`` as canonical JSON.
 
