@@ -151,12 +151,14 @@ static void rates(const double *P, double z, double eps, double sgn, double *dz,
     double n = P[4];
     double nu = 1.0 + P[5] * eps;
     double eta = 1.0 + P[6] * eps;
-    /* same fast path as rths.boucwen.rates: pow(x, 1) == x */
-    double zabs_n = (n == 1.0) ? fabs(z) : pow(fabs(z), n);
+    /* same fast paths as rths.boucwen.rates: n = 2 (Table 2) and n = 1 */
+    double za = fabs(z);
+    double zabs_n = (n == 2.0) ? za * za : (n == 1.0) ? za : pow(za, n);
     double zsigned_n = z >= 0.0 ? zabs_n : -zabs_n;
     double dzdx = A - nu * (beta * sgn * zsigned_n + gamma * zabs_n);
     double zeta_s = P[9];
-    if (zeta_s > 0.0) {
+    /* p = 0 (Table 2) keeps the slip at 0: h(z) = 1, as in rths.boucwen.rates */
+    if (zeta_s > 0.0 && P[7] != 0.0) {
         double zeta1 = zeta_s * (1.0 - exp(-P[7] * eps));
         double zeta2 = (P[10] + P[11] * eps) * (P[12] + zeta1);
         double zu = pow(A / (nu * (beta + gamma)), 1.0 / n);
