@@ -43,11 +43,11 @@ import time
 
 import numpy as np
 
-from rths import boucwen
-from rths.actuators import Actuator
-from rths.cosim import FmuEngine, fmu_parameters
-from rths.engine import NativeEngine
-from rths.system import ResolvedSpecimen, Structure, System
+from rths.fmi.master import FmuEngine, fmu_parameters
+from rths.physics import boucwen
+from rths.physics.actuators import Actuator
+from rths.simulation.engine import NativeEngine
+from rths.simulation.system import ResolvedSpecimen, Structure, System
 
 DT = 1.0 / 1024.0
 TARGET_STEPS = 44 * 15 * 30 * 1024

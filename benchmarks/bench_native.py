@@ -102,9 +102,9 @@ def synthetic_motion(duration: float = DURATION, dt: float = DT, seed: int = SEE
 
 def build_cases(ag: np.ndarray) -> list[dict]:
     """Pack every (specimen, delay) case; the exact run comes from :func:`rths.simulation.prepare`."""
-    from rths.actuators import Actuator
-    from rths.engine import pack
-    from rths.simulation import Specimen, Structure, prepare
+    from rths.physics.actuators import Actuator
+    from rths.simulation.engine import pack
+    from rths.simulation.run import Specimen, Structure, prepare
 
     structure = Structure(FREQUENCY, DAMPING, MASS)
     cases = []
@@ -168,8 +168,8 @@ class CEngine:
 
     def run(self, system, x_exact=None, record=False, limit=math.inf):
         """Same arguments as :meth:`rths.engine.NativeEngine.run`; returns a RawRun."""
-        from rths import actuators
-        from rths.engine import HISTORY_ROWS, SUMMARY_FIELDS, RawRun, pack
+        from rths.physics import actuators
+        from rths.simulation.engine import HISTORY_ROWS, SUMMARY_FIELDS, RawRun, pack
 
         rows = len(HISTORY_ROWS)
         ag = np.ascontiguousarray(system.ground_acceleration, dtype=np.float64)
@@ -247,7 +247,7 @@ def history_mismatch(native, c_engine, ag, case) -> float:
 
 def substeps_per_step(case) -> float:
     """Mean number of RK4 sub-steps per step (nsub rule of the kernel) in the timed run."""
-    from rths.boucwen import LINEAR, P_KIND, P_SCALE, P_SUBSTEP
+    from rths.physics.boucwen import LINEAR, P_KIND, P_SCALE, P_SUBSTEP
 
     P = case["P"]
     if P[P_KIND] == LINEAR:
@@ -305,8 +305,8 @@ def bench(cases, ag, native, c_engine, reps: int) -> list[dict]:
 
 def pure_python_worker(seconds: float) -> None:
     """Run inside the ``RTHS_PURE_PYTHON=1`` subprocess: print ns/step per case as JSON."""
-    from rths import _kernel
-    from rths.engine import NativeEngine
+    from rths.physics import _kernel
+    from rths.simulation.engine import NativeEngine
 
     if not _kernel.PURE_PYTHON:
         raise SystemExit("pure-Python worker started without RTHS_PURE_PYTHON=1")
@@ -439,7 +439,7 @@ def main(argv=None) -> None:
         pure_python_worker(args.pure_python_worker)
         return
 
-    from rths.engine import NativeEngine
+    from rths.simulation.engine import NativeEngine
 
     ag = synthetic_motion()
     cases = build_cases(ag)  # also the first (JIT / cache-load) call of the kernel

@@ -31,8 +31,8 @@ import numpy as np
 import pandas as pd
 
 from rths import stats
-from rths.orchestration import run_study
-from rths.study import parse_study
+from rths.batch.orchestration import run_study
+from rths.batch.study import parse_study
 
 STUDY = """
 name = "bench-farfield-1hz"
@@ -113,7 +113,7 @@ def main() -> None:
 
         if args.no_fmu:
             return
-        if importlib.util.find_spec("rths.cosim") is None:
+        if importlib.util.find_spec("rths.fmi.master") is None:
             print("\nFMU engine: rths.cosim not available, skipped")
             return
         print(f"\nFMU engine ({args.fmu_workers} workers)")

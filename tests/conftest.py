@@ -52,7 +52,7 @@ def quake() -> np.ndarray:
 @pytest.fixture(scope="session")
 def fmu_paths(tmp_path_factory):
     """The substructure FMUs, built once per test session into a temporary cache."""
-    from rths import fmus
+    from rths.fmi import build as fmus
 
     cache = tmp_path_factory.getbasetemp() / "rths-fmu-cache"
     old = os.environ.get("RTHS_FMU_CACHE")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from rths.boucwen import PRESETS
+from rths.physics.boucwen import PRESETS
 
 
 @numba.njit(cache=True)

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from rths import actuators
-from rths.actuators import Actuator
 from rths.errors import RthsInputError
+from rths.physics import actuators
+from rths.physics.actuators import Actuator
 
 DT = 1.0 / 1024.0
 
@@ -102,9 +102,9 @@ def test_bad_actuators_are_rejected(kwargs, needle):
 
 
 def test_native_batch_equals_single_runs(quake):
-    from rths import boucwen
-    from rths.engine import NativeEngine
-    from rths.system import ResolvedSpecimen, Structure, System
+    from rths.physics import boucwen
+    from rths.simulation.engine import NativeEngine
+    from rths.simulation.system import ResolvedSpecimen, Structure, System
 
     w = 2 * math.pi * 2
     specimen = ResolvedSpecimen("none", boucwen.PRESETS["none"], w**2, w, 0.01)

@@ -18,9 +18,10 @@ from pathlib import Path
 
 import pytest
 
-from rths import orchestration, stats
+from rths import stats
+from rths.batch import orchestration
+from rths.batch.study import load_study
 from rths.cli import build_parser, main
-from rths.study import load_study
 
 MOTION = ["--motion", "farfield/1/a"]
 CONFIG = ["--freq", "1", "--strength-ratio", "4", *MOTION]

@@ -15,10 +15,9 @@ import numpy as np
 import pytest
 from conftest import synthetic_motion
 
-from rths import actuators, boucwen, fmus, integrators
-from rths.actuators import COMPENSATIONS, Actuator
-from rths.boucwen import PRESETS
-from rths.cosim import (
+from rths.errors import RthsInputError
+from rths.fmi import build as fmus
+from rths.fmi.master import (
     CosimError,
     CosimInputError,
     CosimSystem,
@@ -28,10 +27,13 @@ from rths.cosim import (
     jacobi_actuator,
     jacobi_loop_delay,
 )
-from rths.engine import NativeEngine, pack
-from rths.errors import RthsInputError
-from rths.simulation import Specimen, Structure, get_engine, prepare, simulate_acceleration
-from rths.system import ResolvedSpecimen, System
+from rths.physics import actuators, boucwen, integrators
+from rths.physics.actuators import COMPENSATIONS, Actuator
+from rths.physics.boucwen import PRESETS
+from rths.simulation.engine import NativeEngine, pack
+from rths.simulation.engines import get_engine
+from rths.simulation.run import Specimen, Structure, prepare, simulate_acceleration
+from rths.simulation.system import ResolvedSpecimen, System
 
 DT = 1.0 / 1024.0
 ROWS = ("displacement", "measured_displacement", "restoring_force", "velocity", "acceleration")
@@ -446,8 +448,8 @@ def test_wrong_communication_step_is_an_error(fmu_paths):
 # --------------------------------------------------------------------------- exit
 _EXIT_SCRIPT = """
 import atexit, sys
-from rths import cosim
-from rths.fmus import ensure_fmus
+from rths.fmi import master as cosim
+from rths.fmi.build import ensure_fmus
 if sys.argv[1] == "unfixed":
     atexit.unregister(cosim._release_pythonfmu_states)
 paths = ensure_fmus()

@@ -11,11 +11,11 @@ from conftest import synthetic_motion
 from references import dde_max_error
 from scipy.optimize import brentq, fsolve
 
-from rths.actuators import Actuator
 from rths.cli import main
-from rths.criticaldelay import find_critical_delays, stability_limit_delay
 from rths.errors import RthsInputError
-from rths.simulation import Specimen, Structure, prepare
+from rths.physics.actuators import Actuator
+from rths.simulation.criticaldelay import find_critical_delays, stability_limit_delay
+from rths.simulation.run import Specimen, Structure, prepare
 
 DT = 1.0 / 1024.0
 
@@ -154,7 +154,7 @@ def test_free_vibration_decays_below_and_grows_above_the_stability_limit(freq):
     ag = np.where(t < 0.1 / freq, np.sin(np.pi * t * freq / 0.1), 0.0)
 
     def envelope_ratio(delay):
-        from rths.simulation import simulate_acceleration
+        from rths.simulation.run import simulate_acceleration
 
         x = simulate_acceleration(
             ag, DT / 4, Structure(freq, zeta), Specimen("linear"), Actuator(delay), history=True

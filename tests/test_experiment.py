@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rths import experiment
 from rths.errors import RthsInputError
+from rths.stats import measured
 
 DT = 1.0 / 1024
 
@@ -32,7 +32,7 @@ def _histories(
 @pytest.mark.parametrize("interpolation", ["cubic", "linear"])
 def test_recovers_fractional_delay(interpolation):
     t, c, m = _histories(3.37e-3)
-    est = experiment.estimate_delay(t, c, m, interpolation=interpolation)
+    est = measured.estimate_delay(t, c, m, interpolation=interpolation)
     assert abs(est.delay_s - 3.37e-3) < 0.1e-3
     assert abs(est.xcorr_delay_s - 3.37e-3) < 0.1e-3
     # White noise: the error is within a few standard errors, and both agree.
@@ -48,7 +48,7 @@ def test_stderr_calibrated():
     errs, ses = [], []
     for seed in range(12):
         t, c, m = _histories(2.1e-3, noise=0.05, seed=seed, duration=5.0)
-        est = experiment.estimate_delay(t, c, m)
+        est = measured.estimate_delay(t, c, m)
         errs.append(est.delay_s - 2.1e-3)
         ses.append(est.stderr_s)
     z = np.asarray(errs) / np.asarray(ses)
@@ -58,7 +58,7 @@ def test_stderr_calibrated():
 def test_gain_error_and_correlated_residuals():
     """An amplitude error leaves the delay unbiased but makes residuals coloured."""
     t, c, m = _histories(5.5e-3, gain=0.93)
-    est = experiment.estimate_delay(t, c, m)
+    est = measured.estimate_delay(t, c, m)
     assert abs(est.delay_s - 5.5e-3) < 0.1e-3
     assert est.amplitude_ratio == pytest.approx(0.93, abs=0.01)
     # Newey-West accounts for the coloured residuals; the white-noise SE does not.
@@ -67,7 +67,7 @@ def test_gain_error_and_correlated_residuals():
 
 def test_negative_delay_is_reported():
     t, c, m = _histories(-2.0e-3)
-    est = experiment.estimate_delay(t, c, m)
+    est = measured.estimate_delay(t, c, m)
     assert est.delay_s == pytest.approx(-2.0e-3, abs=0.1e-3)
     assert any("leads" in w for w in est.warnings)
 
@@ -75,17 +75,17 @@ def test_negative_delay_is_reported():
 def test_bad_histories():
     t, c, m = _histories(3e-3)
     with pytest.raises(RthsInputError, match="not uniform"):
-        experiment.estimate_delay(np.r_[t[:100], t[100:] + 0.01], c, m)
+        measured.estimate_delay(np.r_[t[:100], t[100:] + 0.01], c, m)
     with pytest.raises(RthsInputError, match="does not increase"):
-        experiment.estimate_delay(t[::-1], c, m)
+        measured.estimate_delay(t[::-1], c, m)
     with pytest.raises(RthsInputError, match="at least"):
-        experiment.estimate_delay(t[:10], c[:10], m[:10])
+        measured.estimate_delay(t[:10], c[:10], m[:10])
     with pytest.raises(RthsInputError, match="constant"):
-        experiment.estimate_delay(t, np.zeros_like(c), m)
+        measured.estimate_delay(t, np.zeros_like(c), m)
     with pytest.raises(RthsInputError, match="max delay"):
-        experiment.estimate_delay(t, c, m, max_delay_s=DT / 2)
+        measured.estimate_delay(t, c, m, max_delay_s=DT / 2)
     with pytest.raises(RthsInputError, match="interpolation"):
-        experiment.estimate_delay(t, c, m, interpolation="quintic")
+        measured.estimate_delay(t, c, m, interpolation="quintic")
 
 
 def test_read_csv_and_ductility(tmp_path):
@@ -94,36 +94,36 @@ def test_read_csv_and_ductility(tmp_path):
     lines = ["Time, Command ,measured,extra"]
     lines += [f"{a:.9f},{b:.9e},{d:.9e},1" for a, b, d in zip(t, c, m, strict=True)]
     path.write_text("\n".join(lines) + "\n")
-    rec = experiment.read_experiment_csv(path)
+    rec = measured.read_experiment_csv(path)
     assert rec.dt == pytest.approx(DT)
     np.testing.assert_allclose(rec.command, c, rtol=1e-8)
-    est = experiment.estimate_delay(rec.time, rec.command, rec.measured)
+    est = measured.estimate_delay(rec.time, rec.command, rec.measured)
     assert abs(est.delay_s - 3.37e-3) < 0.1e-3
-    assert experiment.ductility_demand(rec.command, 0.002) == pytest.approx(
+    assert measured.ductility_demand(rec.command, 0.002) == pytest.approx(
         np.max(np.abs(c)) / 0.002, rel=1e-8
     )
     with pytest.raises(RthsInputError, match="yield displacement"):
-        experiment.ductility_demand(rec.command, 0.0)
+        measured.ductility_demand(rec.command, 0.0)
 
 
 def test_read_csv_errors(tmp_path):
     with pytest.raises(RthsInputError, match="not found"):
-        experiment.read_experiment_csv(tmp_path / "nope.csv")
+        measured.read_experiment_csv(tmp_path / "nope.csv")
     p = tmp_path / "cols.csv"
     p.write_text("time,command\n0,1\n")
     with pytest.raises(RthsInputError, match="missing column.*measured"):
-        experiment.read_experiment_csv(p)
+        measured.read_experiment_csv(p)
     p = tmp_path / "bad.csv"
     rows = [f"{k * DT},{k},{k}" for k in range(50)]
     rows[7] = f"{7 * DT},abc,7"
     p.write_text("time,command,measured\n" + "\n".join(rows) + "\n")
     with pytest.raises(RthsInputError, match="line 9: command is not a number"):
-        experiment.read_experiment_csv(p)
+        measured.read_experiment_csv(p)
     p = tmp_path / "empty.csv"
     p.write_text("")
     with pytest.raises(RthsInputError, match="cannot read as CSV"):
-        experiment.read_experiment_csv(p)
+        measured.read_experiment_csv(p)
     p = tmp_path / "ragged.csv"
     p.write_text("time,command,measured\n0,1,2\n1,2,3,4,5\n")
     with pytest.raises(RthsInputError):
-        experiment.read_experiment_csv(p)
+        measured.read_experiment_csv(p)

@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
 
-from rths import fmus
 from rths.cli import main as cli_main
-from rths.cosim import CosimError, FmuInstance
+from rths.fmi import build as fmus
+from rths.fmi.master import CosimError, FmuInstance
 
 DT = 1.0 / 1024.0
 
@@ -164,7 +164,7 @@ def test_bundled_code_is_unique_per_fmu_and_needs_no_numba(fmu_paths, motion_fmu
         with zipfile.ZipFile(path) as zf:
             names = zf.namelist()
             module = zf.read("resources/slavemodule.txt").decode().strip()
-            kernel = zf.read(f"resources/{fmus.physics_package(model)}/_kernel.py").decode()
+            kernel = zf.read(f"resources/{fmus.physics_package(model)}/physics/_kernel.py").decode()
         assert module == f"rths_{model.lower()}_fmu"
         own = {n.split("/")[1] for n in names if n.startswith("resources/") and n.count("/") >= 2}
         own.discard("pythonfmu")
@@ -187,6 +187,7 @@ def test_cache_rebuilds_when_sources_change(tmp_path, monkeypatch):
     kernels = tmp_path / "kernels"
     kernels.mkdir()
     for name in fmus.KERNEL_FILES:
+        (kernels / name).parent.mkdir(exist_ok=True)
         shutil.copy2(fmus._PACKAGE_DIR / name, kernels / name)
     monkeypatch.setattr(fmus, "_SOURCE_DIR", sources)
     monkeypatch.setattr(fmus, "_PACKAGE_DIR", kernels)
@@ -206,13 +207,13 @@ def test_cache_rebuilds_when_sources_change(tmp_path, monkeypatch):
         assert zf.read("resources/rths_actuator_fmu.py").decode().endswith("# changed\n")
 
     # a bundled kernel changes
-    kernel = kernels / "boucwen.py"
+    kernel = kernels / "physics" / "boucwen.py"
     kernel.write_text(kernel.read_text() + "\n# changed too\n")
     h2 = fmus.source_hash()
     assert h2 not in (h0, h1)
     third = fmus.build_fmus()
     with zipfile.ZipFile(third["Specimen"]) as zf:
-        text = zf.read("resources/rths_specimen_physics/boucwen.py").decode()
+        text = zf.read("resources/rths_specimen_physics/physics/boucwen.py").decode()
         assert text.endswith("# changed too\n")
 
     # and so does pythonfmu's version

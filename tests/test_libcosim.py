@@ -18,11 +18,11 @@ import numpy as np
 import pytest
 from conftest import synthetic_motion
 
-from rths import fmus
-from rths.actuators import Actuator
 from rths.cli import main as cli_main
-from rths.cosim import get_system
-from rths.simulation import Specimen, Structure, simulate_acceleration
+from rths.fmi import build as fmus
+from rths.fmi.master import get_system
+from rths.physics.actuators import Actuator
+from rths.simulation.run import Specimen, Structure, simulate_acceleration
 
 pytest.importorskip("libcosimpy")
 

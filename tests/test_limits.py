@@ -11,15 +11,16 @@ import math
 import numpy as np
 import pytest
 
-from rths import integrators, motions
-from rths.actuators import Actuator
+from rths import motions
+from rths.batch.study import parse_study
 from rths.cli import main
-from rths.criticaldelay import find_critical_delays, max_error_curve
 from rths.errors import MAX_DELAY, RthsInputError, require_delay
 from rths.motions import MAX_PGA_G, MAX_UNDERSAMPLING, G, Motion
-from rths.reliability import assess
-from rths.simulation import Specimen, Structure, prepare, simulate, simulate_acceleration
-from rths.study import parse_study
+from rths.physics import integrators
+from rths.physics.actuators import Actuator
+from rths.simulation.criticaldelay import find_critical_delays, max_error_curve
+from rths.simulation.run import Specimen, Structure, prepare, simulate, simulate_acceleration
+from rths.stats.reliability import assess
 from rths.units import parse_time_range
 
 DT = integrators.DEFAULT_DT

@@ -16,9 +16,10 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
-from rths import __version__, orchestration, stats
+from rths import __version__, stats
+from rths.batch import orchestration
+from rths.batch.study import load_study
 from rths.cli import main
-from rths.study import load_study
 
 SMOKE = Path(__file__).resolve().parents[1] / "orchestration" / "studies" / "smoke.toml"
 
@@ -436,7 +437,7 @@ def test_unreachable_scheduler(tiny_study, tmp_path, capsys, monkeypatch):
 # Engines
 # --------------------------------------------------------------------------
 def test_fmu_engine_gives_the_native_numbers(tmp_path):
-    pytest.importorskip("rths.cosim")
+    pytest.importorskip("rths.fmi.master")
     from rths.motions import G, load_motion
 
     # The first 8 s of farfield/2/a (its peak is at 4.7 s) as a record file: the
@@ -478,9 +479,9 @@ def test_fmu_engine_gives_the_native_numbers(tmp_path):
 # Bouc-Wen overrides and the mass
 # --------------------------------------------------------------------------
 def test_params_and_mass_reach_the_specimen_and_the_structure(tmp_path):
-    from rths.criticaldelay import find_critical_delays
     from rths.motions import load_motion
-    from rths.simulation import Specimen, Structure, prepare
+    from rths.simulation.criticaldelay import find_critical_delays
+    from rths.simulation.run import Specimen, Structure, prepare
 
     base = """
         motions = ["farfield/2/a"]
@@ -541,8 +542,8 @@ def test_fmus_that_cannot_be_built_stop_the_study_before_any_task(tmp_path, caps
 
 
 def test_fmus_that_cannot_be_loaded_stop_the_study_before_any_task(tmp_path, capsys, monkeypatch):
-    pytest.importorskip("rths.cosim")
-    from rths import fmus
+    pytest.importorskip("rths.fmi.master")
+    from rths.fmi import build as fmus
 
     broken = {}
     for model in fmus.SUBSTRUCTURES:

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import pytest
 
-from rths import boucwen
 from rths.motions import load_motion
-from rths.reproduce import PAPER, TABLE4_TOLERANCE, table4_agreement
+from rths.paper.reproduce import PAPER, TABLE4_TOLERANCE, table4_agreement
+from rths.physics import boucwen
 
 DATA = Path(__file__).parent / "data" / "seed_tables.json"
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "seed" / "tables.json"

@@ -20,10 +20,10 @@ from conftest import synthetic_motion
 from references import dde_max_error
 from scipy.optimize import fsolve
 
-from rths import boucwen
-from rths.actuators import Actuator
-from rths.boucwen import PRESETS
-from rths.simulation import Specimen, Structure, prepare, simulate_acceleration
+from rths.physics import boucwen
+from rths.physics.actuators import Actuator
+from rths.physics.boucwen import PRESETS
+from rths.simulation.run import Specimen, Structure, prepare, simulate_acceleration
 
 DT = 1.0 / 1024.0
 

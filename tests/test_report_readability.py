@@ -16,8 +16,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rths import labels, reportfigures, reproduce, stats
-from rths.report import build_report, exceedance_table, fit_table
+from rths import stats
+from rths.paper import reproduce
+from rths.report import build_report, distributions, exceedance_table, fit_table, labels
 
 BINS = [1.0, 2.0, 4.0, 8.0]
 READING_ORDER = ["<1", "[1, 2)", "[2, 4)", "[4, 8)", ">=8"]
@@ -52,13 +53,13 @@ def study(tmp_path_factory):
 def drawn(monkeypatch):
     """Every figure build_report renders, as matplotlib Figure objects."""
     figs = []
-    original = reportfigures.figure_png
+    original = distributions.figure_png
 
     def keep(fig, *a, **k):
         figs.append(fig)
         return original(fig, *a, dpi=40)
 
-    monkeypatch.setattr(reportfigures, "figure_png", keep)
+    monkeypatch.setattr(distributions, "figure_png", keep)
     return figs
 
 
@@ -266,8 +267,8 @@ def test_distribution_legend_does_not_cover_the_tallest_bar(mode):
         tau = 0.010 - 0.008 * rng.beta(1.0, 6.0, 200)
     cens = np.zeros(tau.size, bool)
     mu, sigma = stats.fit_lognormal(tau, cens)
-    fig = reportfigures.distribution_figure(tau, cens, mu, sigma, title="t")
-    reportfigures.figure_png(fig, dpi=50)  # lays the figure out
+    fig = distributions.distribution_figure(tau, cens, mu, sigma, title="t")
+    distributions.figure_png(fig, dpi=50)  # lays the figure out
     renderer = fig.canvas.get_renderer()
     for ax in fig.axes:
         legend = ax.get_legend()
@@ -288,8 +289,8 @@ def test_comparison_legend_is_outside_the_curves():
     curves = [
         (labels.value_label("natural_frequency", f), math.log(0.002 * f), 0.4) for f in (1, 2, 3)
     ]
-    fig = reportfigures.pdf_comparison_figure(curves, title="t")
-    reportfigures.figure_png(fig, dpi=50)
+    fig = distributions.pdf_comparison_figure(curves, title="t")
+    distributions.figure_png(fig, dpi=50)
     r = fig.canvas.get_renderer()
     ax = fig.axes[0]
     assert not _overlap(ax.get_legend().get_window_extent(r), ax.get_window_extent(r))
@@ -301,8 +302,8 @@ def test_qq_log_axes_have_at_least_three_tick_labels(lo_ms, hi_ms):
     tau = np.exp(rng.uniform(math.log(lo_ms), math.log(hi_ms), 25)) / 1e3
     cens = np.zeros(tau.size, bool)
     mu, sigma = stats.fit_lognormal(tau, cens)
-    fig = reportfigures.distribution_figure(tau, cens, mu, sigma)
-    reportfigures.figure_png(fig, dpi=50)
+    fig = distributions.distribution_figure(tau, cens, mu, sigma)
+    distributions.figure_png(fig, dpi=50)
     qq = fig.axes[1]
     assert qq.get_xscale() == "log"
     for axis, lim in ((qq.xaxis, qq.get_xlim()), (qq.yaxis, qq.get_ylim())):

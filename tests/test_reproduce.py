@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from rths.reproduce import EXPERIMENTS, load_experiment_study, quick_numbers
+from rths.paper.reproduce import EXPERIMENTS, load_experiment_study, quick_numbers
 
 ROOT = Path(__file__).resolve().parents[1]
 _BLOCK = re.compile(
@@ -112,7 +112,7 @@ def test_qualitative_conclusions_of_the_quick_run(quick_run: dict) -> None:
 def test_fit_summary_sd_is_the_fitted_lognormals_standard_deviation() -> None:
     from scipy.stats import lognorm
 
-    from rths.reproduce import _fit_summary
+    from rths.paper.reproduce import _fit_summary
 
     mu, sigma = -6.2, 0.45
     g = {"n": 44, "n_censored": 0, "median_s": math.exp(mu), "mu": mu, "sigma": sigma}
@@ -121,7 +121,7 @@ def test_fit_summary_sd_is_the_fitted_lognormals_standard_deviation() -> None:
 
 
 def test_ductility_bins_are_ordered_by_their_lower_edge() -> None:
-    from rths.reproduce import _increasing_by_bin
+    from rths.paper.reproduce import _increasing_by_bin
 
     bins = {">=8": 5.0, "<1": 1.0, "[2, 4)": 3.0, "[1, 2)": 2.0, "[4, 8)": 4.0}
     assert _increasing_by_bin(bins)
@@ -129,12 +129,14 @@ def test_ductility_bins_are_ordered_by_their_lower_edge() -> None:
 
 
 def test_studies_dir_falls_back_on_the_installed_copy(tmp_path, monkeypatch) -> None:
-    import rths.reproduce as reproduce
+    import rths.paper.reproduce as reproduce
 
     share = tmp_path / "prefix" / "share" / "rths" / "studies"
     share.mkdir(parents=True)
     # outside a checkout: no source tree beside the module, no studies in the working directory
-    monkeypatch.setattr(reproduce, "__file__", str(tmp_path / "site" / "rths" / "reproduce.py"))
+    monkeypatch.setattr(
+        reproduce, "__file__", str(tmp_path / "site" / "rths" / "paper" / "reproduce.py")
+    )
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(sys, "prefix", str(tmp_path / "prefix"))
     with pytest.raises(reproduce.RthsInputError, match="--studies"):

@@ -12,8 +12,8 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 from rths.errors import RthsInputError
-from rths.spectra import STANDARD_GRAVITY as G
-from rths.spectra import response_spectrum, sdof_displacement
+from rths.motions.spectra import STANDARD_GRAVITY as G
+from rths.motions.spectra import response_spectrum, sdof_displacement
 
 
 def _record(n: int = 600, dt: float = 0.01, seed: int = 3) -> np.ndarray:
@@ -192,7 +192,8 @@ def test_matches_package_spectra_at_long_periods():
     h5py = pytest.importorskip("h5py")
     import hdf5plugin  # noqa: F401
 
-    from rths.motions import _h5_file, _unpickle_attr, load_motion
+    from rths.motions import load_motion
+    from rths.motions.readers import _h5_file, _unpickle_attr
 
     with h5py.File(_h5_file("farfield.hdf5"), "r") as h5:
         table = h5["spectra/table"][()]

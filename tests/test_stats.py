@@ -10,8 +10,9 @@ import pandas as pd
 import pytest
 from scipy import stats as sps
 
-from rths import reliability, stats
 from rths.errors import RthsInputError
+from rths.stats import core as stats
+from rths.stats import reliability
 
 MU, SIGMA = math.log(0.02), 0.5
 

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
+from rths.batch.study import ActuatorSpec, load_study, parse_study, probe_column
 from rths.errors import RthsInputError
-from rths.integrators import DEFAULT_DT
-from rths.study import ActuatorSpec, load_study, parse_study, probe_column
+from rths.physics.integrators import DEFAULT_DT
 
 SMOKE = Path(__file__).resolve().parents[1] / "orchestration" / "studies" / "smoke.toml"
 

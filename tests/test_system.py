@@ -7,12 +7,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from rths import boucwen
-from rths.actuators import Actuator
-from rths.engine import NativeEngine, pack
 from rths.errors import RthsInputError
-from rths.simulation import Specimen, prepare
-from rths.system import ResolvedSpecimen, Structure, System
+from rths.physics import boucwen
+from rths.physics.actuators import Actuator
+from rths.simulation.engine import NativeEngine, pack
+from rths.simulation.run import Specimen, prepare
+from rths.simulation.system import ResolvedSpecimen, Structure, System
 
 DT = 1.0 / 1024.0
 

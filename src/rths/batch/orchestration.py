@@ -79,9 +79,9 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from . import __version__
-from .errors import RthsInputError, check_writable, output_error
-from .motions import G, Motion, fema_normalized, load_motion, scale_to_pga
+from .. import __version__
+from ..errors import RthsInputError, check_writable, output_error
+from ..motions import G, Motion, fema_normalized, load_motion, scale_to_pga
 from .study import Study, Task, probe_column, probe_ductility_column
 
 __all__ = [
@@ -222,7 +222,7 @@ def _engine(name: str):
     Per thread because a Dask worker runs tasks in threads and an engine (the
     FMU one in particular) holds per-instance state.
     """
-    from .simulation import get_engine
+    from ..simulation.engines import get_engine
 
     cache = _engines.__dict__.setdefault("by_name", {})
     if name not in cache:
@@ -294,8 +294,8 @@ def run_task(task: Task) -> list[dict[str, Any]]:
         One row per target of ``task.targets_pct`` (in that order), with the
         columns of :func:`results_schema`.
     """
-    from .criticaldelay import find_critical_delays  # heavy (scipy): in the worker
-    from .simulation import Specimen, Structure, prepare
+    from ..simulation.criticaldelay import find_critical_delays  # heavy (scipy): in the worker
+    from ..simulation.run import Specimen, Structure, prepare
 
     t0 = time.perf_counter()
     base = _task_row_base(task)
@@ -422,8 +422,8 @@ def _tiny_run(engine: str) -> None:
     """One exact and one delayed run of 64 steps on ``engine`` (this thread's instance)."""
     import numpy as np
 
-    from .actuators import Actuator
-    from .simulation import Specimen, Structure, prepare
+    from ..physics.actuators import Actuator
+    from ..simulation.run import Specimen, Structure, prepare
 
     ag = np.sin(np.linspace(0.0, 6.0, 64))
     prepared = prepare(
@@ -442,7 +442,7 @@ def _warm_up(engine: str) -> None:
 
     So that the first task's ``elapsed_s`` measures the task, not the start-up.
     """
-    from . import criticaldelay  # noqa: F401
+    from ..simulation import criticaldelay  # noqa: F401
 
     try:
         _tiny_run(engine)
@@ -468,7 +468,7 @@ def preflight(engine: str) -> None:
     """
     if engine != "fmu":
         return
-    from .fmus import cache_root, ensure_fmus  # standard library and numpy only
+    from ..fmi.build import cache_root, ensure_fmus  # standard library and numpy only
 
     try:
         fmus = ensure_fmus()

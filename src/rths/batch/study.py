@@ -63,12 +63,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .actuators import COMPENSATIONS, MODELS, Actuator
-from .boucwen import ENERGY_NORMALISATIONS, PARAMETER_NAMES, PRESETS, preset_parameters
-from .errors import RthsInputError, require_delay
-from .integrators import DEFAULT_DT, INTEGRATORS, check_resolution
-from .motions import MAX_UNDERSAMPLING, SETS, _builtin_index, resolve_suite
-from .units import parse_time
+from ..errors import RthsInputError, require_delay
+from ..motions import MAX_UNDERSAMPLING, SETS, resolve_suite
+from ..motions.readers import _builtin_index
+from ..physics.actuators import COMPENSATIONS, MODELS, Actuator
+from ..physics.boucwen import ENERGY_NORMALISATIONS, PARAMETER_NAMES, PRESETS, preset_parameters
+from ..physics.integrators import DEFAULT_DT, INTEGRATORS, check_resolution
+from ..simulation.engines import ENGINES
+from ..units import parse_time
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -76,7 +78,6 @@ else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib
 
 __all__ = [
-    "ENGINES",
     "TASK_FORMAT",
     "ActuatorSpec",
     "MotionRef",
@@ -86,9 +87,6 @@ __all__ = [
     "parse_study",
     "probe_column",
 ]
-
-#: Engines a study may name.
-ENGINES = ("native", "fmu")
 
 #: Version of the task-input layout hashed into task ids. Bump it when a change
 #: of rths makes old results of the same inputs wrong, so that resumed studies

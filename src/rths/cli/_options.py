@@ -13,12 +13,13 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..actuators import COMPENSATIONS, MODELS, Actuator
-from ..boucwen import ENERGY_NORMALISATIONS, PRESETS
 from ..errors import RthsInputError, require_delay, require_positive
-from ..integrators import DEFAULT_DT, INTEGRATORS, check_resolution
 from ..motions import check_sampling
-from ..simulation import Specimen, Structure
+from ..physics.actuators import COMPENSATIONS, MODELS, Actuator
+from ..physics.boucwen import ENERGY_NORMALISATIONS, PRESETS
+from ..physics.integrators import DEFAULT_DT, INTEGRATORS, check_resolution
+from ..simulation.engines import ENGINES
+from ..simulation.run import Specimen, Structure
 from ..units import parse_float_list, parse_time
 
 #: R used when a Bouc-Wen specimen gets neither --yield-disp nor --strength-ratio:
@@ -69,7 +70,7 @@ def add_engine_argument(parser, default: str | None, why: str) -> None:
     shown = default if default is not None else why
     parser.add_argument(
         "--engine",
-        choices=["native", "fmu"],
+        choices=list(ENGINES),
         default=default,
         help=(
             "native: the kernels compiled into one loop (fast); fmu: the FMI co-simulation "

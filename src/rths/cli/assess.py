@@ -87,7 +87,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``rths assess``."""
-    from .. import experiment, reliability, stats  # pandas/scipy: only when run
+    from .. import stats
+    from ..stats import measured, reliability  # pandas/scipy: only when run
 
     # every option's own value first, then the combinations, then the files: a
     # bad value is reported as itself, not hidden behind a missing partner
@@ -118,8 +119,8 @@ def run(args: argparse.Namespace) -> int:
     fits = stats.read_fits(args.fit)
     exp_info: dict[str, Any] | None = None
     if args.experiment is not None:
-        rec = experiment.read_experiment_csv(args.experiment)
-        est = experiment.estimate_delay(
+        rec = measured.read_experiment_csv(args.experiment)
+        est = measured.estimate_delay(
             rec.time,
             rec.command,
             rec.measured,
@@ -128,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
         )
         exp_info = {"file": rec.source, "delay": est.to_dict()}
         if args.yield_disp is not None:
-            mu_d = experiment.ductility_demand(rec.command, args.yield_disp)
+            mu_d = measured.ductility_demand(rec.command, args.yield_disp)
             exp_info["ductility"] = mu_d
             exp_info["yield_displacement"] = args.yield_disp
             if ductility is not None:
@@ -177,7 +178,7 @@ def _ms(x: float | None) -> str:
 
 
 def _print_text(r: dict[str, Any]) -> None:
-    from .. import reliability
+    from ..stats import reliability
 
     conf = f"{r['confidence_level']:.0%}"
     if r["fit"] == "group":

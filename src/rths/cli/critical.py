@@ -81,8 +81,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_critical(args: argparse.Namespace) -> int:
-    from ..criticaldelay import find_critical_delays
-    from ..simulation import prepare
+    from ..simulation.criticaldelay import find_critical_delays
+    from ..simulation.run import prepare
 
     targets = parse_float_list(args.target, "--target")
     max_delay = require_delay(
@@ -117,8 +117,8 @@ def run_critical(args: argparse.Namespace) -> int:
 
 
 def run_sweep(args: argparse.Namespace) -> int:
-    from ..criticaldelay import max_error_curve
-    from ..simulation import Structure, prepare
+    from ..simulation.criticaldelay import max_error_curve
+    from ..simulation.run import Structure, prepare
 
     freqs = parse_float_list(args.freq, "--freq")
     runs = time_range_count(args.delays, "--delays") * len(freqs)  # before listing them
@@ -143,7 +143,7 @@ def run_sweep(args: argparse.Namespace) -> int:
         prepared = prepare(ag, dt, structure, specimen, args.integrator, args.engine)
         curves[f] = max_error_curve(prepared, actuator, delays)
     if args.plot:
-        from ..figures import save_delay_sweep_figure
+        from ..report.runplots import save_delay_sweep_figure
 
         with writing(args.plot, "--plot"):
             save_delay_sweep_figure(args.plot, curves, title=f"{motion.id}, {specimen.preset}")

@@ -165,7 +165,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _print_summary(doc: dict, out: Path) -> None:
-    from ..reliability import describe_group
+    from ..stats.reliability import describe_group
 
     ex = doc["excluded"]
     n_ex = sum(ex.values())

@@ -75,7 +75,7 @@ def _missing_action(parser: argparse.ArgumentParser) -> int:
 
 
 def run_build(args: argparse.Namespace) -> int:
-    from ..fmus import build_fmus, cache_root, source_hash
+    from ..fmi.build import build_fmus, cache_root, source_hash
 
     if args.out is None:
         paths = build_fmus(force=args.force)  # the cache names its own errors
@@ -105,9 +105,9 @@ def run_build(args: argparse.Namespace) -> int:
 
 
 def run_export_ssp(args: argparse.Namespace) -> int:
-    from ..cosim import jacobi_actuator, jacobi_loop_delay
-    from ..fmus import export_ssp, system_parameters
-    from ..simulation import resolve_yield_displacement
+    from ..fmi.build import export_ssp, system_parameters
+    from ..fmi.master import jacobi_actuator, jacobi_loop_delay
+    from ..simulation.run import resolve_yield_displacement
 
     path = Path(args.file)
     if path.suffix.lower() != ".ssp":

@@ -300,7 +300,7 @@ def _cmd_list(args: argparse.Namespace) -> int:
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
-    from ..spectra import response_spectrum
+    from ..motions.spectra import response_spectrum
 
     dt = _optional_time(args, "motion_dt", "--motion-dt")
     names = resolve_suite(args.motion)
@@ -340,7 +340,7 @@ def _plot(m: Motion, path: str) -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from ..spectra import response_spectrum
+    from ..motions.spectra import response_spectrum
 
     periods = np.geomspace(0.02, 5.0, 120)
     sa = response_spectrum(m.acceleration, m.dt, periods)

@@ -61,7 +61,8 @@ def _json_number(x):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..simulation import get_engine, simulate
+    from ..simulation.engines import get_engine
+    from ..simulation.run import simulate
 
     structure, actuator, dt, specimen = configuration_from_args(args)
     (motion,) = motions_from_args(args)
@@ -90,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
             for row in zip(*cols, strict=True):
                 w.writerow(f"{v:.10g}" for v in row)
     if args.plot:
-        from ..figures import save_run_figure
+        from ..report.runplots import save_run_figure
 
         title = (
             f"{motion.id}, f = {structure.natural_frequency:g} Hz, {specimen.preset}, "

@@ -22,8 +22,9 @@ import sys
 import threading
 from collections.abc import Iterator
 
+from ..batch.study import load_study
 from ..errors import RthsInputError
-from ..study import ENGINES, load_study
+from ..simulation.engines import ENGINES
 
 #: Default of ``--max-tasks``: a bigger study is refused unless asked for.
 MAX_TASKS = 100_000
@@ -119,7 +120,7 @@ def _check_size(study, args: argparse.Namespace) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``rths study``."""
-    from .. import orchestration
+    from ..batch import orchestration
 
     if args.workers is not None and args.workers < 1:
         raise RthsInputError(f"--workers must be >= 1, got {args.workers}")

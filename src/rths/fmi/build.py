@@ -10,8 +10,9 @@ FMUs
     one motion as a source FMU, built per motion by :func:`build_groundmotion_fmu`.
 
 Every FMU bundles its own copy of the kernels as a uniquely named package
-(``rths_structure_physics``, ...), with ``_kernel.py`` replaced by an identity
-decorator: the FMUs need neither numba nor rths itself, only a Python with the
+(``rths_structure_physics``, ...) laid out like rths itself (``errors.py``,
+``physics/boucwen.py``, ... so that the kernels' relative imports resolve
+unchanged), with ``physics/_kernel.py`` replaced by an identity decorator: the FMUs need neither numba nor rths itself, only a Python with the
 same ABI as pythonfmu's binary (the one that built them) in the host process.
 
 Cache
@@ -41,10 +42,11 @@ from xml.etree.ElementTree import Element, SubElement, tostring
 
 import numpy as np
 
-from .errors import RthsInputError, writing
+from ..errors import RthsInputError, writing
 
 #: Bump when the way FMUs are assembled changes (it enters the cache hash).
-BUILD_FORMAT = 1
+#: 2: the kernels moved into ``physics/`` of the bundled package.
+BUILD_FORMAT = 2
 
 #: The substructure FMUs: model name -> slave module (globally unique names).
 SUBSTRUCTURES = {
@@ -54,8 +56,11 @@ SUBSTRUCTURES = {
 }
 GROUNDMOTION = ("GroundMotion", "rths_groundmotion_fmu")
 
-#: Kernel files copied from the rths package into every FMU.
-KERNEL_FILES = ("errors.py", "integrators.py", "actuators.py", "boucwen.py")
+#: Kernel files copied from the rths package into every FMU, by their path in
+#: rths (the same path in the bundled package: the kernels import ``..errors``).
+KERNEL_FILES = ("errors.py", "physics/integrators.py", "physics/actuators.py", "physics/boucwen.py")
+#: Where the identity kernel decorator goes in the bundled package.
+_KERNEL_MODULE = "physics/_kernel.py"
 
 #: The bundled ``_kernel.py``: no numba in an FMU, no JIT at start-up.
 IDENTITY_KERNEL = '''"""Kernel decorator of the FMU copy of the rths kernels: the identity.
@@ -90,8 +95,8 @@ _COMMON_OPTIONS = {
     "canSerializeFMUstate": False,
 }
 
-_PACKAGE_DIR = Path(__file__).resolve().parent
-_SOURCE_DIR = _PACKAGE_DIR / "fmus_src"
+_PACKAGE_DIR = Path(__file__).resolve().parents[1]  # the rths package
+_SOURCE_DIR = Path(__file__).resolve().parent / "slaves"
 _MOTION_CSV = "ground_motion.csv"
 
 
@@ -104,10 +109,10 @@ def _slave_sources() -> dict[str, bytes]:
     """Every source file that goes into the FMUs, by a stable name."""
     files = {}
     for module in [*SUBSTRUCTURES.values(), GROUNDMOTION[1], "fmi_support"]:
-        files[f"fmus_src/{module}.py"] = (_SOURCE_DIR / f"{module}.py").read_bytes()
+        files[f"slaves/{module}.py"] = (_SOURCE_DIR / f"{module}.py").read_bytes()
     for name in KERNEL_FILES:
         files[f"kernels/{name}"] = (_PACKAGE_DIR / name).read_bytes()
-    files["kernels/_kernel.py"] = IDENTITY_KERNEL.encode()
+    files[f"kernels/{_KERNEL_MODULE}"] = IDENTITY_KERNEL.encode()
     return files
 
 
@@ -169,9 +174,11 @@ def _stage(model: str, module: str, staging: Path) -> tuple[Path, Path]:
     (package / "__init__.py").write_text(
         f'"""The rths physics kernels bundled into {model}.fmu (standard library only)."""\n'
     )
+    (package / "physics").mkdir()
+    (package / "physics" / "__init__.py").write_text('"""The bundled physics kernels."""\n')
     for name in KERNEL_FILES:
         shutil.copy2(_PACKAGE_DIR / name, package / name)
-    (package / "_kernel.py").write_text(IDENTITY_KERNEL)
+    (package / _KERNEL_MODULE).write_text(IDENTITY_KERNEL)
     shutil.copy2(_SOURCE_DIR / "fmi_support.py", package / "fmi_support.py")
     return script, package
 
@@ -342,9 +349,9 @@ def system_parameters(
         ``{"structure": {...}, "actuator": {...}, "specimen": {...}}`` with the
         FMU variable names of docs/fmi.md as keys.
     """
-    from . import integrators
-    from .cosim import fmu_parameters
-    from .system import System
+    from ..physics import integrators
+    from ..simulation.system import System
+    from .master import fmu_parameters
 
     dt = integrators.DEFAULT_DT if dt is None else float(dt)
     structure.validate()

@@ -60,11 +60,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import boucwen, integrators
-from .actuators import Actuator
-from .engine import HISTORY_ROWS, SUMMARY_FIELDS, RawRun
-from .errors import RthsInputError
-from .system import System
+from ..errors import RthsInputError
+from ..physics import boucwen, integrators
+from ..physics.actuators import Actuator
+from ..simulation.engine import HISTORY_ROWS, SUMMARY_FIELDS, RawRun
+from ..simulation.system import System
 
 GAUSS_SEIDEL = "gauss-seidel"
 JACOBI = "jacobi"
@@ -985,7 +985,7 @@ def get_system(
 ) -> CosimSystem:
     """The process's cached :class:`CosimSystem` for these FMU files (built if needed)."""
     if fmus is None:
-        from .fmus import ensure_fmus
+        from .build import ensure_fmus
 
         fmus = ensure_fmus()
     key = (

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import RthsInputError, require_finite, require_positive
+from ..errors import RthsInputError, require_finite, require_positive
 from .spectra import STANDARD_GRAVITY, response_spectrum
 
 #: Standard gravity [m/s²].

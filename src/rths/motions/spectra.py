@@ -38,7 +38,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .errors import RthsInputError, require_positive
+from ..errors import RthsInputError, require_positive
 
 #: Standard gravity [m/s²].
 STANDARD_GRAVITY = 9.80665

@@ -57,8 +57,9 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-from . import __version__
-from .errors import RthsInputError
+from .. import __version__
+from ..errors import RthsInputError
+from ..simulation.engines import check_engine
 
 __all__ = [
     "EXPERIMENTS",
@@ -244,7 +245,7 @@ def studies_dir() -> Path:
     directory (a checkout), and ``<prefix>/share/rths/studies``, where a
     regular install (``pip install .``) puts a copy.
     """
-    roots = (Path(__file__).resolve().parents[2], Path.cwd())
+    roots = (Path(__file__).resolve().parents[3], Path.cwd())
     candidates = [r / "orchestration" / "studies" for r in roots]
     candidates.append(Path(sys.prefix) / "share" / "rths" / "studies")
     for candidate in candidates:
@@ -282,7 +283,7 @@ def load_experiment_study(exp: Experiment, quick: bool, directory: Path | None =
     :func:`rths.study.parse_study` (the study copy in the output directory is
     therefore the study that ran).
     """
-    from .study import load_study, parse_study
+    from ..batch.study import load_study, parse_study
 
     path = (directory or studies_dir()) / exp.file
     if not path.is_file():
@@ -318,7 +319,7 @@ def _groups(doc: dict[str, Any], column: str | None = None) -> dict[Any, dict[st
 
     With ``column=None`` the pooled group under key ``"all"``.
     """
-    from .stats import group_sort_key
+    from ..stats import group_sort_key
 
     out: dict[Any, dict[str, Any]] = {}
     # reading order ("<1", "[1, 2)", ..., ">=8"), whatever the document's order
@@ -396,7 +397,7 @@ def solve_yield_displacement(
 def _acceleration(
     motion: str, scale: float, dt: float, pad_s: float = 0.0, duration_s: float | None = None
 ) -> np.ndarray:
-    from .motions import load_motion
+    from ..motions import load_motion
 
     m = load_motion(motion)
     if scale != 1.0:
@@ -410,7 +411,7 @@ def _acceleration(
 
 
 def _prepared(ag, dt, f, zeta, preset, uy, norm, overrides=None, engine="native"):
-    from .simulation import Specimen, Structure, prepare
+    from ..simulation.run import Specimen, Structure, prepare
 
     spec = Specimen(
         preset=preset,
@@ -432,10 +433,11 @@ def fig1(out: Path, engine: str = "native", motions: str = "farfield") -> dict[s
     candidate and ``farfield/2/b`` (whose exact peak matches the seed's
     implied 45.5 / 0.541 = 84.1 mm) are drawn.
     """
-    from .figures import save_run_figure
-    from .labels import motion_label
-    from .motions import fema_normalized, load_motion, resolve_suite
-    from .simulation import Actuator, Specimen, Structure, get_engine, simulate
+    from ..motions import fema_normalized, load_motion, resolve_suite
+    from ..report.labels import motion_label
+    from ..report.runplots import save_run_figure
+    from ..simulation.engines import get_engine
+    from ..simulation.run import Actuator, Specimen, Structure, simulate
 
     out.mkdir(parents=True, exist_ok=True)
     eng = get_engine(engine)
@@ -509,9 +511,10 @@ def fig2(out: Path, engine: str = "native") -> dict[str, Any]:
     R = 8, once per degradation case and once with pinching; the ductility
     demand and dissipated energy of each panel go to ``fig2.json``.
     """
-    from .figures import save_hysteresis_figure
-    from .motions import load_motion
-    from .simulation import Actuator, Specimen, Structure, get_engine, simulate
+    from ..motions import load_motion
+    from ..report.runplots import save_hysteresis_figure
+    from ..simulation.engines import get_engine
+    from ..simulation.run import Actuator, Specimen, Structure, simulate
 
     out.mkdir(parents=True, exist_ok=True)
     eng = get_engine(engine)
@@ -546,10 +549,10 @@ def fig2(out: Path, engine: str = "native") -> dict[str, Any]:
 # --------------------------------------------------------------------------- #
 def _fig6_numbers(rows: pd.DataFrame, out: Path) -> dict[str, Any]:
     """MAX error vs delay per frequency (component b, PGA 0.48 g) and the figure."""
-    from .figures import save_delay_sweep_figure
-    from .labels import motion_label
-    from .motions import load_motion
-    from .report import probe_columns
+    from ..motions import load_motion
+    from ..report import probe_columns
+    from ..report.labels import motion_label
+    from ..report.runplots import save_delay_sweep_figure
 
     probes = probe_columns(rows.columns)
     curves_doc: dict[str, dict[str, Any]] = {}
@@ -745,8 +748,8 @@ def _table4_cells(
     that delay: its ductility demand and its MAX error, and both are compared
     with the seed's (:func:`table4_agreement`).
     """
-    from .boucwen import preset_parameters
-    from .simulation import Actuator
+    from ..physics.boucwen import preset_parameters
+    from ..simulation.run import Actuator
 
     uy = solve_yield_displacement(
         PAPER["table4"]["ductility"]["2"][0],
@@ -830,7 +833,7 @@ def _structure_scan(out: Path) -> list[dict[str, Any]]:
     delay destabilises a 4 Hz SDOF from 1.59 ms. The scan shows which
     structures give the seed's pattern.
     """
-    from .criticaldelay import stability_limit_delay
+    from ..simulation.criticaldelay import stability_limit_delay
 
     rows = []
     for f, zeta in T4_SCAN:
@@ -876,7 +879,7 @@ def _md_table(df: pd.DataFrame) -> str:
 
 
 def _cell(v: Any) -> str:
-    from .labels import format_value
+    from ..report.labels import format_value
 
     if isinstance(v, float):
         return format_value(v, sig=4)  # "1332", not "1.332e+03"; "–" if missing
@@ -891,7 +894,7 @@ def _table4(rows: pd.DataFrame, fits_doc: dict[str, Any], out: Path) -> dict[str
     Writes ``table4.csv`` (ours) and ``table4.md`` (ours, then the 36 cells
     beside the seed's with the count within :data:`TABLE4_TOLERANCE`).
     """
-    from .report import table4, table4_table
+    from ..report import table4, table4_table
 
     t4 = table4(rows, fits_doc, list(_T4_DELAYS_S))
     t4.to_csv(out / "table4.csv", index=False)
@@ -963,7 +966,7 @@ def _table4_side_by_side(agreement: dict[str, Any]) -> str:
 
 def _increasing_by_bin(values: dict[str, float]) -> bool:
     """Whether values keyed by ductility-bin labels ("<1", "[1, 2)", ">=8") increase."""
-    from .stats import ductility_bin_range
+    from ..stats import ductility_bin_range
 
     def lower(label: str) -> float:
         lo = ductility_bin_range(label)[0]
@@ -1159,12 +1162,11 @@ def reproduce(
     dict
         The ``reproduction.json`` document.
     """
-    from .orchestration import run_study
-    from .report import build_report
-    from .stats import fit_results, load_results, write_fits
+    from ..batch.orchestration import run_study
+    from ..report import build_report
+    from ..stats import fit_results, load_results, write_fits
 
-    if engine not in ("native", "fmu"):
-        raise RthsInputError(f"--engine must be native or fmu, got {engine!r}")
+    check_engine(engine, "--engine")
     keys = {e.key for e in EXPERIMENTS} | {"fig1", "fig2", "conventions"}
     wanted = set(only) if only else keys
     if wanted - keys:

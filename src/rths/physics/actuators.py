@@ -34,8 +34,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from ..errors import RthsInputError, require_delay, require_positive
 from ._kernel import kernel
-from .errors import RthsInputError, require_delay, require_positive
 
 PURE_DELAY = 0
 FIRST_ORDER_LAG = 1

@@ -51,8 +51,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields, replace
 
+from ..errors import RthsInputError, require_finite, require_positive
 from ._kernel import kernel
-from .errors import RthsInputError, require_finite, require_positive
 
 #: Parameter names, in the order of the seed's Table 1.
 PARAMETER_NAMES = (

@@ -48,8 +48,8 @@ This module is bundled into the FMUs: standard library only.
 
 from __future__ import annotations
 
+from ..errors import RthsInputError, require_finite, require_nonnegative, require_positive
 from ._kernel import kernel
-from .errors import RthsInputError, require_finite, require_nonnegative, require_positive
 
 CR = 0
 NEWMARK_EXPLICIT = 1

@@ -39,8 +39,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from . import __version__, labels, reliability, reportfigures, stats
-from .errors import RthsInputError
+from .. import __version__, stats
+from ..errors import RthsInputError
+from ..stats import reliability
+from . import distributions, labels
 
 __all__ = [
     "DEFAULT_DELAYS_S",
@@ -1023,7 +1025,7 @@ def build_report(
             continue
         label = reliability.describe_group(g["group"])  # file names stay as before
         title = labels.group_label(g["group"])
-        fig = reportfigures.distribution_figure(
+        fig = distributions.distribution_figure(
             sub["critical_delay_s"],
             sub["censored"],
             float(g["mu"]),
@@ -1037,7 +1039,7 @@ def build_report(
                 f"Critical delays of {_runs_of(g['group'])}: histogram with the fitted "
                 "lognormal pdf, "
                 "and normal Q-Q plot of ln τc (points on the 1:1 line agree with the fit).",
-                reportfigures.figure_png(fig),
+                distributions.figure_png(fig),
             )
         )
     if len(groups) > _MAX_GROUP_FIGURES:
@@ -1063,11 +1065,11 @@ def _example_run_figures(
     directory and re-run with the native engine: histories are never stored
     by a study (memory stays flat), so the example is recomputed here.
     """
-    from .criticaldelay import max_error_curve
-    from .figures import delay_sweep_figure, run_figure
-    from .orchestration import _scaled_motion
-    from .simulation import Specimen, Structure, prepare
-    from .study import load_study
+    from ..batch.orchestration import _scaled_motion
+    from ..batch.study import load_study
+    from ..simulation.criticaldelay import max_error_curve
+    from ..simulation.run import Specimen, Structure, prepare
+    from .runplots import delay_sweep_figure, run_figure
 
     study_file = study_dir / "study.toml"
     ok = rows.loc[~rows["censored"].astype(bool)] if "censored" in rows else rows
@@ -1119,7 +1121,7 @@ def _example_run_figures(
             "exact vs delayed "
             f"displacement at the critical delay (MAX error {summary.max_error_pct:.1f} %, "
             "seed Fig. 1) and the specimen's hysteresis (Fig. 2).",
-            reportfigures.figure_png(run_figure(history, summary, title=what)),
+            distributions.figure_png(run_figure(history, summary, title=what)),
         )
     ]
     delays = np.linspace(0.0, 2.0 * tau_c, 17)
@@ -1133,7 +1135,7 @@ def _example_run_figures(
             "example_max_error_vs_delay",
             f"MAX error vs actuator delay for the example task (seed Fig. 6); dashed: the "
             f"{target:g} % target, dotted: the critical delay.",
-            reportfigures.figure_png(fig),
+            distributions.figure_png(fig),
         )
     )
     return figs, None
@@ -1150,7 +1152,7 @@ def _summary_figures(
     """The failure-area figure of the pooled fit and the pdf comparisons."""
     figs: list[_Fig] = []
     d_area = _area_delay(float(pooled["mu"]), float(pooled["sigma"]), list(delays_s))
-    fig = reportfigures.failure_area_figure(
+    fig = distributions.failure_area_figure(
         float(pooled["mu"]),
         float(pooled["sigma"]),
         d_area,
@@ -1162,7 +1164,7 @@ def _summary_figures(
             "failure_probability",
             f"Probability of exceeding the {target:g} % MAX-error target at an actuator delay "
             f"of {d_area * _MS:g} ms: the area of the fitted pdf left of the delay.",
-            reportfigures.figure_png(fig),
+            distributions.figure_png(fig),
         )
     )
     for col in _comparison_columns(doc, rows):
@@ -1170,9 +1172,9 @@ def _summary_figures(
         if len(curves) < 2:
             continue
         curves.sort(key=lambda c: stats.group_sort_key(col, c[0]))
-        colors = reportfigures.group_colors([v for v, _, _ in curves], sort=False)
+        colors = distributions.group_colors([v for v, _, _ in curves], sort=False)
         name = labels.quantity_name(col)
-        fig = reportfigures.pdf_comparison_figure(
+        fig = distributions.pdf_comparison_figure(
             [(labels.value_label(col, v), m, s) for v, m, s in curves],
             colors=[colors[v] for v, _, _ in curves],
             title=f"{study}: fitted critical-delay laws by {name}"
@@ -1184,7 +1186,7 @@ def _summary_figures(
                 f"pdf_by_{_slug(col)}",
                 f"Fitted lognormal pdfs of the critical delay for each {name} "
                 f"({'from the fits' if how == 'fits' else how}).",
-                reportfigures.figure_png(fig),
+                distributions.figure_png(fig),
             )
         )
 

@@ -31,7 +31,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import FixedLocator, FuncFormatter, MaxNLocator, NullFormatter
 from scipy import stats as sps
 
-from .stats import qq_data
+from ..stats import qq_data
 
 __all__ = [
     "FIT_COLOR",

@@ -22,7 +22,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from .stats import ductility_bin_range, group_sort_key
+from ..stats import ductility_bin_range, group_sort_key
 
 __all__ = [
     "DASH",

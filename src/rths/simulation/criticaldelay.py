@@ -24,9 +24,9 @@ from dataclasses import asdict, dataclass, replace
 
 from scipy.optimize import brentq
 
-from .actuators import Actuator
-from .errors import RthsInputError, require_delay, require_nonnegative, require_positive
-from .simulation import PreparedRun, RunSummary
+from ..errors import RthsInputError, require_delay, require_nonnegative, require_positive
+from ..physics.actuators import Actuator
+from .run import PreparedRun, RunSummary
 
 #: Default bracketing grid [s]: dense where critical delays of 1-5 Hz
 #: structures fall, coarser beyond.

@@ -22,12 +22,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import actuators
-from ._kernel import kernel
-from .actuators import Actuator, actuator_step
-from .boucwen import specimen_step
-from .errors import RthsInputError
-from .integrators import structure_correct, structure_predict, structure_start
+from ..errors import RthsInputError
+from ..physics import actuators
+from ..physics._kernel import kernel
+from ..physics.actuators import Actuator, actuator_step
+from ..physics.boucwen import specimen_step
+from ..physics.integrators import structure_correct, structure_predict, structure_start
 from .system import System
 
 #: Order of the fields in the summary tuple returned by the kernel.

@@ -17,15 +17,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Protocol
 
 import numpy as np
 
-from . import boucwen, integrators
-from .actuators import Actuator
+from ..errors import RthsInputError, require_positive
+from ..motions import MAX_PGA_G, G
+from ..physics import boucwen, integrators
+from ..physics.actuators import Actuator
 from .engine import NativeEngine, RawRun
-from .errors import RthsInputError, require_positive
-from .motions import MAX_PGA_G, G
+from .engines import Engine, get_engine
 from .system import ResolvedSpecimen, Structure, System
 
 #: A run whose displacement exceeds this multiple of max(exact peak, u_y) is
@@ -130,35 +130,6 @@ class RunResult:
 
     summary: RunSummary
     history: dict[str, np.ndarray] | None
-
-
-class Engine(Protocol):
-    name: str
-
-    def run(
-        self,
-        system: System,
-        x_exact: np.ndarray | None = None,
-        record: bool = False,
-        limit: float = math.inf,
-    ) -> RawRun: ...
-
-
-def get_engine(name: str, coupling: str = "gauss-seidel") -> Engine:
-    """The engine called ``name`` (``native`` or ``fmu``).
-
-    ``coupling`` is the FMU master's algorithm (``gauss-seidel`` or ``jacobi``);
-    the native engine is always the Gauss-Seidel step.
-    """
-    if name == "native":
-        if coupling != "gauss-seidel":
-            raise RthsInputError("the native engine has no coupling option: use --engine fmu")
-        return NativeEngine()
-    if name == "fmu":
-        from .cosim import FmuEngine  # imported late: fmpy and the FMUs are heavier
-
-        return FmuEngine(coupling)
-    raise RthsInputError(f"unknown engine {name!r}; known: native, fmu")
 
 
 def _check_motion(ag: np.ndarray, dt: float) -> np.ndarray:

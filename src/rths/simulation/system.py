@@ -26,9 +26,9 @@ from functools import cached_property
 
 import numpy as np
 
-from . import actuators, boucwen, integrators
-from .actuators import Actuator
-from .errors import RthsInputError, require_nonnegative, require_positive
+from ..errors import RthsInputError, require_nonnegative, require_positive
+from ..physics import actuators, boucwen, integrators
+from ..physics.actuators import Actuator
 
 
 @dataclass(frozen=True)

@@ -42,8 +42,8 @@ import pandas as pd
 from scipy import optimize, special
 from scipy import stats as sps
 
-from . import __version__
-from .errors import RthsInputError
+from .. import __version__
+from ..errors import RthsInputError
 
 __all__ = [
     "ESTIMATOR",
@@ -822,7 +822,7 @@ def group_sort_key(column: str, value: Any) -> tuple:
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return (3, 0.0, "")
     if column == "preset" and isinstance(value, str):
-        from .boucwen import PRESETS  # here: boucwen is not needed to fit
+        from ..physics.boucwen import PRESETS  # here: boucwen is not needed to fit
 
         known = list(PRESETS)
         if value in known:

@@ -27,7 +27,7 @@ import numpy as np
 import pandas as pd
 from scipy import interpolate, optimize, signal
 
-from .errors import RthsInputError, require_delay, require_positive
+from ..errors import RthsInputError, require_delay, require_positive
 
 __all__ = [
     "DelayEstimate",

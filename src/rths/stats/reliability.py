@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 from scipy import stats as sps
 
-from .errors import RthsInputError, require_delay, require_positive
+from ..errors import RthsInputError, require_delay, require_positive
 
 __all__ = [
     "allowable_delay",

@@ -18,9 +18,9 @@ history then steps once per communication step); any other step is refused.
 from __future__ import annotations
 
 from pythonfmu.default_experiment import DefaultExperiment
-from rths_actuator_physics import actuators
 from rths_actuator_physics import fmi_support as fs
-from rths_actuator_physics.integrators import DEFAULT_DT
+from rths_actuator_physics.physics import actuators
+from rths_actuator_physics.physics.integrators import DEFAULT_DT
 
 _step = actuators.actuator_step
 

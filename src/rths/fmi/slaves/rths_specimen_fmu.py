@@ -20,10 +20,10 @@ from __future__ import annotations
 import math
 
 from pythonfmu.default_experiment import DefaultExperiment
-from rths_specimen_physics import boucwen
 from rths_specimen_physics import fmi_support as fs
 from rths_specimen_physics.errors import RthsInputError
-from rths_specimen_physics.integrators import DEFAULT_DT
+from rths_specimen_physics.physics import boucwen
+from rths_specimen_physics.physics.integrators import DEFAULT_DT
 
 _isfinite = math.isfinite
 _step = boucwen.specimen_step

@@ -28,7 +28,7 @@ import math
 
 from pythonfmu.default_experiment import DefaultExperiment
 from rths_structure_physics import fmi_support as fs
-from rths_structure_physics import integrators
+from rths_structure_physics.physics import integrators
 
 _isfinite = math.isfinite
 _start = integrators.structure_start
