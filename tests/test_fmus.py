@@ -19,7 +19,7 @@ from fmpy.fmi1 import FMICallException
 
 from rths.cli import main as cli_main
 from rths.fmi import build as fmus
-from rths.fmi.master import CosimError, FmuInstance
+from rths.fmi.instance import CosimError, FmuInstance
 
 DT = 1.0 / 1024.0
 
@@ -290,6 +290,9 @@ def _fmpy_simulate(path, output_interval, stop_time, start_values=None, inputs=N
 import json, sys
 import numpy as np
 import fmpy
+# pythonfmu 0.7's exit-time double reset corrupts the heap at random (glibc abort
+# after the output is written); rths's atexit release avoids it (test_cosim, exit)
+import rths.fmi.instance
 inputs = {inputs!r}
 signals = None
 if inputs:
