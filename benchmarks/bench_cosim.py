@@ -43,7 +43,7 @@ import time
 
 import numpy as np
 
-from rths.fmi.master import FmuEngine, fmu_parameters
+from rths.fmi.engine import FmuEngine, fmu_parameters
 from rths.physics import boucwen
 from rths.physics.actuators import Actuator
 from rths.simulation.engine import NativeEngine

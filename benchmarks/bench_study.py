@@ -113,7 +113,7 @@ def main() -> None:
 
         if args.no_fmu:
             return
-        if importlib.util.find_spec("rths.fmi.master") is None:
+        if importlib.util.find_spec("rths.fmi.engine") is None:
             print("\nFMU engine: rths.cosim not available, skipped")
             return
         print(f"\nFMU engine ({args.fmu_workers} workers)")

@@ -17,16 +17,9 @@ from conftest import synthetic_motion
 
 from rths.errors import RthsInputError
 from rths.fmi import build as fmus
-from rths.fmi.master import (
-    CosimError,
-    CosimInputError,
-    CosimSystem,
-    FmuEngine,
-    fmu_parameters,
-    get_system,
-    jacobi_actuator,
-    jacobi_loop_delay,
-)
+from rths.fmi.engine import FmuEngine, fmu_parameters, get_system
+from rths.fmi.instance import CosimError, CosimInputError
+from rths.fmi.master import CosimSystem, jacobi_actuator, jacobi_loop_delay
 from rths.physics import actuators, boucwen, integrators
 from rths.physics.actuators import COMPENSATIONS, Actuator
 from rths.physics.boucwen import PRESETS
@@ -448,7 +441,7 @@ def test_wrong_communication_step_is_an_error(fmu_paths):
 # --------------------------------------------------------------------------- exit
 _EXIT_SCRIPT = """
 import atexit, sys
-from rths.fmi import master as cosim
+from rths.fmi import instance as cosim
 from rths.fmi.build import ensure_fmus
 if sys.argv[1] == "unfixed":
     atexit.unregister(cosim._release_pythonfmu_states)

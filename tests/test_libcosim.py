@@ -20,7 +20,7 @@ from conftest import synthetic_motion
 
 from rths.cli import main as cli_main
 from rths.fmi import build as fmus
-from rths.fmi.master import get_system
+from rths.fmi.engine import get_system
 from rths.physics.actuators import Actuator
 from rths.simulation.run import Specimen, Structure, simulate_acceleration
 

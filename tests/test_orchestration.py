@@ -437,7 +437,7 @@ def test_unreachable_scheduler(tiny_study, tmp_path, capsys, monkeypatch):
 # Engines
 # --------------------------------------------------------------------------
 def test_fmu_engine_gives_the_native_numbers(tmp_path):
-    pytest.importorskip("rths.fmi.master")
+    pytest.importorskip("rths.fmi.engine")
     from rths.motions import G, load_motion
 
     # The first 8 s of farfield/2/a (its peak is at 4.7 s) as a record file: the
@@ -542,7 +542,7 @@ def test_fmus_that_cannot_be_built_stop_the_study_before_any_task(tmp_path, caps
 
 
 def test_fmus_that_cannot_be_loaded_stop_the_study_before_any_task(tmp_path, capsys, monkeypatch):
-    pytest.importorskip("rths.fmi.master")
+    pytest.importorskip("rths.fmi.engine")
     from rths.fmi import build as fmus
 
     broken = {}

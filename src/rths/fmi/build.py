@@ -329,7 +329,7 @@ def system_parameters(
     integrator: str = "CR",
     dt: float | None = None,
 ) -> dict[str, dict[str, float | str]]:
-    """FMU parameter values of one RTHS system, by component (:func:`rths.cosim.fmu_parameters`).
+    """FMU parameter values of one RTHS system, by component (:func:`rths.fmi.engine.fmu_parameters`).
 
     Parameters
     ----------
@@ -351,7 +351,7 @@ def system_parameters(
     """
     from ..physics import integrators
     from ..simulation.system import System
-    from .master import fmu_parameters
+    from .engine import fmu_parameters
 
     dt = integrators.DEFAULT_DT if dt is None else float(dt)
     structure.validate()

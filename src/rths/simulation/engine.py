@@ -158,7 +158,7 @@ def pack(system: System) -> tuple[tuple, tuple, tuple]:
     :func:`rths.integrators.pack`, :func:`rths.boucwen.pack` and
     :func:`rths.actuators.pack`, whose fields are named by the index constants
     ``S_*``, ``P_*`` and ``A_*`` of those modules. The FMUs call the same
-    ``pack`` functions on the parameters of :func:`rths.cosim.fmu_parameters`.
+    ``pack`` functions on the parameters of :func:`rths.fmi.engine.fmu_parameters`.
     """
     return (
         tuple(float(v) for v in system.pack_structure()),

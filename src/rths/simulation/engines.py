@@ -64,6 +64,6 @@ def get_engine(name: str, coupling: str = "gauss-seidel") -> Engine:
         from .engine import NativeEngine  # lazy: numba compiles the kernels on first use
 
         return NativeEngine()
-    from ..fmi.master import FmuEngine  # lazy: fmpy and the FMUs are heavier
+    from ..fmi.engine import FmuEngine  # lazy: fmpy and the FMUs are heavier
 
     return FmuEngine(coupling)

@@ -10,7 +10,7 @@ the integrator, the time step and the ground motion. Both engines take it:
 * the native engine packs it into the flat tuples its compiled kernels read,
   in one place (:func:`rths.engine.pack`);
 * the FMU engine maps it forward to FMU parameters, in one place
-  (:func:`rths.cosim.fmu_parameters`); each FMU's own ``pack`` of those
+  (:func:`rths.fmi.engine.fmu_parameters`); each FMU's own ``pack`` of those
   parameters gives the very tuples of the native engine, bit for bit (the
   FMUs receive the values packing needs, e.g. the specimen's ``omega``, so
   nothing has to be searched for).

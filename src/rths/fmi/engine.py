@@ -1,0 +1,191 @@
+"""The FMU engine behind ``engine="fmu"``: a System becomes FMU parameters, then runs.
+
+:func:`fmu_parameters` is the one place a :class:`~rths.simulation.system.System`
+becomes the FMUs' parameters; :class:`FmuEngine` runs it on the process's
+cached :class:`~rths.fmi.master.CosimSystem` (:func:`get_system`).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import RthsInputError
+from ..physics import boucwen
+from ..physics.actuators import Actuator
+from ..simulation.engine import HISTORY_ROWS, SUMMARY_FIELDS, RawRun
+from ..simulation.system import System
+from .build import ensure_fmus
+from .master import GAUSS_SEIDEL, CosimSystem, coupling_name
+
+
+# ----------------------------------------------------------------------------- System -> FMU parameters
+def fmu_parameters(system: System) -> dict[str, dict[str, float | str]]:
+    """FMU parameters, by component, of one :class:`~rths.system.System`.
+
+    The one place a system becomes FMU parameters. Every value is the very
+    value the native engine packs (:func:`rths.engine.pack`), and each FMU
+    packs its parameters with the same ``pack`` function, so the FMUs run
+    with the native engine's coefficients bit for bit: the Structure FMU gets
+    f, zeta, m, the integrator and dt; the Actuator FMU the actuator and dt;
+    the Specimen FMU k, the energy's omega, u_y, the preset and the Bouc-Wen
+    parameters that differ from the preset's.
+
+    Returns
+    -------
+    dict
+        ``{"structure": {...}, "actuator": {...}, "specimen": {...}}`` keyed by
+        the FMU variable names of docs/fmi.md.
+    """
+    structure, specimen, actuator = system.structure, system.specimen, system.actuator
+    dt = float(system.dt)
+    s = {
+        "natural_frequency": float(structure.natural_frequency),
+        "damping_ratio": float(structure.damping_ratio),
+        "mass": float(structure.mass),
+        "integrator": str(system.integrator),
+        "step_size": dt,
+    }
+    a = {
+        "delay": float(actuator.delay),
+        "model": actuator.model,
+        "compensation": actuator.compensation,
+        # the FMU's spelling of "None: equal to the delay"
+        "compensation_delay": -1.0
+        if actuator.compensation_delay is None
+        else float(actuator.compensation_delay),
+        "step_size": dt,
+    }
+    p: dict[str, float | str] = {
+        "stiffness": float(specimen.stiffness),
+        "omega": float(specimen.omega),
+        "preset": specimen.preset,
+        "energy_normalisation": specimen.energy_normalisation,
+    }
+    parameters = specimen.parameters
+    if parameters is not None:
+        if specimen.yield_displacement is None:
+            raise RthsInputError(f"the {specimen.preset} specimen needs a yield displacement")
+        p["yield_displacement"] = float(specimen.yield_displacement)
+        base = boucwen.PRESETS.get(specimen.preset)
+        if base is None:  # not a Bouc-Wen preset: give every parameter
+            p["preset"] = "none"
+            base = boucwen.PRESETS["none"]
+        for name in boucwen.PARAMETER_NAMES:
+            value = float(getattr(parameters, name))
+            if value != float(getattr(base, name)):
+                p[name] = value
+        if specimen.substep is not None:
+            p["substep"] = float(specimen.substep)
+    return {"structure": s, "actuator": a, "specimen": p}
+
+
+# ----------------------------------------------------------------------------- engine
+_SYSTEMS: dict[tuple, CosimSystem] = {}
+_SYSTEMS_LOCK = threading.Lock()
+
+
+def get_system(
+    fmus: Mapping[str, str | os.PathLike] | None = None, groundmotion=None
+) -> CosimSystem:
+    """The process's cached :class:`CosimSystem` for these FMU files (built if needed)."""
+    if fmus is None:
+        fmus = ensure_fmus()
+    key = (
+        os.getpid(),
+        tuple(str(Path(fmus[m]).resolve()) for m in ("Structure", "Actuator", "Specimen")),
+        None if groundmotion is None else str(Path(groundmotion).resolve()),
+    )
+    with _SYSTEMS_LOCK:
+        system = _SYSTEMS.get(key)
+        if system is None:
+            system = CosimSystem(fmus, groundmotion)
+            _SYSTEMS[key] = system
+    return system
+
+
+class FmuEngine:
+    """The co-simulation engine: same interface and meaning as :class:`rths.engine.NativeEngine`.
+
+    Parameters
+    ----------
+    coupling : {"gauss-seidel", "jacobi"}
+        Master algorithm (see the module docstring). Gauss-Seidel reproduces
+        the native engine; Jacobi adds two steps of loop delay.
+    fmus : mapping, optional
+        FMU files by model name; by default the cached build of
+        :func:`rths.fmus.ensure_fmus`.
+    """
+
+    name = "fmu"
+
+    def __init__(
+        self, coupling: str = GAUSS_SEIDEL, fmus: Mapping[str, str | os.PathLike] | None = None
+    ):
+        self.coupling = coupling_name(coupling)
+        self.fmus = fmus
+
+    def system(self) -> CosimSystem:
+        """The cached FMU instances this engine runs."""
+        return get_system(self.fmus)
+
+    def run(
+        self,
+        system: System,
+        x_exact: np.ndarray | None = None,
+        record: bool = False,
+        limit: float = math.inf,
+    ) -> RawRun:
+        """Run one system (see :meth:`rths.engine.NativeEngine.run`)."""
+        ag = system.ground_acceleration
+        if ag is None:
+            raise RthsInputError("the system has no ground motion to run")
+        parameters = fmu_parameters(system)
+        cosim = self.system()
+        with cosim.lock:
+            cosim.configure(parameters)
+            out = cosim.run(ag, self.coupling, x_exact, record, limit)
+        # back to the native engine's model units (the FMUs report physical ones)
+        specimen = system.specimen
+        values = {
+            "steps": out.steps,
+            "stable": out.stable,
+            "peak_displacement": out.peak_displacement,
+            "peak_measured_displacement": out.peak_measured_displacement,
+            "peak_restoring_force": out.peak_restoring_force,
+            "max_abs_error": out.max_abs_error,
+            "sum_sq_error": out.sum_sq_error,
+            "sum_sq_exact": out.sum_sq_exact,
+            "energy_state": specimen.energy_state(out.hysteretic_energy),
+            "peak_hysteretic": out.peak_hysteretic_displacement / specimen.displacement_scale,
+        }
+        summary = {name: values[name] for name in SUMMARY_FIELDS}
+        history = None
+        if record:
+            history = np.vstack([out.history[row] for row in HISTORY_ROWS])
+        return RawRun(summary, history)
+
+    def run_batch(
+        self,
+        system: System,
+        actuator_list: Sequence[Actuator],
+        x_exact: np.ndarray | None = None,
+        limit: float = math.inf,
+    ) -> list[dict]:
+        """Summaries of ``system`` run with each of ``actuator_list`` in turn."""
+        return [
+            self.run(system.with_actuator(a), x_exact=x_exact, limit=limit).summary
+            for a in actuator_list
+        ]
+
+
+__all__ = [
+    "FmuEngine",
+    "fmu_parameters",
+    "get_system",
+]

@@ -1,0 +1,455 @@
+"""One FMU instance over fmpy's low-level FMI 2.0 API.
+
+Each FMU file is extracted once per process (:func:`extract_fmu`) and
+instantiated once (:class:`FmuInstance`); every instance logs into its own
+sink through one C callback, and pythonfmu's process-wide interpreter state
+is released at exit before the C exit handlers run
+(:func:`_release_pythonfmu_states`).
+
+Errors
+------
+A failing FMI call raises :class:`CosimError` naming the FMU, the instance,
+the function and the simulation time, with the messages the FMU logged;
+invalid parameters, rejected by an FMU at initialisation, raise
+:class:`CosimInputError` (also a :class:`rths.errors.RthsInputError`). An
+instance that failed is replaced before the next run, never reused (after
+fmi2Error/fmi2Fatal it is abandoned, not freed: see :meth:`FmuInstance.free`).
+"""
+
+from __future__ import annotations
+
+import ast
+import atexit
+import collections
+import ctypes
+import itertools
+import os
+import re
+import shutil
+import tempfile
+from collections.abc import Mapping, Sequence
+from functools import lru_cache
+from pathlib import Path
+
+from ..errors import RthsInputError
+
+_STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
+
+
+class CosimError(RuntimeError):
+    """An FMI call failed.
+
+    Attributes
+    ----------
+    fmu : str or None
+        Model name of the FMU (``Structure``, ...).
+    instance : str or None
+        Instance name in the master (``structure``, ...).
+    function : str or None
+        The FMI function that failed.
+    time : float or None
+        Simulation time of the failure [s].
+    status : int or None
+        The FMI status returned.
+    messages : list of str
+        What the FMU logged.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        fmu: str | None = None,
+        instance: str | None = None,
+        function: str | None = None,
+        time: float | None = None,
+        status: int | None = None,
+        messages: Sequence[str] = (),
+    ):
+        super().__init__(message)
+        self.fmu = fmu
+        self.instance = instance
+        self.function = function
+        self.time = time
+        self.status = status
+        self.messages = list(messages)
+
+
+class CosimInputError(CosimError, RthsInputError):
+    """An FMU rejected its parameters (or the master its input): bad user input."""
+
+
+# ----------------------------------------------------------------------------- logging
+# One C logger for every instance, dispatching on componentEnvironment: fmpy's
+# variadic proxy keeps a single global Python logger, so it is not used
+# (pythonfmu passes the message as the format string, without arguments).
+_SINKS: dict[int, collections.deque] = {}
+_ENV_IDS = itertools.count(1)
+
+
+def _log_message(env, instance, status, category, message):
+    sink = _SINKS.get(env or 0)
+    text = message.decode("utf-8", "replace").replace("%%", "%") if message else ""
+    if sink is not None:
+        sink.append((int(status), text))
+
+
+@lru_cache(maxsize=1)
+def _c_functions():
+    """The C callables every instance's callbacks point to (created once, kept alive)."""
+    from fmpy import calloc, free
+    from fmpy.fmi2 import (
+        fmi2CallbackAllocateMemoryTYPE,
+        fmi2CallbackFreeMemoryTYPE,
+        fmi2CallbackLoggerTYPE,
+        fmi2StepFinishedTYPE,
+    )
+
+    return (
+        fmi2CallbackLoggerTYPE(_log_message),
+        fmi2CallbackAllocateMemoryTYPE(calloc),
+        fmi2CallbackFreeMemoryTYPE(free),
+        fmi2StepFinishedTYPE(),
+    )
+
+
+def _make_callbacks():
+    """fmi2CallbackFunctions of one instance, and the sink its log messages go to."""
+    from fmpy.fmi2 import fmi2CallbackFunctions
+
+    logger, alloc, free, step_finished = _c_functions()
+    env = next(_ENV_IDS)
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = logger
+    callbacks.allocateMemory = alloc
+    callbacks.freeMemory = free
+    callbacks.stepFinished = step_finished
+    callbacks.componentEnvironment = env
+    sink = collections.deque(maxlen=64)
+    _SINKS[env] = sink
+    return callbacks, sink
+
+
+# ----------------------------------------------------------------------------- extraction
+_EXTRACTED: dict[tuple, str] = {}
+_EXTRACT_ROOTS: list[tuple[str, int]] = []  # (directory, owning process id)
+
+
+def _cleanup_extracted() -> None:
+    pid = os.getpid()
+    for root, owner in _EXTRACT_ROOTS:
+        if owner == pid:
+            shutil.rmtree(root, ignore_errors=True)
+
+
+def _root_dir() -> str:
+    """This process's directory of extracted FMUs (removed at exit)."""
+    pid = os.getpid()
+    for root, owner in _EXTRACT_ROOTS:
+        if owner == pid:
+            return root
+    root = tempfile.mkdtemp(prefix="rths-fmus-")
+    if not _EXTRACT_ROOTS:
+        atexit.register(_cleanup_extracted)
+    _EXTRACT_ROOTS.append((root, pid))
+    return root
+
+
+def extract_fmu(path: str | os.PathLike) -> str:
+    """Extract an FMU once per process (per file version); returns the directory."""
+    import fmpy
+
+    path = Path(path).resolve()
+    st = path.stat()
+    key = (str(path), st.st_mtime_ns, st.st_size, os.getpid())
+    found = _EXTRACTED.get(key)
+    if found is not None and os.path.isdir(found):
+        return found
+    target = tempfile.mkdtemp(prefix=path.stem + "-", dir=_root_dir())
+    fmpy.extract(str(path), unzipdir=target)
+    _EXTRACTED[key] = target
+    return target
+
+
+# ----------------------------------------------------------------------------- one FMU
+#: Instances abandoned after fmi2Error/fmi2Fatal (see FmuInstance.free), kept
+#: referenced with their callbacks so that nothing they point to is freed.
+_ABANDONED: list = []
+
+
+# ------------------------------------------------------------------- pythonfmu at exit
+def _release_pythonfmu_states() -> int:
+    """Drop pythonfmu's process-wide interpreter state before the C exit handlers run.
+
+    Every pythonfmu 0.7 binary keeps a static ``std::shared_ptr<PyState>`` and
+    also resets it from an ``__attribute__((destructor))`` function
+    (``finalizePythonInterpreter``). At process exit the C++ static destructor
+    frees the ``PyState`` first; the library destructor then assigns to the
+    destroyed pointer and writes into the freed block (valgrind: "Invalid read
+    ... inside a block free'd" in ``finalizePythonInterpreter``). The damage
+    surfaces later, at random, as glibc's "corrupted double-linked list" abort
+    while other libraries (libgfortran) close, after the program's work is done.
+
+    Calling the exported ``finalizePythonInterpreter`` once, from Python's
+    atexit (which runs before the C exit handlers), empties the pointer, so
+    both exit-time resets become no-ops. Instances still alive keep their own
+    reference to the state. Every loaded library exporting the function (also
+    those a different master, such as libcosim, loaded) is found through
+    ``/proc/self/maps`` (Linux; elsewhere nothing is done).
+
+    Returns
+    -------
+    int
+        The number of pythonfmu libraries released.
+    """
+    try:
+        with open("/proc/self/maps", encoding="utf-8", errors="replace") as f:
+            lines = f.read().splitlines()
+    except OSError:
+        return 0
+    paths = []
+    for line in lines:
+        parts = line.split(None, 5)
+        if len(parts) == 6 and ".so" in parts[5]:
+            path = parts[5].removesuffix(" (deleted)")
+            if path not in paths:
+                paths.append(path)
+    released = 0
+    for path in paths:
+        try:  # only a library already loaded: RTLD_NOLOAD never maps a new one
+            lib = ctypes.CDLL(path, mode=os.RTLD_NOLOAD | os.RTLD_LAZY)
+            release = lib.finalizePythonInterpreter
+            lib.fmi2Instantiate  # noqa: B018 - only FMU binaries of pythonfmu
+        except (OSError, AttributeError):
+            continue
+        release.restype = None
+        release.argtypes = []
+        release()
+        released += 1
+    return released
+
+
+atexit.register(_release_pythonfmu_states)
+_U32 = ctypes.c_uint
+_F64 = ctypes.c_double
+_SIZE = ctypes.c_size_t
+_FATAL_RE = re.compile(r"(\w+)\((.*)\)\s*$", re.S)
+
+
+def _clean_message(text: str) -> tuple[str, str | None]:
+    """Strip pythonfmu's wrapping of an exception; returns (message, exception class)."""
+    if text.startswith("Fatal py exception encountered:"):
+        last = text.split("\n", 1)[-1].strip()
+        m = _FATAL_RE.match(last)
+        if m:
+            try:
+                inner = ast.literal_eval(m.group(2))
+            except (ValueError, SyntaxError):
+                inner = m.group(2)
+            if isinstance(inner, tuple):
+                inner = " ".join(str(x) for x in inner)
+            return str(inner), m.group(1)
+        return last, None
+    return text, None
+
+
+class FmuInstance:
+    """One FMU instance driven through fmpy's :class:`FMU2Slave`.
+
+    Parameters
+    ----------
+    path : path
+        The ``.fmu`` file.
+    instance_name : str
+        Name of the instance (``structure``, ``actuator``, ...).
+
+    Attributes
+    ----------
+    model : str
+        The FMU's model name.
+    variables : dict
+        fmpy's model variables by name.
+    failed : bool
+        Set when an FMI call failed; the instance must then be replaced.
+    """
+
+    def __init__(self, path: str | os.PathLike, instance_name: str):
+        from fmpy import read_model_description
+        from fmpy.fmi2 import FMU2Slave
+
+        self.path = Path(path)
+        self.instance_name = instance_name
+        unzipdir = extract_fmu(self.path)
+        md = read_model_description(unzipdir)
+        if md.coSimulation is None:
+            raise CosimError(f"{self.path}: not a co-simulation FMU")
+        self.model = md.modelName
+        self.model_description = md
+        self.variables = {v.name: v for v in md.modelVariables}
+        self.fmu = FMU2Slave(
+            guid=md.guid,
+            unzipDirectory=unzipdir,
+            modelIdentifier=md.coSimulation.modelIdentifier,
+            instanceName=instance_name,
+        )
+        # a PyDLL handle on the same library: calls keep the GIL (pythonfmu takes it
+        # anyway) instead of releasing and re-acquiring it around every FMI call
+        lib = ctypes.PyDLL(self.fmu.dll._name)
+        self.set_real = lib.fmi2SetReal
+        self.get_real = lib.fmi2GetReal
+        self.do_step = lib.fmi2DoStep
+        self.do_step.argtypes = [ctypes.c_void_p, _F64, _F64, ctypes.c_int]
+        for f in (self.set_real, self.get_real, self.do_step):
+            f.restype = ctypes.c_int
+        self.callbacks, self.log = _make_callbacks()
+        self.component = None
+        self.failed = False
+        self.corrupt = False
+        self.fresh = False
+        self.instantiate()
+
+    # -- life cycle
+    def instantiate(self) -> None:
+        """Create the FMU instance (logging on: the FMUs log only problems)."""
+        self.log.clear()
+        try:
+            self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
+        except Exception as exc:
+            raise self._error("fmi2Instantiate", None, None, str(exc)) from None
+        self.component = ctypes.c_void_p(self.fmu.component)
+        self.failed = False
+        self.corrupt = False
+        self.fresh = True
+
+    def free(self) -> None:
+        """Free the instance (the library stays loaded for the next one).
+
+        An instance that returned fmi2Error or fmi2Fatal is abandoned, not freed:
+        FMI allows no call after fmi2Fatal, and pythonfmu (0.7) has already
+        released the instance's Python objects when it reported the exception,
+        so fmi2FreeInstance or fmi2Reset would release them a second time and
+        corrupt the interpreter. The C++ shell (a few hundred bytes) is leaked.
+        """
+        if self.component is not None:
+            if self.corrupt:
+                _ABANDONED.append((self.fmu.component, self.callbacks))
+            else:
+                self.fmu.fmi2FreeInstance(self.fmu.component)
+            self.component = None
+
+    def replace(self) -> None:
+        """Discard this (failed) instance and create a new one."""
+        self.free()
+        self.instantiate()
+
+    def refs(self, *names: str):
+        """A value-reference array of Real variables, and its length as ``size_t``."""
+        vrs = []
+        for name in names:
+            var = self.variables.get(name)
+            if var is None:
+                raise CosimError(f"{self.model} FMU has no variable {name!r}")
+            vrs.append(var.valueReference)
+        return (_U32 * len(vrs))(*vrs), _SIZE(len(vrs))
+
+    def initialize(self, parameters: Mapping[str, float | str], start_time: float = 0.0) -> None:
+        """Reset (unless just instantiated), set ``parameters``, run initialisation."""
+        if self.failed or self.component is None:
+            self.replace()
+        reals, real_vrs, strings, string_vrs = [], [], [], []
+        for name, value in parameters.items():
+            var = self.variables.get(name)
+            if var is None or var.causality != "parameter":
+                raise CosimInputError(
+                    f"{self.model} FMU has no parameter {name!r}",
+                    fmu=self.model,
+                    instance=self.instance_name,
+                )
+            if var.type == "String":
+                string_vrs.append(var.valueReference)
+                strings.append(str(value))
+            else:
+                real_vrs.append(var.valueReference)
+                reals.append(float(value))
+        function = "fmi2Reset"
+        try:
+            if not self.fresh:
+                self.fmu.reset()
+            self.fresh = False
+            function = "fmi2SetupExperiment"
+            self.fmu.setupExperiment(startTime=start_time)
+            function = "fmi2SetReal"
+            if real_vrs:
+                self.fmu.setReal(real_vrs, reals)
+            function = "fmi2SetString"
+            if string_vrs:
+                self.fmu.setString(string_vrs, strings)
+            function = "fmi2EnterInitializationMode"
+            self.fmu.enterInitializationMode()
+            function = "fmi2ExitInitializationMode"
+            self.fmu.exitInitializationMode()
+        except Exception as exc:
+            status = getattr(exc, "status", None)
+            raise self._error(function, status, start_time, str(exc)) from None
+
+    def get(self, *names: str) -> list[float]:
+        """Read Real variables (outside the hot loop)."""
+        vrs, n = self.refs(*names)
+        values = (_F64 * len(names))()
+        status = self.get_real(self.component, vrs, n, values)
+        if status > 1:
+            raise self._error("fmi2GetReal", status, None)
+        return list(values)
+
+    # -- errors
+    def _error(
+        self, function: str, status: int | None, time: float | None, detail: str = ""
+    ) -> CosimError:
+        """The exception for a failed call; marks the instance failed (and corrupt
+        after fmi2Error/fmi2Fatal, see :meth:`free`)."""
+        self.failed = True
+        if status is None or status >= 3:
+            self.corrupt = True
+        messages, input_error = [], False
+        own = re.compile(
+            rf"^{re.escape(self.model)} '{re.escape(self.instance_name)}' at t = [^:]*: "
+        )
+        for _, text in list(self.log):
+            message, cls = _clean_message(text)
+            message = own.sub("", message) if time is not None else message
+            if message not in messages:  # the FMU logs a reason, pythonfmu repeats it
+                messages.append(message)
+            input_error |= cls == "RthsInputError"
+        self.log.clear()
+        label = _STATUS[status] if status is not None and 0 <= status < len(_STATUS) else "failure"
+        where = f" at t = {time:.10g} s" if time is not None else ""
+        head = f"{self.model} FMU (instance '{self.instance_name}'): {function} returned {label}{where}"
+        if input_error:
+            # the FMU's message already names it, the instance and the parameter
+            text = "; ".join(messages)
+            cls = CosimInputError
+        else:
+            text = head + (
+                ": " + "; ".join(messages) if messages else (f": {detail}" if detail else "")
+            )
+            cls = CosimError
+        return cls(
+            text,
+            fmu=self.model,
+            instance=self.instance_name,
+            function=function,
+            time=time,
+            status=status,
+            messages=messages,
+        )
+
+    def fail(self, function: str, status: int, time: float) -> CosimError:
+        """The exception for a failed hot-loop call."""
+        return self._error(function, status, time)
+
+
+__all__ = [
+    "CosimError",
+    "CosimInputError",
+    "FmuInstance",
+    "extract_fmu",
+]
