@@ -20,7 +20,7 @@ from ..physics import boucwen
 from ..physics.actuators import Actuator
 from ..simulation.engine import HISTORY_ROWS, SUMMARY_FIELDS, RawRun
 from ..simulation.system import System
-from .build import ensure_fmus
+from . import build
 from .master import GAUSS_SEIDEL, CosimSystem, coupling_name
 
 
@@ -95,7 +95,7 @@ def get_system(
 ) -> CosimSystem:
     """The process's cached :class:`CosimSystem` for these FMU files (built if needed)."""
     if fmus is None:
-        fmus = ensure_fmus()
+        fmus = build.ensure_fmus()  # looked up at call time: tests replace it
     key = (
         os.getpid(),
         tuple(str(Path(fmus[m]).resolve()) for m in ("Structure", "Actuator", "Specimen")),
