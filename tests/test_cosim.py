@@ -17,6 +17,7 @@ from conftest import synthetic_motion
 
 from rths.errors import RthsInputError
 from rths.fmi import build as fmus
+from rths.fmi import ssp as fmi_ssp
 from rths.fmi.engine import FmuEngine, fmu_parameters, get_system
 from rths.fmi.instance import CosimError, CosimInputError
 from rths.fmi.master import CosimSystem, jacobi_actuator, jacobi_loop_delay
@@ -222,7 +223,7 @@ def test_jacobi_accounting_limits():
 def test_groundmotion_fmu_drives_the_loop(fmu_paths, motion, tmp_path, coupling):
     t = np.arange(motion.size) * DT
     gm = fmus.build_groundmotion_fmu(t, motion, tmp_path, "synthetic")
-    params = fmus.system_parameters(
+    params = fmi_ssp.system_parameters(
         Structure(1.0), Specimen("none", yield_displacement=0.01), Actuator(0.006), 0.01, "CR", DT
     )
     with_fmu = CosimSystem(fmu_paths, groundmotion=gm)
@@ -343,7 +344,7 @@ def test_specimen_fmu_without_omega_takes_it_from_the_mass(fmu_paths, motion):
     """Other FMI tools may leave omega unset: omega = sqrt(stiffness / mass) then."""
     structure = Structure(1.1, 0.02, 3.0)
     specimen = Specimen("stiffness-significant", yield_displacement=0.004)
-    params = fmus.system_parameters(structure, specimen, Actuator(0.005), 0.004, "CR", DT)
+    params = fmi_ssp.system_parameters(structure, specimen, Actuator(0.005), 0.004, "CR", DT)
     system = get_system(fmu_paths)
     system.configure(params)
     given = system.run(motion, record=True).history["restoring_force"]
@@ -360,7 +361,7 @@ def test_specimen_fmu_without_omega_takes_it_from_the_mass(fmu_paths, motion):
 # --------------------------------------------------------------------------- errors
 def test_invalid_parameters_are_rejected_at_initialisation(fmu_paths):
     system = get_system(fmu_paths)
-    good = fmus.system_parameters(Structure(1.0), Specimen("linear"), Actuator(), None, "CR", DT)
+    good = fmi_ssp.system_parameters(Structure(1.0), Specimen("linear"), Actuator(), None, "CR", DT)
     cases = [
         (
             "structure",
@@ -416,7 +417,7 @@ def test_nonfinite_input_names_fmu_variable_and_time(fmu_paths, motion):
 
 def test_specimen_divergence_guard(fmu_paths):
     system = get_system(fmu_paths)
-    params = fmus.system_parameters(
+    params = fmi_ssp.system_parameters(
         Structure(1.0), Specimen("none", yield_displacement=1e-9), Actuator(), 1e-9, "CR", DT
     )
     system.configure(params)
@@ -427,7 +428,9 @@ def test_specimen_divergence_guard(fmu_paths):
 
 def test_wrong_communication_step_is_an_error(fmu_paths):
     system = get_system(fmu_paths)
-    params = fmus.system_parameters(Structure(1.0), Specimen("linear"), Actuator(), None, "CR", DT)
+    params = fmi_ssp.system_parameters(
+        Structure(1.0), Specimen("linear"), Actuator(), None, "CR", DT
+    )
     system.configure(params)
     system.dt = 1.5 * DT  # a master stepping with no whole multiple of the FMUs' step
     with pytest.raises(CosimError, match="not a whole multiple of this FMU's fixed step step_size"):

@@ -20,6 +20,7 @@ from conftest import synthetic_motion
 
 from rths.cli import main as cli_main
 from rths.fmi import build as fmus
+from rths.fmi import ssp as fmi_ssp
 from rths.fmi.engine import get_system
 from rths.physics.actuators import Actuator
 from rths.simulation.run import Specimen, Structure, simulate_acceleration
@@ -80,7 +81,7 @@ def _libcosim_ssp(path, n):
 def test_libcosim_runs_the_ssp_like_the_fmpy_jacobi_master(fmu_paths, tmp_path, dt):
     ag = synthetic_motion(duration=1.5, dt=dt, seed=2, pga_g=0.5)
     t = np.arange(ag.size) * dt
-    params = fmus.system_parameters(
+    params = fmi_ssp.system_parameters(
         Structure(1.3, 0.03, 2.0),
         Specimen("stiffness-moderate", yield_displacement=0.006),
         Actuator(0.0071, compensation="polynomial-2"),
@@ -88,7 +89,7 @@ def test_libcosim_runs_the_ssp_like_the_fmpy_jacobi_master(fmu_paths, tmp_path, 
         "CR",
         dt,
     )
-    ssp = fmus.export_ssp(tmp_path / "rths.ssp", params, t, ag, dt, "synthetic")
+    ssp = fmi_ssp.export_ssp(tmp_path / "rths.ssp", params, t, ag, dt, "synthetic")
     cosim = _libcosim_ssp(ssp, ag.size)
     # libcosim's clock is integer nanoseconds: 1/1024 s is sent as 976562 ns, which
     # the fixed-step FMUs accept (1e-6 relative) while integrating with their own dt
@@ -129,10 +130,10 @@ def test_ssp_package_is_valid_ssp_1_0(fmu_paths, tmp_path):
 
     dt = 1e-3
     ag = synthetic_motion(duration=0.2, dt=dt)
-    params = fmus.system_parameters(
+    params = fmi_ssp.system_parameters(
         Structure(2.0), Specimen("linear"), Actuator(0.004), None, "Newmark-explicit", dt
     )
-    path = fmus.export_ssp(tmp_path / "x.ssp", params, np.arange(ag.size) * dt, ag, dt)
+    path = fmi_ssp.export_ssp(tmp_path / "x.ssp", params, np.arange(ag.size) * dt, ag, dt)
     ssd = read_ssd(str(path), validate=True)  # against the SSP 1.0 schema
     components = {c.name: c for c in ssd.system.elements}
     assert set(components) == {"structure", "actuator", "specimen", "groundmotion"}
@@ -147,7 +148,7 @@ def test_ssp_package_is_valid_ssp_1_0(fmu_paths, tmp_path):
         (c.startElement, c.startConnector, c.endElement, c.endConnector)
         for c in ssd.system.connections
     }
-    assert connections == set(fmus.CONNECTIONS)
+    assert connections == set(fmi_ssp.CONNECTIONS)
 
 
 def test_libcosim_api_connection_matches(fmu_paths, tmp_path):
@@ -160,7 +161,7 @@ def test_libcosim_api_connection_matches(fmu_paths, tmp_path):
     dt = 1e-3
     ag = synthetic_motion(duration=1.0, dt=dt, seed=4)
     gm = fmus.build_groundmotion_fmu(np.arange(ag.size) * dt, ag, tmp_path)
-    params = fmus.system_parameters(
+    params = fmi_ssp.system_parameters(
         Structure(0.8), Specimen("none", yield_displacement=0.01), Actuator(0.005), 0.01, "CR", dt
     )
     execution = CosimExecution.from_step_size(step_size=int(round(dt * 1e9)))
@@ -179,7 +180,7 @@ def test_libcosim_api_connection_matches(fmu_paths, tmp_path):
                 assert execution.string_initial_value(index[role], refs[role][pname], value)
             else:
                 assert execution.real_initial_value(index[role], refs[role][pname], float(value))
-    for a, out, b, inp in fmus.CONNECTIONS:
+    for a, out, b, inp in fmi_ssp.CONNECTIONS:
         # libcosimc's status code: 0 is success
         assert execution.connect_real_variables(index[a], refs[a][out], index[b], refs[b][inp]) == 0
     cosim = _observe(execution, ag.size)

@@ -105,8 +105,8 @@ def run_build(args: argparse.Namespace) -> int:
 
 
 def run_export_ssp(args: argparse.Namespace) -> int:
-    from ..fmi.build import export_ssp, system_parameters
     from ..fmi.master import jacobi_actuator, jacobi_loop_delay
+    from ..fmi.ssp import export_ssp, system_parameters
     from ..simulation.run import resolve_yield_displacement
 
     path = Path(args.file)

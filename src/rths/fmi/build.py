@@ -30,15 +30,12 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import math
 import os
 import shutil
 import sys
 import tempfile
-import zipfile
 from collections.abc import Iterator, Mapping
 from pathlib import Path
-from xml.etree.ElementTree import Element, SubElement, tostring
 
 import numpy as np
 
@@ -320,244 +317,14 @@ def build_groundmotion_fmu(
     return _build_one(GROUNDMOTION[0], GROUNDMOTION[1], out, {_MOTION_CSV: csv})
 
 
-# ----------------------------------------------------------------------------- parameters
-def system_parameters(
-    structure,
-    specimen,
-    actuator,
-    yield_displacement: float | None,
-    integrator: str = "CR",
-    dt: float | None = None,
-) -> dict[str, dict[str, float | str]]:
-    """FMU parameter values of one RTHS system, by component (:func:`rths.fmi.engine.fmu_parameters`).
-
-    Parameters
-    ----------
-    structure : rths.simulation.Structure
-    specimen : rths.simulation.Specimen
-        Its yield displacement must be resolved (``yield_displacement``).
-    actuator : rths.actuators.Actuator
-    yield_displacement : float or None
-        u_y [m]; None only for the linear specimen.
-    integrator : str
-    dt : float, optional
-        Step [s] (default :data:`rths.integrators.DEFAULT_DT`).
-
-    Returns
-    -------
-    dict
-        ``{"structure": {...}, "actuator": {...}, "specimen": {...}}`` with the
-        FMU variable names of docs/fmi.md as keys.
-    """
-    from ..physics import integrators
-    from ..simulation.system import System
-    from .engine import fmu_parameters
-
-    dt = integrators.DEFAULT_DT if dt is None else float(dt)
-    structure.validate()
-    actuator.validate()
-    resolved = specimen.resolve(structure, yield_displacement)
-    # the mapping the FMU engine uses, so an export runs what rths runs
-    return fmu_parameters(System(structure, resolved, actuator, integrator, dt))
-
-
-# ----------------------------------------------------------------------------- SSP
-_SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
-_SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
-_SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
-_OSP = "http://opensimulationplatform.com/SSP/OSPAnnotations"
-
-#: Connectors of each component: name -> (kind, unit).
-CONNECTORS = {
-    "structure": {
-        "ground_acceleration": ("input", "m/s2"),
-        "restoring_force": ("input", "N"),
-        "displacement": ("output", "m"),
-        "velocity": ("output", "m/s"),
-        "acceleration": ("output", "m/s2"),
-    },
-    "actuator": {"command": ("input", "m"), "measured_displacement": ("output", "m")},
-    "specimen": {
-        "displacement": ("input", "m"),
-        "restoring_force": ("output", "N"),
-        "hysteretic_displacement": ("output", "m"),
-        "hysteretic_energy": ("output", "J"),
-    },
-    "groundmotion": {"ground_acceleration": ("output", "m/s2")},
-}
-
-#: The RTHS loop: (start element, start connector, end element, end connector).
-CONNECTIONS = (
-    ("structure", "displacement", "actuator", "command"),
-    ("actuator", "measured_displacement", "specimen", "displacement"),
-    ("specimen", "restoring_force", "structure", "restoring_force"),
-    ("groundmotion", "ground_acceleration", "structure", "ground_acceleration"),
-)
-
-_COMPONENT_FMU = {
-    "structure": "Structure",
-    "actuator": "Actuator",
-    "specimen": "Specimen",
-    "groundmotion": "GroundMotion",
-}
-
-_SSP_UNITS = {
-    "m": {"m": 1},
-    "m/s": {"m": 1, "s": -1},
-    "m/s2": {"m": 1, "s": -2},
-    "N": {"kg": 1, "m": 1, "s": -2},
-    "J": {"kg": 1, "m": 2, "s": -2},
-}
-
-
-def _q(ns: str, tag: str) -> str:
-    return f"{{{ns}}}{tag}"
-
-
-def system_structure_xml(
-    parameters: Mapping[str, Mapping[str, float | str]],
-    dt: float,
-    stop_time: float,
-    name: str = "rths",
-    description: str = "",
-) -> bytes:
-    """The SystemStructure.ssd of the RTHS loop with inline parameter values."""
-    from xml.etree.ElementTree import register_namespace
-
-    for prefix, ns in (("ssd", _SSD), ("ssc", _SSC), ("ssv", _SSV), ("osp", _OSP)):
-        register_namespace(prefix, ns)
-    root = Element(_q(_SSD, "SystemStructureDescription"), {"version": "1.0", "name": name})
-    system = SubElement(
-        root,
-        _q(_SSD, "System"),
-        {"name": name, "description": description or "RTHS loop: structure, actuator, specimen"},
-    )
-    elements = SubElement(system, _q(_SSD, "Elements"))
-    for component, connectors in CONNECTORS.items():
-        node = SubElement(
-            elements,
-            _q(_SSD, "Component"),
-            {
-                "name": component,
-                "source": f"resources/{_COMPONENT_FMU[component]}.fmu",
-                "type": "application/x-fmu-sharedlibrary",
-            },
-        )
-        cons = SubElement(node, _q(_SSD, "Connectors"))
-        for con_name, (kind, unit) in connectors.items():
-            con = SubElement(cons, _q(_SSD, "Connector"), {"name": con_name, "kind": kind})
-            SubElement(con, _q(_SSC, "Real"), {"unit": unit})
-        values = parameters.get(component)
-        if values:
-            bindings = SubElement(node, _q(_SSD, "ParameterBindings"))
-            binding = SubElement(bindings, _q(_SSD, "ParameterBinding"))
-            pvalues = SubElement(binding, _q(_SSD, "ParameterValues"))
-            pset = SubElement(
-                pvalues, _q(_SSV, "ParameterSet"), {"version": "1.0", "name": component}
-            )
-            params = SubElement(pset, _q(_SSV, "Parameters"))
-            for pname, value in values.items():
-                par = SubElement(params, _q(_SSV, "Parameter"), {"name": pname})
-                if isinstance(value, str):
-                    SubElement(par, _q(_SSV, "String"), {"value": value})
-                else:
-                    if not math.isfinite(float(value)):
-                        raise RthsInputError(f"{component}.{pname} = {value!r} is not finite")
-                    SubElement(par, _q(_SSV, "Real"), {"value": repr(float(value))})
-    connections = SubElement(system, _q(_SSD, "Connections"))
-    for start, start_con, end, end_con in CONNECTIONS:
-        SubElement(
-            connections,
-            _q(_SSD, "Connection"),
-            {
-                "startElement": start,
-                "startConnector": start_con,
-                "endElement": end,
-                "endConnector": end_con,
-            },
-        )
-    units = SubElement(root, _q(_SSD, "Units"))
-    for unit, exponents in _SSP_UNITS.items():
-        u = SubElement(units, _q(_SSC, "Unit"), {"name": unit})
-        SubElement(u, _q(_SSC, "BaseUnit"), {k: str(v) for k, v in exponents.items()})
-    experiment = SubElement(
-        root,
-        _q(_SSD, "DefaultExperiment"),
-        {"startTime": "0.0", "stopTime": repr(float(stop_time))},
-    )
-    # libcosim reads its master algorithm from this annotation; other tools ignore it
-    annotations = SubElement(experiment, _q(_SSD, "Annotations"))
-    annotation = SubElement(
-        annotations, _q(_SSC, "Annotation"), {"type": "com.opensimulationplatform"}
-    )
-    algorithm = SubElement(annotation, _q(_OSP, "Algorithm"))
-    SubElement(algorithm, _q(_OSP, "FixedStepAlgorithm"), {"baseStepSize": repr(float(dt))})
-    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + tostring(root, encoding="unicode").encode()
-
-
-def export_ssp(
-    path: str | os.PathLike,
-    parameters: Mapping[str, Mapping[str, float | str]],
-    time: np.ndarray,
-    acc_ms2: np.ndarray,
-    dt: float,
-    motion_description: str = "",
-    name: str = "rths",
-) -> Path:
-    """Write an SSP 1.0 package of the RTHS loop.
-
-    Parameters
-    ----------
-    path : path
-        The ``.ssp`` file to write.
-    parameters : mapping
-        FMU parameter values by component (:func:`system_parameters`).
-    time, acc_ms2 : numpy.ndarray
-        The ground motion, sampled at ``dt`` [s], [m/s2].
-    dt : float
-        Communication step [s] = the FMUs' ``step_size``.
-    motion_description : str
-        Name of the motion.
-    name : str
-        Name of the system.
-
-    Returns
-    -------
-    pathlib.Path
-        ``path``. The package holds ``SystemStructure.ssd`` and
-        ``resources/{Structure,Actuator,Specimen,GroundMotion}.fmu``.
-    """
-    path = Path(path)
-    fmus = ensure_fmus()
-    stop_time = float(time[-1])
-    ssd = system_structure_xml(parameters, dt, stop_time, name, motion_description)
-    with tempfile.TemporaryDirectory(prefix="rths-ssp-") as tmp:
-        gm = build_groundmotion_fmu(
-            time, acc_ms2, Path(tmp) / "GroundMotion.fmu", motion_description
-        )
-        path.parent.mkdir(parents=True, exist_ok=True)
-        partial = path.with_name(path.name + ".partial")
-        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
-            zf.writestr("SystemStructure.ssd", ssd)
-            for model, fmu in fmus.items():
-                zf.write(fmu, f"resources/{model}.fmu")
-            zf.write(gm, "resources/GroundMotion.fmu")
-        os.replace(partial, path)
-    return path
-
-
 __all__ = [
     "BUILD_FORMAT",
-    "CONNECTIONS",
     "SUBSTRUCTURES",
     "build_fmus",
     "build_groundmotion_fmu",
     "cache_root",
     "ensure_fmus",
-    "export_ssp",
     "motion_csv",
     "physics_package",
     "source_hash",
-    "system_parameters",
-    "system_structure_xml",
 ]
