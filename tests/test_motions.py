@@ -127,7 +127,7 @@ def test_fema_normalisation_equals_package_normalized_series():
     h5py = pytest.importorskip("h5py")
     import hdf5plugin  # noqa: F401
 
-    from rths.motions.readers import _h5_file
+    from rths.motions.suites import _h5_file
 
     for motion_id, fname in [
         ("farfield/21/b", "farfield.hdf5"),

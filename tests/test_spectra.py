@@ -193,7 +193,7 @@ def test_matches_package_spectra_at_long_periods():
     import hdf5plugin  # noqa: F401
 
     from rths.motions import load_motion
-    from rths.motions.readers import _h5_file, _unpickle_attr
+    from rths.motions.suites import _h5_file, _unpickle_attr
 
     with h5py.File(_h5_file("farfield.hdf5"), "r") as h5:
         table = h5["spectra/table"][()]

@@ -65,7 +65,7 @@ from typing import Any
 
 from ..errors import RthsInputError, require_delay
 from ..motions import MAX_UNDERSAMPLING, SETS, resolve_suite
-from ..motions.readers import _builtin_index
+from ..motions.suites import _builtin_index
 from ..physics.actuators import COMPENSATIONS, MODELS, Actuator
 from ..physics.boucwen import ENERGY_NORMALISATIONS, PARAMETER_NAMES, PRESETS, preset_parameters
 from ..physics.integrators import DEFAULT_DT, INTEGRATORS, check_resolution
