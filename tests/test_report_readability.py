@@ -17,7 +17,7 @@ import pandas as pd
 import pytest
 
 from rths import stats
-from rths.paper import reproduce
+from rths.paper import experiments, reproduce, table4
 from rths.report import build_report, distributions, exceedance_table, fit_table, labels
 
 BINS = [1.0, 2.0, 4.0, 8.0]
@@ -93,7 +93,7 @@ def test_ductility_bins_are_listed_in_reading_order_everywhere(study, tmp_path):
         for g in shuffled["groups"]
         if g["group"].get("natural_frequency") == 1.0 and "ductility_bin" in g["group"]
     ]
-    assert list(reproduce._groups({"groups": pooled_bins}, "ductility_bin")) == sorted(
+    assert list(experiments._groups({"groups": pooled_bins}, "ductility_bin")) == sorted(
         (g["group"]["ductility_bin"] for g in pooled_bins), key=READING_ORDER.index
     )
     # the shared key itself: bins by their lower edge, numbers by value, text after numbers
@@ -336,7 +336,7 @@ def test_reproduce_markdown_tables_split_per_scale_columns(tmp_path):
         }
         for f in (1.0, 4.0)
     ]
-    reproduce._write_table(
+    table4._write_table(
         tmp_path, "scan", records, title="A scan", label_columns=("natural frequency [Hz]",)
     )
     csv = pd.read_csv(tmp_path / "scan.csv")

@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from rths.paper.reproduce import EXPERIMENTS, load_experiment_study, quick_numbers
+from rths.paper.experiments import EXPERIMENTS, load_experiment_study
+from rths.paper.reproduce import quick_numbers
 
 ROOT = Path(__file__).resolve().parents[1]
 _BLOCK = re.compile(
@@ -112,7 +113,7 @@ def test_qualitative_conclusions_of_the_quick_run(quick_run: dict) -> None:
 def test_fit_summary_sd_is_the_fitted_lognormals_standard_deviation() -> None:
     from scipy.stats import lognorm
 
-    from rths.paper.reproduce import _fit_summary
+    from rths.paper.experiments import _fit_summary
 
     mu, sigma = -6.2, 0.45
     g = {"n": 44, "n_censored": 0, "median_s": math.exp(mu), "mu": mu, "sigma": sigma}
@@ -129,13 +130,13 @@ def test_ductility_bins_are_ordered_by_their_lower_edge() -> None:
 
 
 def test_studies_dir_falls_back_on_the_installed_copy(tmp_path, monkeypatch) -> None:
-    import rths.paper.reproduce as reproduce
+    import rths.paper.experiments as reproduce
 
     share = tmp_path / "prefix" / "share" / "rths" / "studies"
     share.mkdir(parents=True)
     # outside a checkout: no source tree beside the module, no studies in the working directory
     monkeypatch.setattr(
-        reproduce, "__file__", str(tmp_path / "site" / "rths" / "paper" / "reproduce.py")
+        reproduce, "__file__", str(tmp_path / "site" / "rths" / "paper" / "experiments.py")
     )
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(sys, "prefix", str(tmp_path / "prefix"))
