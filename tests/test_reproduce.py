@@ -129,18 +129,32 @@ def test_ductility_bins_are_ordered_by_their_lower_edge() -> None:
     assert not _increasing_by_bin({**bins, "[1, 2)": 3.5})
 
 
-def test_studies_dir_falls_back_on_the_installed_copy(tmp_path, monkeypatch) -> None:
-    import rths.paper.experiments as reproduce
+def test_studies_dir_is_the_package_data_outside_a_checkout(tmp_path, monkeypatch) -> None:
+    import rths
+    import rths.paper.experiments as experiments
 
-    share = tmp_path / "prefix" / "share" / "rths" / "studies"
-    share.mkdir(parents=True)
-    # outside a checkout: no source tree beside the module, no studies in the working directory
-    monkeypatch.setattr(
-        reproduce, "__file__", str(tmp_path / "site" / "rths" / "paper" / "experiments.py")
-    )
+    # outside a checkout: no studies in the working directory, none under the prefix
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(sys, "prefix", str(tmp_path / "prefix"))
-    with pytest.raises(reproduce.RthsInputError, match="--studies"):
-        reproduce.studies_dir()
-    (share / "paper-table4.toml").write_text("name = 'x'\n", encoding="utf-8")
-    assert reproduce.studies_dir() == share
+    found = experiments.studies_dir()
+    assert found.is_relative_to(Path(rths.__file__).resolve().parent)
+    assert all((found / exp.file).is_file() for exp in EXPERIMENTS)
+    # an install without them says so and names the way out
+    empty = tmp_path / "site" / "rths" / "paper"
+    (empty / "studies").mkdir(parents=True)
+    monkeypatch.setattr(experiments.resources, "files", lambda package: empty)
+    with pytest.raises(experiments.RthsInputError, match="--studies"):
+        experiments.studies_dir()
+
+
+def test_the_shipped_paper_studies_are_the_checkouts() -> None:
+    """rths/paper/studies/ (package data) and orchestration/studies/ hold the same files."""
+    shipped = {p.name: p.read_bytes() for p in (ROOT / "src/rths/paper/studies").glob("*.toml")}
+    checkout = {
+        p.name: p.read_bytes() for p in (ROOT / "orchestration/studies").glob("paper-*.toml")
+    }
+    assert shipped.keys() == checkout.keys() and len(shipped) == len(EXPERIMENTS)
+    for name, text in checkout.items():
+        assert shipped[name] == text, (
+            f"copy orchestration/studies/{name} to src/rths/paper/studies/"
+        )

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -113,21 +113,18 @@ EXPERIMENTS: tuple[PaperStudy, ...] = (
 
 
 def studies_dir() -> Path:
-    """The directory of the paper's study files (``orchestration/studies``).
+    """The directory of the paper's study files: ``rths/paper/studies`` (package data).
 
-    Searched in order: the source tree of an editable install, the working
-    directory (a checkout), and ``<prefix>/share/rths/studies``, where a
-    regular install (``pip install .``) puts a copy.
+    The files ship inside the package (copies of the checkout's
+    ``orchestration/studies/paper-*.toml``; a test keeps them identical), so
+    ``rths reproduce`` finds them in any install, outside a checkout too.
     """
-    roots = (Path(__file__).resolve().parents[3], Path.cwd())
-    candidates = [r / "orchestration" / "studies" for r in roots]
-    candidates.append(Path(sys.prefix) / "share" / "rths" / "studies")
-    for candidate in candidates:
-        if any(candidate.glob("paper-*.toml")):
-            return candidate
+    root = resources.files(__package__) / "studies"
+    if isinstance(root, Path) and any(root.glob("paper-*.toml")):
+        return root
     raise RthsInputError(
-        "cannot find the paper's study files (orchestration/studies/paper-*.toml): run from "
-        "a checkout of rths or pass --studies DIR"
+        f"cannot find the paper's study files (paper-*.toml) in {root}, the rths "
+        "package's studies: reinstall rths or pass --studies DIR"
     )
 
 
@@ -159,8 +156,8 @@ def load_experiment_study(exp: PaperStudy, quick: bool, directory: Path | None =
     path = (directory or studies_dir()) / exp.file
     if not path.is_file():
         raise RthsInputError(
-            f"study file not found: {path} (rths reproduce needs the source tree's "
-            "orchestration/studies; pass --studies DIR)"
+            f"study file not found: {path} (rths reproduce needs the paper's study "
+            "files, shipped in rths/paper/studies; pass --studies DIR)"
         )
     if not quick:
         return load_study(path)
