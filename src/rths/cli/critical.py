@@ -6,6 +6,7 @@ import argparse
 import json
 
 from ..errors import RthsInputError, check_writable, require_delay, writing
+from ..simulation.run import Structure, prepare
 from ..units import parse_float_list, parse_time, parse_time_range, time_range_count
 from ._options import (
     actuator_from_args,
@@ -81,8 +82,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_critical(args: argparse.Namespace) -> int:
-    from ..simulation.criticaldelay import find_critical_delays
-    from ..simulation.run import prepare
+    from ..simulation.criticaldelay import find_critical_delays  # lazy: scipy (~0.2 s)
 
     targets = parse_float_list(args.target, "--target")
     max_delay = require_delay(
@@ -117,8 +117,7 @@ def run_critical(args: argparse.Namespace) -> int:
 
 
 def run_sweep(args: argparse.Namespace) -> int:
-    from ..simulation.criticaldelay import max_error_curve
-    from ..simulation.run import Structure, prepare
+    from ..simulation.criticaldelay import max_error_curve  # lazy: scipy (~0.2 s)
 
     freqs = parse_float_list(args.freq, "--freq")
     runs = time_range_count(args.delays, "--delays") * len(freqs)  # before listing them
@@ -143,7 +142,7 @@ def run_sweep(args: argparse.Namespace) -> int:
         prepared = prepare(ag, dt, structure, specimen, args.integrator, args.engine)
         curves[f] = max_error_curve(prepared, actuator, delays)
     if args.plot:
-        from ..report.runplots import save_delay_sweep_figure
+        from ..report.runplots import save_delay_sweep_figure  # lazy: matplotlib (~0.4 s)
 
         with writing(args.plot, "--plot"):
             save_delay_sweep_figure(args.plot, curves, title=f"{motion.id}, {specimen.preset}")

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 from ..errors import RthsInputError, check_writable, writing
+from ..simulation.run import resolve_yield_displacement
 from ._options import (
     add_actuator_arguments,
     add_alias,
@@ -75,7 +76,7 @@ def _missing_action(parser: argparse.ArgumentParser) -> int:
 
 
 def run_build(args: argparse.Namespace) -> int:
-    from ..fmi.build import build_fmus, cache_root, source_hash
+    from ..fmi.build import build_fmus, cache_root, source_hash  # lazy: pythonfmu on use
 
     if args.out is None:
         paths = build_fmus(force=args.force)  # the cache names its own errors
@@ -85,7 +86,7 @@ def run_build(args: argparse.Namespace) -> int:
             paths = build_fmus(args.out, force=args.force)
     problems = {}
     if args.validate:
-        from fmpy.validation import validate_fmu
+        from fmpy.validation import validate_fmu  # lazy: fmpy (~50 ms)
 
         problems = {model: validate_fmu(str(path)) for model, path in paths.items()}
     if args.json:
@@ -105,9 +106,9 @@ def run_build(args: argparse.Namespace) -> int:
 
 
 def run_export_ssp(args: argparse.Namespace) -> int:
+    # lazy: the FMI modules (~15 ms) are only for `rths fmus`
     from ..fmi.master import jacobi_actuator, jacobi_loop_delay
     from ..fmi.ssp import export_ssp, system_parameters
-    from ..simulation.run import resolve_yield_displacement
 
     path = Path(args.file)
     if path.suffix.lower() != ".ssp":

@@ -29,6 +29,7 @@ from ..motions import (
     scale_to_pga,
     scale_to_sa,
 )
+from ..motions.spectra import response_spectrum
 from ..units import parse_time
 from ._options import add_alias
 
@@ -300,8 +301,6 @@ def _cmd_list(args: argparse.Namespace) -> int:
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
-    from ..motions.spectra import response_spectrum
-
     dt = _optional_time(args, "motion_dt", "--motion-dt")
     names = resolve_suite(args.motion)
     if len(names) != 1:
@@ -337,10 +336,9 @@ def _cmd_show(args: argparse.Namespace) -> int:
 def _plot(m: Motion, path: str) -> None:
     # Figure + the Agg canvas directly: no pyplot, so no global backend state
     # is touched in the calling process.
+    # lazy: matplotlib (~0.4 s) only for --plot
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-
-    from ..motions.spectra import response_spectrum
 
     periods = np.geomspace(0.02, 5.0, 120)
     sa = response_spectrum(m.acceleration, m.dt, periods)

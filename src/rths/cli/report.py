@@ -12,7 +12,7 @@ import argparse
 from pathlib import Path
 
 from ..errors import RthsInputError, check_writable, require_delay, writing
-from ..units import parse_float_list
+from ..units import parse_float_list, parse_time
 from .fit import add_resamples_arguments, check_resamples
 
 
@@ -65,8 +65,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _parse_delays(text: str) -> list[float]:
-    from ..units import parse_time
-
     out = []
     for item in text.split(","):
         if item.strip():
@@ -79,7 +77,7 @@ def _parse_delays(text: str) -> list[float]:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``rths report``."""
-    from .. import report
+    from .. import report  # lazy: pandas, matplotlib (~0.6 s)
 
     check_resamples(args)
     by = None

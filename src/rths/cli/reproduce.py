@@ -57,7 +57,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..paper.reproduce import reproduce
+    from ..paper.reproduce import reproduce  # lazy: pandas, scipy, matplotlib, pyarrow
 
     out = args.out or ("runs/reproduce-quick" if args.quick else "runs/reproduce")
     only = [s.strip() for s in args.only.split(",") if s.strip()] if args.only else None

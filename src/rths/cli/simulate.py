@@ -8,6 +8,8 @@ import json
 import math
 
 from ..errors import check_writable, writing
+from ..simulation.engines import get_engine
+from ..simulation.run import simulate
 from ._options import (
     add_actuator_arguments,
     add_engine_argument,
@@ -61,9 +63,6 @@ def _json_number(x):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..simulation.engines import get_engine
-    from ..simulation.run import simulate
-
     structure, actuator, dt, specimen = configuration_from_args(args)
     (motion,) = motions_from_args(args)
     note_if_undersampled(dt, [motion])
@@ -91,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
             for row in zip(*cols, strict=True):
                 w.writerow(f"{v:.10g}" for v in row)
     if args.plot:
-        from ..report.runplots import save_run_figure
+        from ..report.runplots import save_run_figure  # lazy: matplotlib (~0.4 s)
 
         title = (
             f"{motion.id}, f = {structure.natural_frequency:g} Hz, {specimen.preset}, "

@@ -120,7 +120,7 @@ def _check_size(study, args: argparse.Namespace) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``rths study``."""
-    from ..batch import orchestration
+    from ..batch import orchestration  # lazy: pyarrow, dask
 
     if args.workers is not None and args.workers < 1:
         raise RthsInputError(f"--workers must be >= 1, got {args.workers}")

@@ -115,7 +115,7 @@ def _slave_sources() -> dict[str, bytes]:
 
 def source_hash() -> str:
     """Digest of the FMUs' sources and build environment (16 hex digits)."""
-    import pythonfmu
+    import pythonfmu  # lazy: pythonfmu (~20 ms) only to hash or build
 
     digest = hashlib.sha256()
     digest.update(f"format={BUILD_FORMAT};pythonfmu={pythonfmu.__version__};".encode())
@@ -182,7 +182,7 @@ def _stage(model: str, module: str, staging: Path) -> tuple[Path, Path]:
 
 def _build_one(model: str, module: str, out: Path, extra_files: Mapping[str, str] = {}) -> Path:
     """Build ``model`` into the file ``out``; ``extra_files`` go into its resources."""
-    from pythonfmu.builder import FmuBuilder
+    from pythonfmu.builder import FmuBuilder  # lazy: as above
 
     with tempfile.TemporaryDirectory(prefix=f"rths-{model.lower()}-") as tmp:
         staging = Path(tmp)

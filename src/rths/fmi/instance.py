@@ -96,6 +96,7 @@ def _log_message(env, instance, status, category, message):
 @lru_cache(maxsize=1)
 def _c_functions():
     """The C callables every instance's callbacks point to (created once, kept alive)."""
+    # lazy: fmpy (~50 ms) only once an FMU is loaded
     from fmpy import calloc, free
     from fmpy.fmi2 import (
         fmi2CallbackAllocateMemoryTYPE,
@@ -114,7 +115,7 @@ def _c_functions():
 
 def _make_callbacks():
     """fmi2CallbackFunctions of one instance, and the sink its log messages go to."""
-    from fmpy.fmi2 import fmi2CallbackFunctions
+    from fmpy.fmi2 import fmi2CallbackFunctions  # lazy: as above
 
     logger, alloc, free, step_finished = _c_functions()
     env = next(_ENV_IDS)
@@ -156,7 +157,7 @@ def _root_dir() -> str:
 
 def extract_fmu(path: str | os.PathLike) -> str:
     """Extract an FMU once per process (per file version); returns the directory."""
-    import fmpy
+    import fmpy  # lazy: as above
 
     path = Path(path).resolve()
     st = path.stat()
@@ -273,6 +274,7 @@ class FmuInstance:
     """
 
     def __init__(self, path: str | os.PathLike, instance_name: str):
+        # lazy: fmpy, as above
         from fmpy import read_model_description
         from fmpy.fmi2 import FMU2Slave
 

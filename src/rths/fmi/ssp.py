@@ -15,7 +15,7 @@ import tempfile
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
-from xml.etree.ElementTree import Element, SubElement, tostring
+from xml.etree.ElementTree import Element, SubElement, register_namespace, tostring
 
 import numpy as np
 
@@ -124,8 +124,6 @@ def system_structure_xml(
     description: str = "",
 ) -> bytes:
     """The SystemStructure.ssd of the RTHS loop with inline parameter values."""
-    from xml.etree.ElementTree import register_namespace
-
     for prefix, ns in (("ssd", _SSD), ("ssc", _SSC), ("ssv", _SSV), ("osp", _OSP)):
         register_namespace(prefix, ns)
     root = Element(_q(_SSD, "SystemStructureDescription"), {"version": "1.0", "name": name})

@@ -137,6 +137,7 @@ def _short_component(name: str) -> str:
 @cache  # lru_cache without a size bound
 def _set_rows(set_name: str) -> tuple[dict[str, Any], ...]:
     """Metadata of every component of a built-in set, in record order (no series read)."""
+    # lazy: h5py + hdf5plugin (~65 ms) only to read a built-in record
     import h5py
     import hdf5plugin  # noqa: F401  (registers the Blosc filter the files use)
 
@@ -190,7 +191,7 @@ def _builtin_index() -> dict[str, dict[str, Any]]:
 @cache  # lru_cache without a size bound
 def _builtin_series(motion_id: str) -> np.ndarray:
     """Recorded acceleration [g] of one built-in component, read on first use."""
-    import h5py
+    import h5py  # lazy: as above
     import hdf5plugin  # noqa: F401
 
     row = _builtin_index()[motion_id]

@@ -21,7 +21,9 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
+from ..batch.study import load_study, parse_study
 from ..errors import RthsInputError
+from ..stats import group_sort_key
 
 __all__ = [
     "EXPERIMENTS",
@@ -151,8 +153,6 @@ def load_experiment_study(exp: PaperStudy, quick: bool, directory: Path | None =
     :func:`rths.study.parse_study` (the study copy in the output directory is
     therefore the study that ran).
     """
-    from ..batch.study import load_study, parse_study
-
     path = (directory or studies_dir()) / exp.file
     if not path.is_file():
         raise RthsInputError(
@@ -184,8 +184,6 @@ def _groups(doc: dict[str, Any], column: str | None = None) -> dict[Any, dict[st
 
     With ``column=None`` the pooled group under key ``"all"``.
     """
-    from ..stats import group_sort_key
-
     out: dict[Any, dict[str, Any]] = {}
     # reading order ("<1", "[1, 2)", ..., ">=8"), whatever the document's order
     groups = doc.get("groups", [])

@@ -10,6 +10,12 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from ..motions import fema_normalized, load_motion, resolve_suite
+from ..report import probe_columns
+from ..report.labels import motion_label
+from ..report.runplots import save_delay_sweep_figure, save_hysteresis_figure, save_run_figure
+from ..simulation.engines import get_engine
+from ..simulation.run import Actuator, Specimen, Structure, simulate
 from .experiments import _r
 from .runs import _FIG1_DT, _FIG6_MOTION
 from .table4 import PAPER
@@ -29,12 +35,6 @@ def fig1(out: Path, engine: str = "native", motions: str = "farfield") -> dict[s
     candidate and ``farfield/2/b`` (whose exact peak matches the seed's
     implied 45.5 / 0.541 = 84.1 mm) are drawn.
     """
-    from ..motions import fema_normalized, load_motion, resolve_suite
-    from ..report.labels import motion_label
-    from ..report.runplots import save_run_figure
-    from ..simulation.engines import get_engine
-    from ..simulation.run import Actuator, Specimen, Structure, simulate
-
     out.mkdir(parents=True, exist_ok=True)
     eng = get_engine(engine)
     structure, specimen, act = Structure(2.0, 0.02), Specimen("linear"), Actuator(delay=0.002)
@@ -107,11 +107,6 @@ def fig2(out: Path, engine: str = "native") -> dict[str, Any]:
     R = 8, once per degradation case and once with pinching; the ductility
     demand and dissipated energy of each panel go to ``fig2.json``.
     """
-    from ..motions import load_motion
-    from ..report.runplots import save_hysteresis_figure
-    from ..simulation.engines import get_engine
-    from ..simulation.run import Actuator, Specimen, Structure, simulate
-
     out.mkdir(parents=True, exist_ok=True)
     eng = get_engine(engine)
     motion = load_motion(_FIG6_MOTION)
@@ -142,11 +137,6 @@ def fig2(out: Path, engine: str = "native") -> dict[str, Any]:
 
 def _fig6_numbers(rows: pd.DataFrame, out: Path) -> dict[str, Any]:
     """MAX error vs delay per frequency (component b, PGA 0.48 g) and the figure."""
-    from ..motions import load_motion
-    from ..report import probe_columns
-    from ..report.labels import motion_label
-    from ..report.runplots import save_delay_sweep_figure
-
     probes = probe_columns(rows.columns)
     curves_doc: dict[str, dict[str, Any]] = {}
     for comp in ("b", "a"):

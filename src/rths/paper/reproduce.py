@@ -50,8 +50,11 @@ import numpy as np
 import pandas as pd
 
 from .. import __version__
+from ..batch.orchestration import run_study
 from ..errors import RthsInputError
+from ..report import build_report
 from ..simulation.engines import check_engine
+from ..stats import ductility_bin_range, fit_results, load_results, write_fits
 from .experiments import EXPERIMENTS, QUICK_MOTIONS, _r, _study_numbers, load_experiment_study
 from .figures import FIG2_SPECIMENS, _fig6_numbers, fig1, fig2
 from .table4 import (
@@ -71,7 +74,6 @@ __all__ = [
 
 def _increasing_by_bin(values: dict[str, float]) -> bool:
     """Whether values keyed by ductility-bin labels ("<1", "[1, 2)", ">=8") increase."""
-    from ..stats import ductility_bin_range
 
     def lower(label: str) -> float:
         lo = ductility_bin_range(label)[0]
@@ -236,10 +238,6 @@ def reproduce(
     dict
         The ``reproduction.json`` document.
     """
-    from ..batch.orchestration import run_study
-    from ..report import build_report
-    from ..stats import fit_results, load_results, write_fits
-
     check_engine(engine, "--engine")
     keys = {e.key for e in EXPERIMENTS} | {"fig1", "fig2", "conventions"}
     wanted = set(only) if only else keys

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy.optimize import brentq
+
+from ..motions import load_motion
+from ..simulation.run import Specimen, Structure, prepare
 
 __all__ = [
     "solve_yield_displacement",
@@ -39,8 +43,6 @@ def solve_yield_displacement(
     of zero acceleration; ``duration_s`` keeps only the record's first
     seconds.
     """
-    from scipy.optimize import brentq
-
     ag = _acceleration(motion, 1.0, dt, pad_s, duration_s)
 
     def f(u: float) -> float:
@@ -58,8 +60,6 @@ def solve_yield_displacement(
 def _acceleration(
     motion: str, scale: float, dt: float, pad_s: float = 0.0, duration_s: float | None = None
 ) -> np.ndarray:
-    from ..motions import load_motion
-
     m = load_motion(motion)
     if scale != 1.0:
         m = m.scaled(scale)
@@ -72,8 +72,6 @@ def _acceleration(
 
 
 def _prepared(ag, dt, f, zeta, preset, uy, norm, overrides=None, engine="native"):
-    from ..simulation.run import Specimen, Structure, prepare
-
     spec = Specimen(
         preset=preset,
         overrides=dict(overrides or {}),

@@ -14,6 +14,11 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from ..physics.boucwen import preset_parameters
+from ..report import table4, table4_table
+from ..report.labels import format_value
+from ..simulation.criticaldelay import stability_limit_delay
+from ..simulation.run import Actuator
 from .experiments import _r
 from .runs import _FIG1_DT, _T4_MOTION, _acceleration, _prepared, solve_yield_displacement
 
@@ -283,9 +288,6 @@ def _table4_cells(
     that delay: its ductility demand and its MAX error, and both are compared
     with the seed's (:func:`table4_agreement`).
     """
-    from ..physics.boucwen import preset_parameters
-    from ..simulation.run import Actuator
-
     uy = solve_yield_displacement(
         PAPER["table4"]["ductility"]["2"][0],
         motion=motion,
@@ -368,8 +370,6 @@ def _structure_scan(out: Path) -> list[dict[str, Any]]:
     delay destabilises a 4 Hz SDOF from 1.59 ms. The scan shows which
     structures give the seed's pattern.
     """
-    from ..simulation.criticaldelay import stability_limit_delay
-
     rows = []
     for f, zeta in T4_SCAN:
         cells = _table4_cells(natural_frequency=f, damping=zeta)
@@ -414,8 +414,6 @@ def _md_table(df: pd.DataFrame) -> str:
 
 
 def _cell(v: Any) -> str:
-    from ..report.labels import format_value
-
     if isinstance(v, float):
         return format_value(v, sig=4)  # "1332", not "1.332e+03"; "–" if missing
     if v is None:
@@ -429,8 +427,6 @@ def _table4(rows: pd.DataFrame, fits_doc: dict[str, Any], out: Path) -> dict[str
     Writes ``table4.csv`` (ours) and ``table4.md`` (ours, then the 36 cells
     beside the seed's with the count within :data:`TABLE4_TOLERANCE`).
     """
-    from ..report import table4, table4_table
-
     t4 = table4(rows, fits_doc, list(_T4_DELAYS_S))
     t4.to_csv(out / "table4.csv", index=False)
     tab = table4_table(t4)

@@ -12,6 +12,7 @@ import math
 from typing import TYPE_CHECKING, Protocol
 
 from ..errors import RthsInputError
+from .engine import NativeEngine  # lazy: numba compiles the kernels on first use
 
 if TYPE_CHECKING:
     import numpy as np
@@ -61,9 +62,9 @@ def get_engine(name: str, coupling: str = "gauss-seidel") -> Engine:
     if name == NATIVE:
         if coupling != "gauss-seidel":
             raise RthsInputError("the native engine has no coupling option: use --engine fmu")
-        from .engine import NativeEngine  # lazy: numba compiles the kernels on first use
 
         return NativeEngine()
-    from ..fmi.engine import FmuEngine  # lazy: fmpy and the FMUs are heavier
+    # lazy: the FMI master (and fmpy, pythonfmu's exit release) only for engine fmu
+    from ..fmi.engine import FmuEngine
 
     return FmuEngine(coupling)
