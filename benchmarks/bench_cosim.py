@@ -9,7 +9,7 @@ Not a test: it asserts nothing about speed, it prints tables.
 What is timed
 -------------
 ``FmuEngine().run(system, x_exact, limit=...)`` exactly as
-:meth:`rths.simulation.PreparedRun.run` calls it (no histories): the three
+:meth:`rths.simulation.run.PreparedRun.run` calls it (no histories): the three
 FMUs reset and initialised, then one communication step per sample through
 fmpy's low-level FMI 2.0 functions (Gauss-Seidel; Jacobi for comparison).
 The first run of a configuration (FMU extraction and instantiation, numba

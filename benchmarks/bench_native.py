@@ -9,9 +9,9 @@ Not a test: it asserts nothing about speed, it prints a table.
 What is timed
 -------------
 ``NativeEngine().run(system, x_exact, limit=...)``: one whole run of the
-numba kernel (:func:`rths.engine._run_kernel`) on the structure ``S``,
-specimen ``P`` and actuator ``A`` tuples of :func:`rths.engine.pack`, exactly
-as :meth:`rths.simulation.PreparedRun.run` calls it. The first call of the session (JIT compilation, or loading numba's
+numba kernel (:func:`rths.simulation.engine._run_kernel`) on the structure ``S``,
+specimen ``P`` and actuator ``A`` tuples of :func:`rths.simulation.engine.pack`, exactly
+as :meth:`rths.simulation.run.PreparedRun.run` calls it. The first call of the session (JIT compilation, or loading numba's
 on-disk cache) is made and discarded before any timing.
 
 Beside it, ``benchmarks/c/rths_loop.c``: the same algorithms equation by
@@ -32,7 +32,7 @@ an exponential tail, PGA 3 m/s2).
 Each case is timed ``--reps`` times, native and C interleaved; the table gives
 the best and the median. ``C = native?`` gives the largest relative difference
 between the C and the native summaries (all fields of
-``rths.engine.SUMMARY_FIELDS``; peak displacement and MAX abs error vs. the exact
+``rths.simulation.engine.SUMMARY_FIELDS``; peak displacement and MAX abs error vs. the exact
 run among them) and between their recorded histories (relative to each row's
 peak): like for like means ~1e-10 or better (0 = bit for bit). Printed, never
 asserted.
@@ -101,7 +101,7 @@ def synthetic_motion(duration: float = DURATION, dt: float = DT, seed: int = SEE
 
 
 def build_cases(ag: np.ndarray) -> list[dict]:
-    """Pack every (specimen, delay) case; the exact run comes from :func:`rths.simulation.prepare`."""
+    """Pack every (specimen, delay) case; the exact run comes from :func:`rths.simulation.run.prepare`."""
     from rths.physics.actuators import Actuator
     from rths.simulation.engine import pack
     from rths.simulation.run import Specimen, Structure, prepare
@@ -159,7 +159,7 @@ def _ptr(a: np.ndarray):
 
 
 class CEngine:
-    """The C loop behind the interface of :class:`rths.engine.NativeEngine`."""
+    """The C loop behind the interface of :class:`rths.simulation.engine.NativeEngine`."""
 
     name = "C"
 
@@ -167,7 +167,7 @@ class CEngine:
         self.dll = dll
 
     def run(self, system, x_exact=None, record=False, limit=math.inf):
-        """Same arguments as :meth:`rths.engine.NativeEngine.run`; returns a RawRun."""
+        """Same arguments as :meth:`rths.simulation.engine.NativeEngine.run`; returns a RawRun."""
         from rths.physics import actuators
         from rths.simulation.engine import HISTORY_ROWS, SUMMARY_FIELDS, RawRun, pack
 

@@ -3,13 +3,13 @@
 One configuration (f = 1 Hz, zeta = 0.02, specimen ``none``, u_y = elastic
 peak / 4, pure delay without compensation, CR, dt = 1/1024 s, 10 % target,
 search bound 50 ms) over the 44 FEMA P695 far-field components, run through
-:func:`rths.orchestration.run_study` exactly as ``rths study`` runs it, into a
+:func:`rths.batch.orchestration.run_study` exactly as ``rths study`` runs it, into a
 fresh directory each time (so nothing is resumed). Wall time includes starting
 the worker processes, the warm-up and writing the task files.
 
 Prints, for the native engine, the seconds and throughput with 1 and 2 workers
 (goal: <= 10 s on a 2-core machine) and the fitted lognormal law; then the same
-with the FMU engine if :mod:`rths.cosim` is available (goal: <= 10 min), and
+with the FMU engine if :mod:`rths.fmi.master` is available (goal: <= 10 min), and
 the largest difference between the engines' critical delays. Asserts nothing.
 
     python benchmarks/bench_study.py
@@ -114,7 +114,7 @@ def main() -> None:
         if args.no_fmu:
             return
         if importlib.util.find_spec("rths.fmi.engine") is None:
-            print("\nFMU engine: rths.cosim not available, skipped")
+            print("\nFMU engine: rths.fmi.master not available, skipped")
             return
         print(f"\nFMU engine ({args.fmu_workers} workers)")
         s, df = _run("fmu", args.fmu_workers, root)

@@ -2,7 +2,7 @@
 
 Runs the ``orchestration/studies/paper-*.toml`` studies (resumable), their
 fits and reports, Fig. 1, Table 4 and the convention sweep, and writes
-``DIR/reproduction.json`` (see :mod:`rths.reproduce` and REPRODUCTION.md).
+``DIR/reproduction.json`` (see :mod:`rths.paper.reproduce` and REPRODUCTION.md).
 """
 
 from __future__ import annotations

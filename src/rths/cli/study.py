@@ -2,8 +2,8 @@
 
 Writes ``DIR/results.parquet``, ``DIR/manifest.json``, a copy of the study file
 and one committed file per finished task under ``DIR/tasks/``; re-running the
-same command resumes (see :mod:`rths.orchestration`). The study file format is
-:mod:`rths.study` (examples in ``orchestration/README.md``).
+same command resumes (see :mod:`rths.batch.orchestration`). The study file format is
+:mod:`rths.batch.study` (examples in ``orchestration/README.md``).
 
 A study of more than ``--max-tasks`` tasks (default 100 000) is refused before
 it is expanded, with its task count: such a size is almost always a mistake in

@@ -3,7 +3,7 @@
 FMUs
 ----
 ``Structure.fmu``, ``Actuator.fmu``, ``Specimen.fmu``
-    pythonfmu slaves (sources in :mod:`rths.fmus_src`), thin adapters over the
+    pythonfmu slaves (sources in :mod:`rths.fmi.slaves`), thin adapters over the
     same per-step kernels as the native engine. See ``docs/fmi.md`` for their
     variables.
 ``GroundMotion.fmu``

@@ -26,10 +26,10 @@ from .master import GAUSS_SEIDEL, CosimSystem, coupling_name
 
 # ----------------------------------------------------------------------------- System -> FMU parameters
 def fmu_parameters(system: System) -> dict[str, dict[str, float | str]]:
-    """FMU parameters, by component, of one :class:`~rths.system.System`.
+    """FMU parameters, by component, of one :class:`~rths.simulation.system.System`.
 
     The one place a system becomes FMU parameters. Every value is the very
-    value the native engine packs (:func:`rths.engine.pack`), and each FMU
+    value the native engine packs (:func:`rths.simulation.engine.pack`), and each FMU
     packs its parameters with the same ``pack`` function, so the FMUs run
     with the native engine's coefficients bit for bit: the Structure FMU gets
     f, zeta, m, the integrator and dt; the Actuator FMU the actuator and dt;
@@ -110,7 +110,7 @@ def get_system(
 
 
 class FmuEngine:
-    """The co-simulation engine: same interface and meaning as :class:`rths.engine.NativeEngine`.
+    """The co-simulation engine: same interface and meaning as :class:`rths.simulation.engine.NativeEngine`.
 
     Parameters
     ----------
@@ -119,7 +119,7 @@ class FmuEngine:
         the native engine; Jacobi adds two steps of loop delay.
     fmus : mapping, optional
         FMU files by model name; by default the cached build of
-        :func:`rths.fmus.ensure_fmus`.
+        :func:`rths.fmi.build.ensure_fmus`.
     """
 
     name = "fmu"
@@ -141,7 +141,7 @@ class FmuEngine:
         record: bool = False,
         limit: float = math.inf,
     ) -> RawRun:
-        """Run one system (see :meth:`rths.engine.NativeEngine.run`)."""
+        """Run one system (see :meth:`rths.simulation.engine.NativeEngine.run`)."""
         ag = system.ground_acceleration
         if ag is None:
             raise RthsInputError("the system has no ground motion to run")

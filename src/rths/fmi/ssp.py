@@ -39,15 +39,15 @@ def system_parameters(
 
     Parameters
     ----------
-    structure : rths.simulation.Structure
-    specimen : rths.simulation.Specimen
+    structure : rths.simulation.run.Structure
+    specimen : rths.simulation.run.Specimen
         Its yield displacement must be resolved (``yield_displacement``).
-    actuator : rths.actuators.Actuator
+    actuator : rths.physics.actuators.Actuator
     yield_displacement : float or None
         u_y [m]; None only for the linear specimen.
     integrator : str
     dt : float, optional
-        Step [s] (default :data:`rths.integrators.DEFAULT_DT`).
+        Step [s] (default :data:`rths.physics.integrators.DEFAULT_DT`).
 
     Returns
     -------

@@ -150,7 +150,7 @@ def load_experiment_study(exp: PaperStudy, quick: bool, directory: Path | None =
 
     The quick variant is the study file with the keys of ``exp.quick``
     replaced and ``-quick`` appended to the name, re-validated by
-    :func:`rths.study.parse_study` (the study copy in the output directory is
+    :func:`rths.batch.study.parse_study` (the study copy in the output directory is
     therefore the study that ran).
     """
     path = (directory or studies_dir()) / exp.file

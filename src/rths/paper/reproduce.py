@@ -1,7 +1,7 @@
 """Reproduce the seed paper end to end: every study, fit, report and key number.
 
 :func:`reproduce` runs the ``orchestration/studies/paper-*.toml`` studies
-through :func:`rths.orchestration.run_study` (so a re-run resumes), fits them
+through :func:`rths.batch.orchestration.run_study` (so a re-run resumes), fits them
 (:func:`rths.stats.fit_results`), writes each study's report
 (:func:`rths.report.build_report`) and adds what is not a study:
 
@@ -18,7 +18,7 @@ through :func:`rths.orchestration.run_study` (so a re-run resumes), fits them
   its own u_y solved for the seed's ductility 1.111 at scale 1;
 * a structure scan of Table 4 (4 rad/s, 1-4 Hz, 10 and 20 % damping) beside
   the closed-form stability limit of the delay
-  (:func:`rths.criticaldelay.stability_limit_delay`).
+  (:func:`rths.simulation.criticaldelay.stability_limit_delay`).
 
 Output directory::
 

@@ -399,7 +399,7 @@ def _structure_scan(out: Path) -> list[dict[str, Any]]:
         "stiffness degradation), beside each structure's delay stability limit tau*",
         label_columns=("natural frequency [Hz]", "damping ratio [%]"),
         note="tau* is the smallest pure delay at which the delayed linear SDOF of that "
-        "frequency and damping loses stability (rths.criticaldelay.stability_limit_delay). "
+        "frequency and damping loses stability (rths.simulation.criticaldelay.stability_limit_delay). "
         + _TABLE4_SCAN_NOTE,
     )
     return rows

@@ -1,7 +1,7 @@
 """How the per-step physics functions are compiled.
 
-The physics kernels (:mod:`rths.boucwen`, :mod:`rths.integrators`,
-:mod:`rths.actuators`) are plain Python written in the subset of the language
+The physics kernels (:mod:`rths.physics.boucwen`, :mod:`rths.physics.integrators`,
+:mod:`rths.physics.actuators`) are plain Python written in the subset of the language
 that numba compiles. Inside the rths package they are compiled with
 ``numba.njit`` so that the native engine runs them in a tight machine-code
 loop. The FMUs bundle the very same source files with a copy of this module

@@ -43,7 +43,7 @@ at 2e-6 z_u over random paths with increments of up to ~2 z_u (far larger
 than the increments of a real test at 1024 Hz).
 
 This module is bundled into the FMUs: it depends only on the standard library
-and on :mod:`rths._kernel` and :mod:`rths.errors`.
+and on :mod:`rths.physics._kernel` and :mod:`rths.errors`.
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ ICASP12 2015):
 * :func:`pdf_comparison_figure`: fitted pdfs of several groups overlaid
   (Figs. 10-12).
 
-As in :mod:`rths.figures`, figures are :class:`matplotlib.figure.Figure`
+As in :mod:`rths.report.runplots`, figures are :class:`matplotlib.figure.Figure`
 objects on an Agg canvas, never ``pyplot``, so drawing changes no global state.
 Delays are passed in s and drawn in ms. Colours are fixed by role so that all
 figures of a report read alike: observations blue, the fitted law red; in

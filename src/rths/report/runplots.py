@@ -24,7 +24,7 @@ def run_figure(history: dict[str, np.ndarray], summary, title: str = "") -> Figu
     Parameters
     ----------
     history : dict
-        Columns of :class:`rths.simulation.RunResult.history` (SI units).
+        Columns of :class:`rths.simulation.run.RunResult.history` (SI units).
     summary : RunSummary
         Its summary, quoted in the legend.
     """

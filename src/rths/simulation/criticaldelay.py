@@ -110,7 +110,7 @@ def find_critical_delays(
     ----------
     prepared : PreparedRun
         Structure, specimen and motion with the exact run done
-        (:func:`rths.simulation.prepare`).
+        (:func:`rths.simulation.run.prepare`).
     actuator : Actuator
         Actuator model and compensation; its ``delay`` is what is searched.
     targets_pct : sequence of float

@@ -1,8 +1,8 @@
 """The native engine: one whole RTHS run in a compiled loop.
 
 The loop calls the very same per-step functions as the FMUs
-(:func:`rths.integrators.structure_predict`, :func:`rths.actuators.actuator_step`,
-:func:`rths.boucwen.specimen_step`, :func:`rths.integrators.structure_correct`),
+(:func:`rths.physics.integrators.structure_predict`, :func:`rths.physics.actuators.actuator_step`,
+:func:`rths.physics.boucwen.specimen_step`, :func:`rths.physics.integrators.structure_correct`),
 compiled together by numba, in the order of the co-simulation master's
 Gauss-Seidel step::
 
@@ -154,9 +154,9 @@ class RawRun:
 def pack(system: System) -> tuple[tuple, tuple, tuple]:
     """The flat tuples the compiled kernels read: (structure, specimen, actuator).
 
-    The one place a :class:`~rths.system.System` becomes numbers for numba:
-    :func:`rths.integrators.pack`, :func:`rths.boucwen.pack` and
-    :func:`rths.actuators.pack`, whose fields are named by the index constants
+    The one place a :class:`~rths.simulation.system.System` becomes numbers for numba:
+    :func:`rths.physics.integrators.pack`, :func:`rths.physics.boucwen.pack` and
+    :func:`rths.physics.actuators.pack`, whose fields are named by the index constants
     ``S_*``, ``P_*`` and ``A_*`` of those modules. The FMUs call the same
     ``pack`` functions on the parameters of :func:`rths.fmi.engine.fmu_parameters`.
     """
@@ -175,7 +175,7 @@ def _motion(system: System) -> np.ndarray:
 
 
 class NativeEngine:
-    """Runs a :class:`~rths.system.System` with the compiled kernel."""
+    """Runs a :class:`~rths.simulation.system.System` with the compiled kernel."""
 
     name = "native"
 
@@ -190,7 +190,7 @@ class NativeEngine:
 
         Parameters
         ----------
-        system : rths.system.System
+        system : rths.simulation.system.System
             What to run; its ``ground_acceleration`` [m/s2] is sampled at t_i = i dt.
         x_exact : numpy.ndarray, optional
             Reference displacement history [m] for the error summaries.

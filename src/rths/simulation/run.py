@@ -1,7 +1,7 @@
 """One RTHS run, exact and delayed, with its MAX error: the user-facing API.
 
->>> from rths.simulation import Structure, Specimen, simulate_acceleration
->>> from rths.actuators import Actuator
+>>> from rths.simulation.run import Structure, Specimen, simulate_acceleration
+>>> from rths.physics.actuators import Actuator
 
 A run integrates the structure twice under the same ground motion: once with
 a perfect actuator (delay 0, the *exact* response) and once with the actuator
@@ -40,7 +40,7 @@ class Specimen:
     Attributes
     ----------
     preset : str
-        One of :data:`rths.boucwen.PRESETS` (``linear`` is the spring k x_m).
+        One of :data:`rths.physics.boucwen.PRESETS` (``linear`` is the spring k x_m).
     overrides : dict
         Bouc-Wen parameters replacing the preset's.
     yield_displacement : float, optional
@@ -48,7 +48,7 @@ class Specimen:
     strength_ratio : float, optional
         R: u_y = peak elastic displacement under the motion / R.
     energy_normalisation : {"model", "dimensionless"}
-        How the degradation energy is normalised (see :mod:`rths.boucwen`).
+        How the degradation energy is normalised (see :mod:`rths.physics.boucwen`).
     """
 
     preset: str = "none"
@@ -181,7 +181,7 @@ class PreparedRun:
 
     The exact (zero-delay) run is computed once; :meth:`run` then evaluates
     any actuator against it. This is what the critical-delay search reuses.
-    ``system`` is the exact run's :class:`~rths.system.System` (perfect
+    ``system`` is the exact run's :class:`~rths.simulation.system.System` (perfect
     actuator); :meth:`run` swaps the actuator in.
     """
 

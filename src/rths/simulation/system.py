@@ -1,6 +1,6 @@
 """The typed description of one RTHS system, the input of both engines.
 
->>> from rths.system import Structure, ResolvedSpecimen, System
+>>> from rths.simulation.system import Structure, ResolvedSpecimen, System
 
 A :class:`System` is everything one run needs, resolved and frozen: the
 structure, the specimen with its yield displacement u_y already resolved (a
@@ -8,7 +8,7 @@ strength ratio has been turned into u_y by an elastic run), the actuator,
 the integrator, the time step and the ground motion. Both engines take it:
 
 * the native engine packs it into the flat tuples its compiled kernels read,
-  in one place (:func:`rths.engine.pack`);
+  in one place (:func:`rths.simulation.engine.pack`);
 * the FMU engine maps it forward to FMU parameters, in one place
   (:func:`rths.fmi.engine.fmu_parameters`); each FMU's own ``pack`` of those
   parameters gives the very tuples of the native engine, bit for bit (the
@@ -113,7 +113,7 @@ class ResolvedSpecimen:
         return self
 
     def pack(self) -> tuple:
-        """The tuple :func:`rths.boucwen.specimen_step` reads (:func:`rths.boucwen.pack`)."""
+        """The tuple :func:`rths.physics.boucwen.specimen_step` reads (:func:`rths.physics.boucwen.pack`)."""
         return self._packed
 
     @cached_property
@@ -174,7 +174,7 @@ class System:
     specimen : ResolvedSpecimen
     actuator : Actuator
     integrator : str
-        One of :data:`rths.integrators.INTEGRATORS`.
+        One of :data:`rths.physics.integrators.INTEGRATORS`.
     dt : float
         Time step [s]: the integration step and the motion's sampling.
     ground_acceleration : numpy.ndarray or None
@@ -205,14 +205,14 @@ class System:
         return replace(self, actuator=actuator)
 
     def pack_structure(self) -> tuple:
-        """The tuple the integrator kernels read (:func:`rths.integrators.pack`)."""
+        """The tuple the integrator kernels read (:func:`rths.physics.integrators.pack`)."""
         s = self.structure
         return integrators.pack(
             self.integrator, self.dt, s.natural_frequency, s.damping_ratio, s.mass
         )
 
     def pack_actuator(self) -> tuple:
-        """The tuple :func:`rths.actuators.actuator_step` reads (:func:`rths.actuators.pack`)."""
+        """The tuple :func:`rths.physics.actuators.actuator_step` reads (:func:`rths.physics.actuators.pack`)."""
         return actuators.pack(self.actuator, self.dt)
 
 

@@ -13,7 +13,7 @@ reads such a record (CSV with columns ``time,command,measured``) and
   interpolation between samples;
 * computes the ductility demand ``max|command| / yield displacement``.
 
-The estimated delay then goes into :func:`rths.reliability.assess`.
+The estimated delay then goes into :func:`rths.stats.reliability.assess`.
 """
 
 from __future__ import annotations
