@@ -6,6 +6,29 @@ how much the actuator delay corrupts the response (MAX error), finds the
 critical delay at which the error reaches a target, fits lognormal laws to
 critical delays over ground-motion suites and turns them into the probability
 that an experiment's result is off by more than the target.
+
+Subpackages, lowest layer first (docs/architecture.md):
+
+``physics``
+    the per-step kernels (Bouc-Wen specimen, integrators, actuators) that the
+    FMUs bundle and the native engine compiles.
+``simulation``
+    one run: the typed System, ``prepare`` / ``simulate``, the native engine,
+    the engine registry, the critical delay.
+``fmi``
+    the FMUs, their build, the co-simulation master, the FMU engine, SSP.
+``motions``
+    ground motions: records, readers, the FEMA P695 suites, scaling, spectra.
+``batch``
+    study files and running them (local or Dask), resumable results.
+``stats``
+    lognormal fits, probability of exceedance, delays measured in a test.
+``report``
+    tables and figures of a study.
+``paper``
+    the reproduction of the paper (``rths reproduce``).
+``cli``
+    the ``rths`` command.
 """
 
 from importlib.metadata import PackageNotFoundError, version
