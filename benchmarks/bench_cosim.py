@@ -9,7 +9,7 @@ Not a test: it asserts nothing about speed, it prints tables.
 What is timed
 -------------
 ``FmuEngine().run(system, x_exact, limit=...)`` exactly as
-:meth:`rths.simulation.PreparedRun.run` calls it (no histories): the three
+:meth:`rths.simulation.run.PreparedRun.run` calls it (no histories): the three
 FMUs reset and initialised, then one communication step per sample through
 fmpy's low-level FMI 2.0 functions (Gauss-Seidel; Jacobi for comparison).
 The first run of a configuration (FMU extraction and instantiation, numba
@@ -43,11 +43,11 @@ import time
 
 import numpy as np
 
-from rths import boucwen
-from rths.actuators import Actuator
-from rths.cosim import FmuEngine, fmu_parameters
-from rths.engine import NativeEngine
-from rths.system import ResolvedSpecimen, Structure, System
+from rths.fmi.engine import FmuEngine, fmu_parameters
+from rths.physics import boucwen
+from rths.physics.actuators import Actuator
+from rths.simulation.engine import NativeEngine
+from rths.simulation.system import ResolvedSpecimen, Structure, System
 
 DT = 1.0 / 1024.0
 TARGET_STEPS = 44 * 15 * 30 * 1024

@@ -15,23 +15,19 @@ import numpy as np
 import pytest
 from conftest import synthetic_motion
 
-from rths import actuators, boucwen, fmus, integrators
-from rths.actuators import COMPENSATIONS, Actuator
-from rths.boucwen import PRESETS
-from rths.cosim import (
-    CosimError,
-    CosimInputError,
-    CosimSystem,
-    FmuEngine,
-    fmu_parameters,
-    get_system,
-    jacobi_actuator,
-    jacobi_loop_delay,
-)
-from rths.engine import NativeEngine, pack
 from rths.errors import RthsInputError
-from rths.simulation import Specimen, Structure, get_engine, prepare, simulate_acceleration
-from rths.system import ResolvedSpecimen, System
+from rths.fmi import build as fmus
+from rths.fmi import ssp as fmi_ssp
+from rths.fmi.engine import FmuEngine, fmu_parameters, get_system
+from rths.fmi.instance import CosimError, CosimInputError
+from rths.fmi.master import CosimSystem, jacobi_actuator, jacobi_loop_delay
+from rths.physics import actuators, boucwen, integrators
+from rths.physics.actuators import COMPENSATIONS, Actuator
+from rths.physics.boucwen import PRESETS
+from rths.simulation.engine import NativeEngine, pack
+from rths.simulation.engines import get_engine
+from rths.simulation.run import Specimen, Structure, prepare, simulate_acceleration
+from rths.simulation.system import ResolvedSpecimen, System
 
 DT = 1.0 / 1024.0
 ROWS = ("displacement", "measured_displacement", "restoring_force", "velocity", "acceleration")
@@ -227,7 +223,7 @@ def test_jacobi_accounting_limits():
 def test_groundmotion_fmu_drives_the_loop(fmu_paths, motion, tmp_path, coupling):
     t = np.arange(motion.size) * DT
     gm = fmus.build_groundmotion_fmu(t, motion, tmp_path, "synthetic")
-    params = fmus.system_parameters(
+    params = fmi_ssp.system_parameters(
         Structure(1.0), Specimen("none", yield_displacement=0.01), Actuator(0.006), 0.01, "CR", DT
     )
     with_fmu = CosimSystem(fmu_paths, groundmotion=gm)
@@ -348,7 +344,7 @@ def test_specimen_fmu_without_omega_takes_it_from_the_mass(fmu_paths, motion):
     """Other FMI tools may leave omega unset: omega = sqrt(stiffness / mass) then."""
     structure = Structure(1.1, 0.02, 3.0)
     specimen = Specimen("stiffness-significant", yield_displacement=0.004)
-    params = fmus.system_parameters(structure, specimen, Actuator(0.005), 0.004, "CR", DT)
+    params = fmi_ssp.system_parameters(structure, specimen, Actuator(0.005), 0.004, "CR", DT)
     system = get_system(fmu_paths)
     system.configure(params)
     given = system.run(motion, record=True).history["restoring_force"]
@@ -365,7 +361,7 @@ def test_specimen_fmu_without_omega_takes_it_from_the_mass(fmu_paths, motion):
 # --------------------------------------------------------------------------- errors
 def test_invalid_parameters_are_rejected_at_initialisation(fmu_paths):
     system = get_system(fmu_paths)
-    good = fmus.system_parameters(Structure(1.0), Specimen("linear"), Actuator(), None, "CR", DT)
+    good = fmi_ssp.system_parameters(Structure(1.0), Specimen("linear"), Actuator(), None, "CR", DT)
     cases = [
         (
             "structure",
@@ -421,7 +417,7 @@ def test_nonfinite_input_names_fmu_variable_and_time(fmu_paths, motion):
 
 def test_specimen_divergence_guard(fmu_paths):
     system = get_system(fmu_paths)
-    params = fmus.system_parameters(
+    params = fmi_ssp.system_parameters(
         Structure(1.0), Specimen("none", yield_displacement=1e-9), Actuator(), 1e-9, "CR", DT
     )
     system.configure(params)
@@ -432,7 +428,9 @@ def test_specimen_divergence_guard(fmu_paths):
 
 def test_wrong_communication_step_is_an_error(fmu_paths):
     system = get_system(fmu_paths)
-    params = fmus.system_parameters(Structure(1.0), Specimen("linear"), Actuator(), None, "CR", DT)
+    params = fmi_ssp.system_parameters(
+        Structure(1.0), Specimen("linear"), Actuator(), None, "CR", DT
+    )
     system.configure(params)
     system.dt = 1.5 * DT  # a master stepping with no whole multiple of the FMUs' step
     with pytest.raises(CosimError, match="not a whole multiple of this FMU's fixed step step_size"):
@@ -446,8 +444,8 @@ def test_wrong_communication_step_is_an_error(fmu_paths):
 # --------------------------------------------------------------------------- exit
 _EXIT_SCRIPT = """
 import atexit, sys
-from rths import cosim
-from rths.fmus import ensure_fmus
+from rths.fmi import instance as cosim
+from rths.fmi.build import ensure_fmus
 if sys.argv[1] == "unfixed":
     atexit.unregister(cosim._release_pythonfmu_states)
 paths = ensure_fmus()

@@ -1,4 +1,4 @@
-"""The typed fits document (rths.fits): JSON round trip, selection, errors, the one JSON cleaner."""
+"""The typed fits document (rths.stats.fits): JSON round trip, selection, errors, the one JSON cleaner."""
 
 from __future__ import annotations
 
@@ -10,9 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rths import reliability, stats
+from rths import stats
 from rths.errors import RthsInputError
-from rths.fits import (
+from rths.stats import reliability
+from rths.stats.fits import (
     FITS_FORMAT_VERSION,
     DuctilityRegression,
     FitsDocument,

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
+from rths.batch.study import ActuatorSpec, load_study, parse_study, probe_column
 from rths.errors import RthsInputError
-from rths.integrators import DEFAULT_DT
-from rths.study import ActuatorSpec, load_study, parse_study, probe_column
+from rths.physics.integrators import DEFAULT_DT
 
 SMOKE = Path(__file__).resolve().parents[1] / "orchestration" / "studies" / "smoke.toml"
 
@@ -373,7 +373,7 @@ def test_a_task_composes_its_parts_and_prepares_its_own_run():
     import numpy as np
 
     from rths.motions import G, load_motion
-    from rths.simulation import Specimen, Structure, prepare
+    from rths.simulation.run import Specimen, Structure, prepare
 
     text = BASE + "params = {alpha = 0.5}\nmass = 2.0\nscales = [1.5]\nprobe_delays = ['5ms']\n"
     task = parse_study(text).tasks()[0]

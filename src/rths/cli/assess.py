@@ -14,9 +14,9 @@ import json
 import sys
 from typing import Any
 
-from .. import reliability
 from ..errors import RthsInputError, require_delay, require_positive
-from ..fits import describe_group, jsonable
+from ..stats import reliability
+from ..stats.fits import describe_group, jsonable
 from ..units import parse_time
 from ._options import add_alias
 
@@ -88,8 +88,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``rths assess``."""
-    # here, not at the top: they import pandas, which `rths` does not load to start
-    from .. import experiment, stats
+    # lazy: pandas (through rths.stats), which `rths` does not load to start
+    from .. import stats
+    from ..stats import measured
 
     # every option's own value first, then the combinations, then the files: a
     # bad value is reported as itself, not hidden behind a missing partner
@@ -120,8 +121,8 @@ def run(args: argparse.Namespace) -> int:
     fits = stats.read_fits(args.fit)
     exp_info: dict[str, Any] | None = None
     if args.experiment is not None:
-        rec = experiment.read_experiment_csv(args.experiment)
-        est = experiment.estimate_delay(
+        rec = measured.read_experiment_csv(args.experiment)
+        est = measured.estimate_delay(
             rec.time,
             rec.command,
             rec.measured,
@@ -130,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
         )
         exp_info = {"file": rec.source, "delay": est.to_dict()}
         if args.yield_disp is not None:
-            mu_d = experiment.ductility_demand(rec.command, args.yield_disp)
+            mu_d = measured.ductility_demand(rec.command, args.yield_disp)
             exp_info["ductility"] = mu_d
             exp_info["yield_displacement"] = args.yield_disp
             if ductility is not None:

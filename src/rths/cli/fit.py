@@ -13,7 +13,7 @@ import math
 from pathlib import Path
 
 from ..errors import RthsInputError, check_writable, writing
-from ..fits import FitsDocument, describe_group
+from ..stats.fits import FitsDocument, describe_group
 from ..units import parse_float_list
 from ._options import add_alias
 

@@ -17,7 +17,6 @@ from typing import Any
 import numpy as np
 
 from ..errors import RthsInputError
-from ..fits import jsonable
 from ..motions import (
     SETS,
     UNITS,
@@ -30,7 +29,8 @@ from ..motions import (
     scale_to_pga,
     scale_to_sa,
 )
-from ..spectra import response_spectrum
+from ..motions.spectra import response_spectrum
+from ..stats.fits import jsonable
 from ..units import parse_time
 from ._options import add_alias
 
@@ -324,8 +324,8 @@ def _cmd_show(args: argparse.Namespace) -> int:
 
 def _plot(m: Motion, path: str) -> None:
     # Figure + the Agg canvas directly: no pyplot, so no global backend state
-    # is touched in the calling process. Imported here: matplotlib takes longer
-    # to load than `rths` needs to start, and only --plot draws.
+    # is touched in the calling process.
+    # lazy: matplotlib (~0.4 s) only for --plot
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 

@@ -2,7 +2,7 @@
 
 Runs the ``orchestration/studies/paper-*.toml`` studies (resumable), their
 fits and reports, Fig. 1, Table 4 and the convention sweep, and writes
-``DIR/reproduction.json`` (see :mod:`rths.reproduce` and REPRODUCTION.md).
+``DIR/reproduction.json`` (see :mod:`rths.paper.reproduce` and REPRODUCTION.md).
 """
 
 from __future__ import annotations
@@ -57,7 +57,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..reproduce import reproduce
+    from ..paper.reproduce import reproduce  # lazy: pandas, scipy, matplotlib, pyarrow
 
     out = args.out or ("runs/reproduce-quick" if args.quick else "runs/reproduce")
     only = [s.strip() for s in args.only.split(",") if s.strip()] if args.only else None

@@ -2,8 +2,8 @@
 
 Writes ``DIR/results.parquet``, ``DIR/manifest.json``, a copy of the study file
 and one committed file per finished task under ``DIR/tasks/``; re-running the
-same command resumes (see :mod:`rths.orchestration`). The study file format is
-:mod:`rths.study` (examples in ``orchestration/README.md``).
+same command resumes (see :mod:`rths.batch.orchestration`). The study file format is
+:mod:`rths.batch.study` (examples in ``orchestration/README.md``).
 
 A study of more than ``--max-tasks`` tasks (default 100 000) is refused before
 it is expanded, with its task count: such a size is almost always a mistake in
@@ -22,8 +22,9 @@ import sys
 import threading
 from collections.abc import Iterator
 
+from ..batch.study import load_study
 from ..errors import RthsInputError
-from ..study import ENGINES, load_study
+from ..simulation.engines import ENGINES
 
 #: Default of ``--max-tasks``: a bigger study is refused unless asked for.
 MAX_TASKS = 100_000
@@ -119,7 +120,7 @@ def _check_size(study, args: argparse.Namespace) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``rths study``."""
-    from .. import orchestration
+    from ..batch import orchestration  # lazy: pyarrow, dask
 
     if args.workers is not None and args.workers < 1:
         raise RthsInputError(f"--workers must be >= 1, got {args.workers}")

@@ -1,0 +1,330 @@
+"""Build the rths substructures as FMI 2.0 co-simulation FMUs, and export SSP packages.
+
+FMUs
+----
+``Structure.fmu``, ``Actuator.fmu``, ``Specimen.fmu``
+    pythonfmu slaves (sources in :mod:`rths.fmi.slaves`), thin adapters over the
+    same per-step kernels as the native engine. See ``docs/fmi.md`` for their
+    variables.
+``GroundMotion.fmu``
+    one motion as a source FMU, built per motion by :func:`build_groundmotion_fmu`.
+
+Every FMU bundles its own copy of the kernels as a uniquely named package
+(``rths_structure_physics``, ...) laid out like rths itself (``errors.py``,
+``physics/boucwen.py``, ... so that the kernels' relative imports resolve
+unchanged), with ``physics/_kernel.py`` replaced by an identity decorator: the FMUs need neither numba nor rths itself, only a Python with the
+same ABI as pythonfmu's binary (the one that built them) in the host process.
+
+Cache
+-----
+:func:`build_fmus` builds the three substructure FMUs into
+``$RTHS_FMU_CACHE/<hash>/`` (default ``~/.cache/rths/fmus/<hash>/``), where
+``<hash>`` is a digest of everything that goes into them: the slave scripts,
+the bundled kernel files, pythonfmu's version, the Python version and
+:data:`BUILD_FORMAT`. Change any of them and the next call builds a new set;
+an existing set is reused as is. Builds are atomic (built aside, then
+renamed), so concurrent processes never see half an FMU.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+import shutil
+import sys
+import tempfile
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import RthsInputError, writing
+
+#: Bump when the way FMUs are assembled changes (it enters the cache hash).
+#: 2: the kernels moved into ``physics/`` of the bundled package.
+BUILD_FORMAT = 2
+
+#: The substructure FMUs: model name -> slave module (globally unique names).
+SUBSTRUCTURES = {
+    "Structure": "rths_structure_fmu",
+    "Actuator": "rths_actuator_fmu",
+    "Specimen": "rths_specimen_fmu",
+}
+GROUNDMOTION = ("GroundMotion", "rths_groundmotion_fmu")
+
+#: Kernel files copied from the rths package into every FMU, by their path in
+#: rths (the same path in the bundled package: the kernels import ``..errors``).
+KERNEL_FILES = ("errors.py", "physics/integrators.py", "physics/actuators.py", "physics/boucwen.py")
+#: Where the identity kernel decorator goes in the bundled package.
+_KERNEL_MODULE = "physics/_kernel.py"
+
+#: The bundled ``_kernel.py``: no numba in an FMU, no JIT at start-up.
+IDENTITY_KERNEL = '''"""Kernel decorator of the FMU copy of the rths kernels: the identity.
+
+The FMU runs the kernels as plain Python (standard library only), so it
+needs no numba and starts without a JIT compilation.
+"""
+
+PURE_PYTHON = True
+
+
+def kernel(func):
+    """Return ``func`` unchanged."""
+    return func
+'''
+
+#: Model options of each FMU (pythonfmu build options; see docs/fmi.md).
+#: needsExecutionTool is false: the FMU contains the model, it only needs a
+#: Python runtime in the process (documented), not an external tool.
+FMU_OPTIONS = {
+    "Structure": {"canHandleVariableCommunicationStepSize": False},
+    "Actuator": {"canHandleVariableCommunicationStepSize": False},
+    # rate-independent: any step works
+    "Specimen": {"canHandleVariableCommunicationStepSize": True},
+    "GroundMotion": {"canHandleVariableCommunicationStepSize": False},
+}
+_COMMON_OPTIONS = {
+    "needsExecutionTool": False,
+    "canInterpolateInputs": False,
+    "canBeInstantiatedOnlyOncePerProcess": False,
+    "canGetAndSetFMUstate": False,
+    "canSerializeFMUstate": False,
+}
+
+_PACKAGE_DIR = Path(__file__).resolve().parents[1]  # the rths package
+_SOURCE_DIR = Path(__file__).resolve().parent / "slaves"
+_MOTION_CSV = "ground_motion.csv"
+
+
+def physics_package(model: str) -> str:
+    """Name of the kernel package bundled into the FMU ``model``."""
+    return f"rths_{model.lower()}_physics"
+
+
+def _slave_sources() -> dict[str, bytes]:
+    """Every source file that goes into the FMUs, by a stable name."""
+    files = {}
+    for module in [*SUBSTRUCTURES.values(), GROUNDMOTION[1], "fmi_support"]:
+        files[f"slaves/{module}.py"] = (_SOURCE_DIR / f"{module}.py").read_bytes()
+    for name in KERNEL_FILES:
+        files[f"kernels/{name}"] = (_PACKAGE_DIR / name).read_bytes()
+    files[f"kernels/{_KERNEL_MODULE}"] = IDENTITY_KERNEL.encode()
+    return files
+
+
+def source_hash() -> str:
+    """Digest of the FMUs' sources and build environment (16 hex digits)."""
+    import pythonfmu  # lazy: pythonfmu (~20 ms) only to hash or build
+
+    digest = hashlib.sha256()
+    digest.update(f"format={BUILD_FORMAT};pythonfmu={pythonfmu.__version__};".encode())
+    digest.update(f"python={sys.version_info[0]}.{sys.version_info[1]};".encode())
+    for name, content in sorted(_slave_sources().items()):
+        digest.update(name.encode() + b"\0" + hashlib.sha256(content).digest())
+    return digest.hexdigest()[:16]
+
+
+def cache_root() -> Path:
+    """Directory holding the built FMU sets: ``$RTHS_FMU_CACHE`` or ``~/.cache/rths/fmus``."""
+    env = os.environ.get("RTHS_FMU_CACHE")
+    if env:
+        return Path(env).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "rths" / "fmus"
+
+
+def _is_fmu_module(name: str) -> bool:
+    top = name.split(".", 1)[0]
+    return top.startswith("rths_") and (top.endswith("_fmu") or top.endswith("_physics"))
+
+
+@contextlib.contextmanager
+def _isolated_imports() -> Iterator[None]:
+    """Build in a clean import state and leave none of the build's modules behind.
+
+    pythonfmu imports the slave script to write its model description, and
+    leaves the script's directory on ``sys.path``. An FMU module already
+    loaded in this process (from an earlier FMU) would be used instead of the
+    sources being built, and the build's modules, from a deleted staging
+    directory, would later shadow the FMU's own copies.
+    """
+    saved_path = list(sys.path)
+    stashed = {name: mod for name, mod in sys.modules.items() if _is_fmu_module(name)}
+    for name in stashed:
+        del sys.modules[name]
+    try:
+        yield
+    finally:
+        for name in [n for n in sys.modules if _is_fmu_module(n)]:
+            del sys.modules[name]
+        sys.modules.update(stashed)
+        sys.path[:] = saved_path
+
+
+def _stage(model: str, module: str, staging: Path) -> tuple[Path, Path]:
+    """Copy the slave script and its physics package into ``staging``."""
+    script = staging / f"{module}.py"
+    shutil.copy2(_SOURCE_DIR / f"{module}.py", script)
+    package = staging / physics_package(model)
+    package.mkdir()
+    (package / "__init__.py").write_text(
+        f'"""The rths physics kernels bundled into {model}.fmu (standard library only)."""\n'
+    )
+    (package / "physics").mkdir()
+    (package / "physics" / "__init__.py").write_text('"""The bundled physics kernels."""\n')
+    for name in KERNEL_FILES:
+        shutil.copy2(_PACKAGE_DIR / name, package / name)
+    (package / _KERNEL_MODULE).write_text(IDENTITY_KERNEL)
+    shutil.copy2(_SOURCE_DIR / "fmi_support.py", package / "fmi_support.py")
+    return script, package
+
+
+def _build_one(model: str, module: str, out: Path, extra_files: Mapping[str, str] = {}) -> Path:
+    """Build ``model`` into the file ``out``; ``extra_files`` go into its resources."""
+    from pythonfmu.builder import FmuBuilder  # lazy: as above
+
+    with tempfile.TemporaryDirectory(prefix=f"rths-{model.lower()}-") as tmp:
+        staging = Path(tmp)
+        script, package = _stage(model, module, staging)
+        project = [package]
+        for name, text in extra_files.items():
+            path = staging / name
+            path.write_text(text, encoding="utf-8")
+            project.append(path)
+        options = {**_COMMON_OPTIONS, **FMU_OPTIONS[model]}
+        with _isolated_imports():
+            built = FmuBuilder.build_FMU(
+                script, dest=out, project_files=project, **{k: str(v) for k, v in options.items()}
+            )
+    return Path(built)
+
+
+def build_fmus(dest: str | os.PathLike | None = None, force: bool = False) -> dict[str, Path]:
+    """Build Structure.fmu, Actuator.fmu and Specimen.fmu (cached).
+
+    Parameters
+    ----------
+    dest : path, optional
+        Directory to build into. By default the cache directory
+        ``cache_root() / source_hash()``, reused when complete.
+    force : bool
+        Rebuild even if the FMUs exist.
+
+    Returns
+    -------
+    dict
+        Model name -> path of the ``.fmu`` file.
+    """
+    if dest is None:
+        target = cache_root() / source_hash()
+    else:
+        target = Path(dest)
+    paths = {model: target / f"{model}.fmu" for model in SUBSTRUCTURES}
+    if not force and all(p.is_file() for p in paths.values()):
+        return paths
+    if dest is None:
+        # the cache is chosen by the environment, not by the caller: say which
+        option = "RTHS_FMU_CACHE"
+        if not os.environ.get("RTHS_FMU_CACHE"):
+            option = "the FMU cache; set RTHS_FMU_CACHE to a writable directory"
+        with writing(cache_root(), option):
+            return _build_set(target, paths, dest is None, force)
+    return _build_set(target, paths, False, force)
+
+
+def _build_set(target: Path, paths: dict[str, Path], cached: bool, force: bool) -> dict[str, Path]:
+    """Build the substructure FMUs into ``target`` (see :func:`build_fmus`)."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    # build aside and rename: another process never sees a partial set
+    work = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+    try:
+        for model, module in SUBSTRUCTURES.items():
+            _build_one(model, module, work / f"{model}.fmu")
+        if target.exists():
+            if cached and not force and all(p.is_file() for p in paths.values()):
+                return paths  # a concurrent build finished first
+            for model in SUBSTRUCTURES:
+                os.replace(work / f"{model}.fmu", paths[model])
+        else:
+            try:
+                os.rename(work, target)
+            except OSError:
+                if not all(p.is_file() for p in paths.values()):
+                    raise
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return paths
+
+
+_ENSURED: dict[Path, dict[str, Path]] = {}
+
+
+def ensure_fmus() -> dict[str, Path]:
+    """The cached FMU set for the current sources, built on first use in this process."""
+    key = cache_root()
+    known = _ENSURED.get(key)
+    if known is not None and all(p.is_file() for p in known.values()):
+        return known
+    paths = build_fmus()
+    _ENSURED[key] = paths
+    return paths
+
+
+def motion_csv(time: np.ndarray, acceleration: np.ndarray, description: str = "") -> str:
+    """The CSV text a GroundMotion FMU reads (17 significant digits: exact round trip)."""
+    time = np.asarray(time, dtype=np.float64)
+    acc = np.asarray(acceleration, dtype=np.float64)
+    if time.ndim != 1 or time.shape != acc.shape or time.size < 2:
+        raise RthsInputError("a ground motion needs matching time and acceleration arrays (>= 2)")
+    if not (np.all(np.isfinite(time)) and np.all(np.isfinite(acc))):
+        raise RthsInputError("the ground motion has non-finite values")
+    steps = np.diff(time)
+    dt = (time[-1] - time[0]) / (time.size - 1)
+    if not dt > 0.0 or np.max(np.abs(steps - dt)) > 1e-6 * dt:
+        raise RthsInputError("a GroundMotion FMU needs a uniformly sampled, increasing time")
+    lines = []
+    if description:
+        lines.append("# " + " ".join(description.split()))
+    lines.append("time [s],ground_acceleration [m/s2]")
+    lines += [f"{t!r},{a!r}" for t, a in zip(time.tolist(), acc.tolist(), strict=True)]
+    return "\n".join(lines) + "\n"
+
+
+def build_groundmotion_fmu(
+    time: np.ndarray,
+    acc_ms2: np.ndarray,
+    dest: str | os.PathLike,
+    description: str = "",
+) -> Path:
+    """Build a GroundMotion.fmu that plays one motion.
+
+    Parameters
+    ----------
+    time : numpy.ndarray
+        Uniformly sampled time [s]; the communication step must equal its step.
+    acc_ms2 : numpy.ndarray
+        Ground acceleration [m/s2].
+    dest : path
+        A ``.fmu`` file name, or a directory (the file is ``GroundMotion.fmu``).
+    description : str
+        Name of the motion, written into the FMU's description.
+    """
+    csv = motion_csv(time, acc_ms2, description)
+    dest = Path(dest)
+    out = dest if dest.suffix == ".fmu" else dest / "GroundMotion.fmu"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    return _build_one(GROUNDMOTION[0], GROUNDMOTION[1], out, {_MOTION_CSV: csv})
+
+
+__all__ = [
+    "BUILD_FORMAT",
+    "SUBSTRUCTURES",
+    "build_fmus",
+    "build_groundmotion_fmu",
+    "cache_root",
+    "ensure_fmus",
+    "motion_csv",
+    "physics_package",
+    "source_hash",
+]
