@@ -62,6 +62,12 @@ def _run(*argv: str) -> int:
     return main(["study", *argv, "--no-progress"])
 
 
+def _interactive_signals() -> None:
+    # Ctrl-C as in a terminal: a test run started in the background (no job control)
+    # inherits SIGINT ignored, and Python keeps an ignored SIGINT ignored
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _cli(*argv: str, **kw) -> subprocess.Popen:
     """``python -m rths study ...`` in its own process group (killed as a whole)."""
     return subprocess.Popen(
@@ -70,6 +76,7 @@ def _cli(*argv: str, **kw) -> subprocess.Popen:
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
+        preexec_fn=_interactive_signals,
         **kw,
     )
 
