@@ -10,9 +10,10 @@ import pandas as pd
 import pytest
 from scipy import stats as sps
 
+from rths import stats
 from rths.errors import RthsInputError
-from rths.stats import core as stats
 from rths.stats import reliability
+from rths.stats.lognormal import _tight_fmin
 
 MU, SIGMA = math.log(0.02), 0.5
 
@@ -86,7 +87,7 @@ def test_censored_forms_agree():
     tau, cens = _censored_sample(rng, 300, 0.3)
     mu, sigma = stats.fit_lognormal(tau, cens)
     data = sps.CensoredData(uncensored=tau[~cens], right=tau[cens])
-    s, loc, scale = sps.lognorm.fit(data, floc=0, optimizer=stats._tight_fmin)
+    s, loc, scale = sps.lognorm.fit(data, floc=0, optimizer=_tight_fmin)
     assert loc == 0
     assert math.log(scale) == pytest.approx(mu, abs=1e-6)
     assert s == pytest.approx(sigma, abs=1e-6)

@@ -1,7 +1,27 @@
 """Statistics: lognormal fits of critical delays, reliability, measured delays.
 
-``core``
-    reading results, censored lognormal fits, bootstrap, ductility regression.
+The critical delay ``tau_c`` of a run is the actuator delay at which the MAX
+error reaches the target (e.g. 10 %). Over a ground-motion suite the critical
+delays follow a lognormal law, ``ln tau_c ~ N(mu, sigma**2)`` (Ryan, Chen &
+Richardson, ICASP12 2015). Delays are in seconds throughout; ``mu`` is the
+mean of ``ln(tau / 1 s)``.
+
+``results``
+    reading a study's results table: usable rows, clusters, ductility bins.
+``lognormal``
+    censored maximum likelihood of the lognormal law (:func:`fit_lognormal`).
+``bootstrap``
+    confidence intervals by a cluster bootstrap over ground-motion records.
+``gof``
+    goodness of fit and Q-Q plot data.
+``groups``
+    the fit of one group of runs (:func:`fit_group`).
+``regression``
+    regression of ``ln tau_c`` on ``ln`` (ductility demand).
+``fitting``
+    the whole study (:func:`fit_results`), :func:`write_fits`, :func:`read_fits`.
+``synthetic``
+    synthetic results tables with a known law, for tests and examples.
 ``fits``
     the fits document: typed, with its JSON I/O and the selection of groups.
 ``reliability``
@@ -9,10 +29,11 @@
 ``measured``
     delay and ductility demand estimated from a real test's records.
 
-The names of :mod:`rths.stats.core` are available here
+The public names of these modules are available here
 (``from rths import stats; stats.fit_results(...)``). They are loaded on first
-use: :mod:`~rths.stats.core` imports pandas, which the ``rths`` command does
-not load to start, while :mod:`~rths.stats.fits` and
+use, each from its module: most import pandas, which the ``rths`` command
+does not load to start, while :mod:`~rths.stats.fits`,
+:mod:`~rths.stats.lognormal`, :mod:`~rths.stats.gof` and
 :mod:`~rths.stats.reliability` need only numpy and scipy.
 """
 
@@ -21,21 +42,58 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-_SUBMODULES = ("core", "fits", "measured", "reliability")
+_SUBMODULES = (
+    "bootstrap",
+    "fits",
+    "fitting",
+    "gof",
+    "groups",
+    "lognormal",
+    "measured",
+    "regression",
+    "reliability",
+    "results",
+    "synthetic",
+)
+
+#: Where each name of ``rths.stats`` lives (loaded on first use).
+_NAMES = {
+    "FITS_FORMAT": "fits",
+    "FitsDocument": "fits",
+    "ductility_bin_range": "fits",
+    "group_sort_key": "fits",
+    "censored_normal_mle": "lognormal",
+    "fit_lognormal": "lognormal",
+    "BootstrapSummary": "bootstrap",
+    "cluster_bootstrap": "bootstrap",
+    "lognormal_gof": "gof",
+    "qq_data": "gof",
+    "cluster_keys": "results",
+    "ductility_bin_labels": "results",
+    "load_results": "results",
+    "select_usable_rows": "results",
+    "GroupFit": "groups",
+    "fit_group": "groups",
+    "fit_ductility_regression": "regression",
+    "ESTIMATOR": "fitting",
+    "fit_results": "fitting",
+    "read_fits": "fitting",
+    "write_fits": "fitting",
+    "make_synthetic_results": "synthetic",
+}
+
+__all__ = sorted(_NAMES)
 
 
 def __getattr__(name: str) -> Any:
     if name in _SUBMODULES:
         return importlib.import_module(f"{__name__}.{name}")
-    core = importlib.import_module(f"{__name__}.core")
-    if name == "__all__":
-        return [*core.__all__, "select_usable_rows"]
     try:
-        return getattr(core, name)
-    except AttributeError:
+        module = _NAMES[name]
+    except KeyError:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+    return getattr(importlib.import_module(f"{__name__}.{module}"), name)
 
 
 def __dir__() -> list[str]:
-    core = importlib.import_module(f"{__name__}.core")
-    return sorted({*globals(), *_SUBMODULES, *core.__all__, "select_usable_rows"})
+    return sorted({*globals(), *_SUBMODULES, *_NAMES})
