@@ -1,7 +1,13 @@
 """Reports: tables and figures of a study's fits.
 
-``core``
-    :func:`build_report` and the tables (fits, exceedance, Table 4).
+``build``
+    :func:`build_report`: the report as HTML, Markdown, LaTeX and CSV.
+``tables``
+    :class:`Table` and :class:`Column`; the fits, exceedance and regression tables.
+``table4``
+    the paper's Table 4 (:func:`table4`, :func:`table4_table`, :func:`probe_columns`).
+``examples``
+    figures of one example run of a study (seed Figs. 1, 2, 6).
 ``distributions``
     figures of the fitted distributions (PDF, Q-Q, failure area).
 ``runplots``
@@ -9,8 +15,24 @@
 ``labels``
     human-readable labels of columns, groups and values.
 
-The names of :mod:`rths.report.core` are re-exported here.
+The public names of ``build``, ``tables`` and ``table4`` are re-exported here.
 """
 
-from .core import *  # noqa: F403
-from .core import __all__ as __all__
+from .build import FORMATS, Report, build_report
+from .table4 import probe_columns, table4, table4_table
+from .tables import DEFAULT_DELAYS_S, Column, Table, exceedance_table, fit_table, regression_table
+
+__all__ = [
+    "DEFAULT_DELAYS_S",
+    "FORMATS",
+    "Column",
+    "Report",
+    "Table",
+    "build_report",
+    "exceedance_table",
+    "fit_table",
+    "probe_columns",
+    "regression_table",
+    "table4",
+    "table4_table",
+]
