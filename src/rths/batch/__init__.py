@@ -3,6 +3,17 @@
 ``study``
     the study TOML schema, its validation and its expansion into tasks.
 ``orchestration``
-    running a study's tasks (serial, process pool, Dask), and storing each
-    task's rows (``_TaskStore``) into the Parquet results.
+    :func:`~rths.batch.orchestration.run_study`: running a study's tasks,
+    resumable (and the names callers import).
+``schema``
+    the columns of ``results.parquet``.
+``tasks``
+    one task, run in a worker (``run_task``), its error rows, the FMU preflight.
+``local``
+    this process, or a ``spawn`` process pool whose workers die with their parent.
+``cluster``
+    a Dask distributed cluster (``--scheduler``).
+``store``
+    the study directory: one Parquet file per task (``_TaskStore``), the
+    consolidated results, the manifest, the lock.
 """

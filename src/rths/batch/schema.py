@@ -1,0 +1,93 @@
+"""The columns of a study's ``results.parquet``: :func:`results_schema`."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+import pyarrow as pa
+
+from .study import probe_column, probe_ductility_column
+
+__all__ = ["results_schema"]
+
+# --------------------------------------------------------------------------
+# Results schema
+# --------------------------------------------------------------------------
+# (column, type, description). Units are in the names or the descriptions.
+_COLUMNS_BEFORE_PROBES: list[tuple[str, pa.DataType, str]] = [
+    ("task_id", pa.string(), "hash of the task's inputs"),
+    ("task_index", pa.int64(), "position of the task in the study"),
+    ("study", pa.string(), "study name"),
+    ("record_id", pa.string(), "built-in ID (farfield/2/a) or file path"),
+    ("record", pa.int64(), "record number (files: position among the study's files)"),
+    ("component", pa.string(), "a/b for built-ins, null for files"),
+    ("component_name", pa.string(), "component as the record names it (e.g. LOS000)"),
+    ("rsn", pa.int64(), "PEER record sequence number"),
+    ("event", pa.string(), "earthquake"),
+    ("station", pa.string(), "recording station"),
+    ("pga_g", pa.float64(), "PGA of the record as loaded, before scaling [g]"),
+    ("motion_dt", pa.float64(), "sampling step of the record [s]"),
+    ("duration", pa.float64(), "duration of the record [s]"),
+    ("scale", pa.float64(), "study scale factor (null with scale_to_pga)"),
+    ("scale_to_pga_g", pa.float64(), "target PGA [g] (null with scales)"),
+    ("fema_normalized", pa.bool_(), "FEMA P695 normalisation applied"),
+    ("applied_scale", pa.float64(), "total factor applied to the record [-]"),
+    ("natural_frequency", pa.float64(), "f [Hz]"),
+    ("damping_ratio", pa.float64(), "zeta [-]"),
+    ("mass", pa.float64(), "m [kg]"),
+    ("preset", pa.string(), "specimen preset"),
+    ("params", pa.string(), "Bouc-Wen parameter overrides as JSON ({} when none)"),
+    ("yield_displacement", pa.float64(), "u_y given by the study [m] (null with R)"),
+    ("strength_ratio", pa.float64(), "R given by the study [-] (null with u_y)"),
+    ("resolved_yield_displacement", pa.float64(), "u_y the runs used [m]"),
+    ("energy_normalisation", pa.string(), "energy normalisation of degradation"),
+    ("actuator", pa.string(), "actuator label (model[+compensation][@tau_c])"),
+    ("actuator_model", pa.string(), "actuator model"),
+    ("compensation", pa.string(), "delay compensation"),
+    ("compensation_delay_s", pa.float64(), "tau_c assumed [s] (null: the delay)"),
+    ("integrator", pa.string(), "integration algorithm"),
+    ("dt", pa.float64(), "integration step [s]"),
+    ("max_delay_s", pa.float64(), "search bound [s]"),
+    ("target_pct", pa.float64(), "MAX-error target [%]"),
+    ("critical_delay_s", pa.float64(), "critical delay [s] (censored: the bound)"),
+    ("censored", pa.bool_(), "error never reached the target up to the bound"),
+    ("ductility", pa.float64(), "ductility demand of the exact run [-]"),
+    ("ductility_at_critical", pa.float64(), "ductility demand at the critical delay [-]"),
+    ("max_error_at_critical_pct", pa.float64(), "MAX error at the critical delay [%]"),
+    ("exact_peak_displacement", pa.float64(), "peak displacement of the exact run [m]"),
+    ("n_runs", pa.int64(), "delayed runs of the search"),
+]
+_COLUMNS_AFTER_PROBES: list[tuple[str, pa.DataType, str]] = [
+    ("status", pa.string(), "ok or error"),
+    ("error", pa.string(), "error message (null when ok)"),
+    ("engine", pa.string(), "native or fmu"),
+    ("rths_version", pa.string(), "rths version that computed the row"),
+    ("elapsed_s", pa.float64(), "wall time of the task [s]"),
+]
+
+
+def results_schema(probe_delays: Iterable[float] = ()) -> pa.Schema:
+    """Arrow schema of ``results.parquet`` (and of every task file).
+
+    Parameters
+    ----------
+    probe_delays : iterable of float
+        The study's probe delays [s]; each adds a float column
+        ``max_error_pct_at_<N>ms`` (:func:`rths.batch.study.probe_column`) after ``n_runs``.
+    """
+    probe_delays = list(probe_delays)
+    probes = [
+        (probe_column(d), pa.float64(), f"MAX error at a delay of {d * 1e3:g} ms [%]")
+        for d in probe_delays
+    ] + [
+        (
+            probe_ductility_column(d),
+            pa.float64(),
+            f"ductility demand of the run with a delay of {d * 1e3:g} ms [-]",
+        )
+        for d in probe_delays
+    ]
+    cols = _COLUMNS_BEFORE_PROBES + probes + _COLUMNS_AFTER_PROBES
+    return pa.schema(
+        [pa.field(name, kind, metadata={"description": desc}) for name, kind, desc in cols]
+    )
