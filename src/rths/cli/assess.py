@@ -14,6 +14,9 @@ import json
 import sys
 from typing import Any
 
+# rths.stats loads its modules on first use (stats.read_fits, stats.measured): pandas only
+# when an assessment runs, not at `rths` start-up
+from .. import stats
 from ..errors import RthsInputError, require_delay, require_positive
 from ..stats import reliability
 from ..stats.fits import describe_group, jsonable
@@ -88,10 +91,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``rths assess``."""
-    # lazy: pandas (through rths.stats), which `rths` does not load to start
-    from .. import stats
-    from ..stats import measured
-
     # every option's own value first, then the combinations, then the files: a
     # bad value is reported as itself, not hidden behind a missing partner
     ductility = args.ductility
@@ -121,8 +120,8 @@ def run(args: argparse.Namespace) -> int:
     fits = stats.read_fits(args.fit)
     exp_info: dict[str, Any] | None = None
     if args.experiment is not None:
-        rec = measured.read_experiment_csv(args.experiment)
-        est = measured.estimate_delay(
+        rec = stats.measured.read_experiment_csv(args.experiment)
+        est = stats.measured.estimate_delay(
             rec.time,
             rec.command,
             rec.measured,
@@ -131,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
         )
         exp_info = {"file": rec.source, "delay": est.to_dict()}
         if args.yield_disp is not None:
-            mu_d = measured.ductility_demand(rec.command, args.yield_disp)
+            mu_d = stats.measured.ductility_demand(rec.command, args.yield_disp)
             exp_info["ductility"] = mu_d
             exp_info["yield_displacement"] = args.yield_disp
             if ductility is not None:

@@ -12,6 +12,8 @@ import argparse
 import math
 from pathlib import Path
 
+# rths.stats loads its modules on first use: pandas only when a fit runs, not at `rths` start-up
+from .. import stats
 from ..errors import RthsInputError, check_writable, writing
 from ..stats.fits import FitsDocument, describe_group
 from ..units import parse_float_list
@@ -125,9 +127,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``rths fit``."""
-    # here, not at the top: stats imports pandas, which `rths` does not load to start
-    from .. import stats
-
     if not 0 < args.confidence < 1:
         raise RthsInputError(f"--confidence must be in (0, 1), got {args.confidence}")
     check_resamples(args)
