@@ -13,6 +13,7 @@ import shutil
 import subprocess
 import sysconfig
 import zipfile
+from xml.etree import ElementTree
 
 import numpy as np
 import pytest
@@ -144,6 +145,14 @@ def test_ssp_package_is_valid_ssp_1_0(fmu_paths, tmp_path):
         "resources/GroundMotion.fmu"
     } <= names
     assert 'name="integrator"' in text and 'value="Newmark-explicit"' in text
+    # one parameter-set name for every component, so a master that selects one named
+    # set for the whole system applies all of them (the actuator's delay included)
+    root = ElementTree.fromstring(text)
+    sets = root.findall(
+        ".//{http://ssp-standard.org/SSP1/SystemStructureParameterValues}ParameterSet"
+    )
+    assert len(sets) == 3
+    assert {ps.get("name") for ps in sets} == {fmi_ssp.PARAMETER_SET_NAME}
     connections = {
         (c.startElement, c.startConnector, c.endElement, c.endConnector)
         for c in ssd.system.connections

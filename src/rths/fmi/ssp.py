@@ -89,6 +89,13 @@ CONNECTORS = {
 }
 
 #: The RTHS loop: (start element, start connector, end element, end connector).
+#: The one name of every component's parameter set. Some SSP masters apply
+#: parameter values by selecting one named set for the whole system at
+#: initialisation; with one set per component name they would apply one
+#: component's values and leave the others at their defaults (the actuator's
+#: delay at 0: a silently wrong run).
+PARAMETER_SET_NAME = "rths"
+
 CONNECTIONS = (
     ("structure", "displacement", "actuator", "command"),
     ("actuator", "measured_displacement", "specimen", "displacement"),
@@ -153,7 +160,7 @@ def system_structure_xml(
             binding = SubElement(bindings, _q(_SSD, "ParameterBinding"))
             pvalues = SubElement(binding, _q(_SSD, "ParameterValues"))
             pset = SubElement(
-                pvalues, _q(_SSV, "ParameterSet"), {"version": "1.0", "name": component}
+                pvalues, _q(_SSV, "ParameterSet"), {"version": "1.0", "name": PARAMETER_SET_NAME}
             )
             params = SubElement(pset, _q(_SSV, "Parameters"))
             for pname, value in values.items():
@@ -249,6 +256,7 @@ def export_ssp(
 __all__ = [
     "CONNECTIONS",
     "CONNECTORS",
+    "PARAMETER_SET_NAME",
     "export_ssp",
     "system_parameters",
     "system_structure_xml",
