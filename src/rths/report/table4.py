@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from ..batch.study import probe_ductility_column
 from ..errors import RthsInputError
 from ..stats import reliability
 from ..stats.fits import FitsDocument
@@ -133,7 +134,7 @@ def table4(
         col = probes.get(next((p for p in probes if math.isclose(p, d, rel_tol=1e-9)), -1.0))
         # the ductility of the run with this delay (what a laboratory observes), as the
         # seed's Table 4 gives it; results without it fall back to the exact run's
-        dcol = None if col is None else col.replace("max_error_pct_at_", "ductility_at_")
+        dcol = None if col is None else probe_ductility_column(d)
         if dcol not in df.columns or pd.to_numeric(df[dcol], errors="coerce").notna().sum() == 0:
             dcol, delayed_ductility = "ductility", False
         r_d: dict[str, Any] = {"delay_ms": d * _MS, "quantity": "ductility demand"}

@@ -180,6 +180,25 @@ def reading_order(groups: Sequence[Any]) -> list[Any]:
     return sorted(groups, key=key)
 
 
+def check_target(
+    targets: Sequence[float], target_pct: float | None, holder: str, missing: str, listed: str
+) -> None:
+    """Raise unless ``target_pct`` picks one of ``targets`` (MAX-error targets, %).
+
+    ``None`` picks the only target; with several, the user must choose. The
+    message names what holds them: ``holder`` ("the fits file holds"),
+    ``missing`` ("no fit for target") and ``listed`` ("targets").
+    """
+    known = ", ".join(f"{t:g}" for t in targets)
+    if target_pct is None:
+        if len(targets) > 1:
+            raise RthsInputError(f"{holder} several targets ({known} %); choose one with --target")
+        return
+    target = float(target_pct)
+    if not any(math.isclose(target, t) for t in targets):
+        raise RthsInputError(f"{missing} {target:g} % ({listed}: {known})")
+
+
 def describe_group(group: Mapping[str, Any]) -> str:
     """``"preset=moderate natural_frequency=1"``, or ``"(all)"`` for the pooled group."""
     if not group:
@@ -692,23 +711,14 @@ class FitsDocument(_Entry):
         """
         if not self.groups:
             raise RthsInputError("the fits file has no groups")
-        targets = self.targets()
+        check_target(
+            self.targets(), target_pct, "the fits file holds", "no fit for target", "targets"
+        )
         if target_pct is None:
-            if len(targets) > 1:
-                raise RthsInputError(
-                    "the fits file holds several targets ("
-                    + ", ".join(f"{t:g}" for t in targets)
-                    + " %); choose one with --target"
-                )
             return reading_order(list(self.groups))
-        sel = [g for g in self.groups if math.isclose(g.target_pct, float(target_pct))]
-        if not sel:
-            raise RthsInputError(
-                f"no fit for target {target_pct:g} % (targets: "
-                + ", ".join(f"{t:g}" for t in targets)
-                + ")"
-            )
-        return reading_order(sel)
+        return reading_order(
+            [g for g in self.groups if math.isclose(g.target_pct, float(target_pct))]
+        )
 
     def group(
         self, criteria: Mapping[str, str] | None = None, *, target_pct: float | None = None

@@ -9,7 +9,6 @@ by ductility bin) and the ductility regression, and returns a
 from __future__ import annotations
 
 import json
-import math
 import sys
 import zlib
 from collections.abc import Sequence
@@ -30,6 +29,7 @@ from .fits import (
     DuctilityRegression,
     FitsDocument,
     GroupEntry,
+    check_target,
     group_sort_key,
 )
 from .groups import fit_group
@@ -184,22 +184,8 @@ def fit_results(
     rows = rows.copy()
     excluded = dict(excluded or {})
     targets = sorted(float(t) for t in pd.unique(rows["target_pct"]))
-    if target_pct is None:
-        if len(targets) > 1:
-            raise RthsInputError(
-                "results hold several targets ("
-                + ", ".join(f"{t:g}" for t in targets)
-                + " %); choose one with --target"
-            )
-        target = targets[0]
-    else:
-        target = float(target_pct)
-        if not any(math.isclose(target, t) for t in targets):
-            raise RthsInputError(
-                f"no rows with target {target:g} % (targets present: "
-                + ", ".join(f"{t:g}" for t in targets)
-                + ")"
-            )
+    check_target(targets, target_pct, "results hold", "no rows with target", "targets present")
+    target = targets[0] if target_pct is None else float(target_pct)
     sel = np.isclose(rows["target_pct"].to_numpy(dtype=float), target)
     excluded["other_target"] = int((~sel).sum())
     rows = rows.loc[sel]
