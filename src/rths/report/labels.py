@@ -165,6 +165,21 @@ def sort_groups(groups: list[Any]) -> list[Any]:
     return reading_order(groups)
 
 
+def number_or_text(x: Any) -> float | str:
+    """``x`` as a finite float, or the text to show instead.
+
+    Missing and non-finite values give a dash; anything that does not read as
+    a number is shown as it is.
+    """
+    if x is None:
+        return DASH
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return str(x)
+    return v if math.isfinite(v) else DASH
+
+
 def format_probability(p: Any) -> str:
     """A probability with 4 decimals; ``"< 0.0001"`` and ``"> 0.9999"`` at the ends.
 
@@ -172,14 +187,9 @@ def format_probability(p: Any) -> str:
     ``3e-235``) are given as bounds, so a column never mixes scientific and
     fixed notation and a near-certain event is not printed as a certain one.
     """
-    if p is None:
-        return DASH
-    try:
-        v = float(p)
-    except (TypeError, ValueError):
-        return str(p)
-    if not math.isfinite(v):
-        return DASH
+    v = number_or_text(p)
+    if isinstance(v, str):
+        return v
     # Exactly 0 or 1 is an underflow of Phi, never a certainty: bounds as well.
     if v < _P_MIN:
         return "< 0.0001"
@@ -195,16 +205,11 @@ def format_value(x: Any, sig: int = 3) -> str:
     only numbers outside that range use scientific notation. Missing or
     non-finite values give a dash; text is returned as is.
     """
-    if x is None:
-        return DASH
     if isinstance(x, str):
         return x
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        return str(x)
-    if not math.isfinite(v):
-        return DASH
+    v = number_or_text(x)
+    if isinstance(v, str):
+        return v
     if v == 0:
         return "0"
     a = abs(v)

@@ -202,13 +202,8 @@ def _num(x: Any, spec: str | None = None) -> str:
     """A number for people: ``spec`` (fixed decimals, e.g. ``".4f"`` for μ) or 3 significant digits."""
     if spec is None:
         return labels.format_value(x, sig=3)
-    if x is None:
-        return _DASH
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        return str(x)
-    return _DASH if not math.isfinite(v) else format(v, spec)
+    v = labels.number_or_text(x)
+    return v if isinstance(v, str) else format(v, spec)
 
 
 def _ms_key(d_s: float) -> str:
