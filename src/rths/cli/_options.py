@@ -65,6 +65,14 @@ def add_alias(container, old: str, new: str, *, dest: str, flag: bool = False, *
     )
 
 
+class _EngineAction(argparse.Action):
+    """Stores ``--engine`` and notes that it was given (a user FMU refuses native)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, values)
+        namespace.engine_given = True
+
+
 def add_engine_argument(parser, default: str | None, why: str) -> None:
     """``--engine native|fmu``; the help says the command's default and why."""
     shown = default if default is not None else why
@@ -72,11 +80,137 @@ def add_engine_argument(parser, default: str | None, why: str) -> None:
         "--engine",
         choices=list(ENGINES),
         default=default,
+        action=_EngineAction,
         help=(
             "native: the kernels compiled into one loop (fast); fmu: the FMI co-simulation "
-            f"of the three FMUs (default: {shown}" + (f"; {why})" if default is not None else ")")
+            f"of the three FMUs (default: {shown}"
+            + (f"; {why})" if default is not None else ")")
+            + "; a user FMU (--actuator-fmu, ...) implies fmu"
         ),
     )
+
+
+#: The roles a user's FMU can take, in the order of the options' help.
+USER_FMU_ROLES = ("actuator", "structure", "specimen")
+
+
+def add_user_fmu_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--{actuator,structure,specimen}-fmu``, ``-map``, ``-fmu-param`` and
+    ``--exact-actuator-fmu-param`` (see docs/fmi.md, "Your own FMUs")."""
+    g = parser.add_argument_group(
+        "your own FMUs (FMI 2.0 co-simulation; a user FMU implies --engine fmu; docs/fmi.md)"
+    )
+    for role in USER_FMU_ROLES:
+        g.add_argument(
+            f"--{role}-fmu",
+            metavar="FILE",
+            help=f"run your FMU as the {role} instead of rths's",
+        )
+        g.add_argument(
+            f"--{role}-map",
+            metavar="RTHSNAME=VAR[,RTHSNAME=VAR...]",
+            help=f"rths's {role} variable names (docs/fmi.md) to your FMU's; unmapped names "
+            "must exist as they are",
+        )
+        g.add_argument(
+            f"--{role}-fmu-param",
+            metavar="NAME=VALUE",
+            action="append",
+            default=[],
+            help=f"set a parameter of your {role} FMU (repeatable; applied after rths's own)",
+        )
+    g.add_argument(
+        "--exact-actuator-fmu-param",
+        metavar="NAME=VALUE",
+        action="append",
+        default=[],
+        help="the exact (reference) run uses your actuator FMU with these parameter values "
+        "(repeatable, e.g. delay=0); without it the exact run uses rths's ideal actuator",
+    )
+
+
+def user_fmus_from_args(args: argparse.Namespace, existing=None) -> dict:
+    """``{role: rths.fmi.userfmu.UserFmu}`` from the options (empty without any).
+
+    ``existing`` (a study file's FMUs) is overridden or added to: a new file
+    replaces the file, map entries and parameter values are added or replace
+    the existing ones.
+    """
+    from ..fmi.userfmu import UserFmu, parse_map
+    from ..fmi.userfmu import parse_params as parse_fmu_params
+
+    out = dict(existing or {})
+    for role in USER_FMU_ROLES:
+        path = getattr(args, f"{role}_fmu", None)
+        mapping = getattr(args, f"{role}_map", None)
+        params = getattr(args, f"{role}_fmu_param", None) or []
+        exact = (
+            (getattr(args, "exact_actuator_fmu_param", None) or []) if role == "actuator" else []
+        )
+        base = out.get(role)
+        if path is None and base is None:
+            given = [
+                opt
+                for opt, value in (
+                    (f"--{role}-map", mapping),
+                    (f"--{role}-fmu-param", params),
+                    ("--exact-actuator-fmu-param", exact),
+                )
+                if value
+            ]
+            if given:
+                raise RthsInputError(f"{given[0]} needs --{role}-fmu FILE")
+            continue
+        m = dict(base.map) if base is not None else {}
+        if mapping is not None:
+            m.update(parse_map(mapping, f"--{role}-map", role))
+        p = dict(base.parameters) if base is not None else {}
+        p.update(parse_fmu_params(params, f"--{role}-fmu-param"))
+        e = None
+        if base is not None and base.exact_parameters is not None:
+            e = dict(base.exact_parameters)
+        if exact:
+            e = e or {}
+            e.update(parse_fmu_params(exact, "--exact-actuator-fmu-param"))
+        out[role] = UserFmu(role, path if path is not None else base.path, m, p, e)
+    return out
+
+
+def check_user_engine(args: argparse.Namespace, user: dict, explicit: bool | None = None) -> None:
+    """Refuse ``--engine native`` with a user FMU; otherwise set ``args.engine = "fmu"``."""
+    if not user:
+        return
+    if explicit is None:
+        explicit = getattr(args, "engine_given", False)
+    if args.engine == "native" and explicit:
+        options = ", ".join(f"--{role}-fmu" for role in USER_FMU_ROLES if role in user)
+        raise RthsInputError(
+            f"--engine native cannot run a user FMU ({options}): user FMUs run on the FMU "
+            "engine; drop --engine native or give --engine fmu"
+        )
+    args.engine = "fmu"
+
+
+def engine_from_args(
+    args: argparse.Namespace, dt: float | None = None, coupling: str | None = None
+):
+    """The engine of ``--engine`` (and ``--coupling``), with the user's FMUs if any.
+
+    A user FMU implies the FMU engine (``--engine native`` is refused); its
+    checks (:meth:`rths.fmi.userfmu.UserFmu.check`) run here, before any step.
+    """
+    from ..simulation.engines import get_engine
+
+    coupling = coupling or getattr(args, "coupling", None) or "gauss-seidel"
+    user = user_fmus_from_args(args)
+    if not user:
+        return get_engine(args.engine, coupling)
+    check_user_engine(args, user)
+    for u in user.values():
+        u.check(dt)
+    from ..fmi.engine import FmuEngine  # lazy: fmpy only with an FMU
+
+    return FmuEngine(coupling, user=user)
 
 
 def add_structure_arguments(parser: argparse.ArgumentParser, several_freqs: bool = False) -> None:

@@ -13,8 +13,10 @@ from ._options import (
     add_actuator_arguments,
     add_engine_argument,
     add_structure_arguments,
+    add_user_fmu_arguments,
     configuration_from_args,
     dt_from_args,
+    engine_from_args,
     note_if_undersampled,
     specimen_from_args,
 )
@@ -50,6 +52,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="upper bound of the search (default 50ms)",
     )
     add_engine_argument(p, "native", "a search runs many simulations, native is the fast one")
+    add_user_fmu_arguments(p)
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=run_critical)
 
@@ -68,6 +71,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="delays to run (default 0:20ms:0.5ms; or a comma list)",
     )
     add_engine_argument(q, "native", "a sweep runs many simulations, native is the fast one")
+    add_user_fmu_arguments(q)
     q.add_argument("--json", action="store_true", help="print JSON")
     q.add_argument("--plot", metavar="FILE.png", help="draw MAX error vs delay")
     q.add_argument(
@@ -89,10 +93,11 @@ def run_critical(args: argparse.Namespace) -> int:
         "--max-delay", parse_time(args.max_delay, "--max-delay"), positive=True
     )
     structure, actuator, dt, specimen = configuration_from_args(args, delay=0.0)
+    engine = engine_from_args(args, dt)  # a user FMU: checked now, before any step
     (motion,) = motions_from_args(args)
     note_if_undersampled(dt, [motion])
     prepared = prepare(
-        motion.resampled(dt).acceleration, dt, structure, specimen, args.integrator, args.engine
+        motion.resampled(dt).acceleration, dt, structure, specimen, args.integrator, engine
     )
     results, probes = find_critical_delays(prepared, actuator, targets, max_delay)
     if args.json:
@@ -132,6 +137,7 @@ def run_sweep(args: argparse.Namespace) -> int:
     actuator = actuator_from_args(args, delay=0.0)
     dt = dt_from_args(args)
     specimen = specimen_from_args(args)
+    engine = engine_from_args(args, dt)  # a user FMU: checked now, before any step
     (motion,) = motions_from_args(args)
     note_if_undersampled(dt, [motion])
     if args.plot:
@@ -139,7 +145,7 @@ def run_sweep(args: argparse.Namespace) -> int:
     ag = motion.resampled(dt).acceleration
     curves = {}
     for f, structure in zip(freqs, structures, strict=True):
-        prepared = prepare(ag, dt, structure, specimen, args.integrator, args.engine)
+        prepared = prepare(ag, dt, structure, specimen, args.integrator, engine)
         curves[f] = max_error_curve(prepared, actuator, delays)
     if args.plot:
         from ..report.runplots import save_delay_sweep_figure  # lazy: matplotlib (~0.4 s)

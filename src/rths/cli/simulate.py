@@ -8,13 +8,14 @@ import json
 import math
 
 from ..errors import check_writable, writing
-from ..simulation.engines import get_engine
 from ..simulation.run import simulate
 from ._options import (
     add_actuator_arguments,
     add_engine_argument,
     add_structure_arguments,
+    add_user_fmu_arguments,
     configuration_from_args,
+    engine_from_args,
     note_if_undersampled,
 )
 from .motions import add_motion_arguments, motions_from_args
@@ -49,6 +50,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="FMU master algorithm (default gauss-seidel; jacobi adds 2 steps of loop delay "
         "to every run, the exact one included, as libcosim's fixed-step master does)",
     )
+    add_user_fmu_arguments(p)
     p.add_argument("--history", metavar="FILE.csv", help="write the histories to a CSV file")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--plot", metavar="FILE.png", help="draw exact vs delayed and the hysteresis")
@@ -64,6 +66,7 @@ def _json_number(x):
 
 def run(args: argparse.Namespace) -> int:
     structure, actuator, dt, specimen = configuration_from_args(args)
+    engine = engine_from_args(args, dt)  # a user FMU: checked now, before any step
     (motion,) = motions_from_args(args)
     note_if_undersampled(dt, [motion])
     # before the runs: an output that cannot be written is an error now, not after
@@ -78,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
         actuator,
         integrator=args.integrator,
         dt=dt,
-        engine=get_engine(args.engine, args.coupling),
+        engine=engine,
         history=want_history,
     )
     s = result.summary

@@ -22,6 +22,7 @@ from ..simulation.engine import HISTORY_ROWS, SUMMARY_FIELDS, RawRun
 from ..simulation.system import System
 from . import build
 from .master import GAUSS_SEIDEL, CosimSystem, coupling_name
+from .userfmu import UserFmu, user_fmus_key
 
 
 # ----------------------------------------------------------------------------- System -> FMU parameters
@@ -85,26 +86,88 @@ def fmu_parameters(system: System) -> dict[str, dict[str, float | str]]:
     return {"structure": s, "actuator": a, "specimen": p}
 
 
+def user_parameters(
+    parameters: Mapping[str, Mapping[str, float | str]],
+    user: Mapping[str, UserFmu],
+    system: System,
+) -> dict[str, dict[str, float | str]]:
+    """rths's parameters (:func:`fmu_parameters`) translated for the user FMUs.
+
+    For each role with a user FMU, rths's parameters are set only where the
+    FMU has that parameter (after the map), then the user's own values
+    (``--*-fmu-param``) are applied over them. A nonzero actuator delay, a
+    compensation or a model other than the pure delay, which the actuator
+    FMU has no parameter for, is refused.
+    """
+    out = {role: dict(values) for role, values in parameters.items()}
+    for role, u in user.items():
+        u.check(system.dt)
+        own = out[role]
+        translated: dict[str, float | str] = {}
+        for name, value in own.items():
+            v = u.variables.get(u.var(name))
+            if v is not None and v.causality == "parameter":
+                translated[u.var(name)] = value
+        if role == "actuator":
+            actuator = system.actuator
+            needs = {
+                "delay": (actuator.delay != 0.0, f"a nonzero delay ({actuator.delay:g} s)"),
+                "model": (actuator.model != "pure-delay", f"the {actuator.model} model"),
+                "compensation": (
+                    actuator.compensation != "none",
+                    f"the {actuator.compensation} compensation",
+                ),
+            }
+            for name, (wanted, what) in needs.items():
+                if wanted and u.var(name) not in translated:
+                    raise u.fail(
+                        name,
+                        f"missing: {what} needs the actuator FMU's {name} parameter "
+                        f"(map it with --actuator-map {name}=VAR)",
+                    )
+        translated.update(dict(u.parameters))
+        out[role] = translated
+    return out
+
+
 # ----------------------------------------------------------------------------- engine
 _SYSTEMS: dict[tuple, CosimSystem] = {}
 _SYSTEMS_LOCK = threading.Lock()
 
+_MODELS = {"structure": "Structure", "actuator": "Actuator", "specimen": "Specimen"}
+
 
 def get_system(
-    fmus: Mapping[str, str | os.PathLike] | None = None, groundmotion=None
+    fmus: Mapping[str, str | os.PathLike] | None = None,
+    groundmotion=None,
+    user: Mapping[str, UserFmu] | None = None,
 ) -> CosimSystem:
-    """The process's cached :class:`CosimSystem` for these FMU files (built if needed)."""
+    """The process's cached :class:`CosimSystem` for these FMU files (built if needed).
+
+    ``user`` replaces rths's FMU of a role by a user's (:class:`rths.fmi.userfmu.UserFmu`),
+    its variables reached through its map.
+    """
     if fmus is None:
         fmus = build.ensure_fmus()  # looked up at call time: tests replace it
+    user = dict(user or {})
+    files = dict(fmus)
+    for role, u in user.items():
+        files[_MODELS[role]] = u.path
     key = (
         os.getpid(),
-        tuple(str(Path(fmus[m]).resolve()) for m in ("Structure", "Actuator", "Specimen")),
+        tuple(str(Path(files[m]).resolve()) for m in ("Structure", "Actuator", "Specimen")),
         None if groundmotion is None else str(Path(groundmotion).resolve()),
+        user_fmus_key(user),
     )
     with _SYSTEMS_LOCK:
         system = _SYSTEMS.get(key)
         if system is None:
-            system = CosimSystem(fmus, groundmotion)
+            system = CosimSystem(
+                files,
+                groundmotion,
+                names={role: dict(u.map) for role, u in user.items()},
+                labels={role: u.label for role, u in user.items()},
+            )
             _SYSTEMS[key] = system
     return system
 
@@ -120,19 +183,55 @@ class FmuEngine:
     fmus : mapping, optional
         FMU files by model name; by default the cached build of
         :func:`rths.fmi.build.ensure_fmus`.
+    user : mapping, optional
+        ``{role: UserFmu}``: a user's FMU in place of rths's for these roles
+        (:mod:`rths.fmi.userfmu`).
     """
 
     name = "fmu"
 
     def __init__(
-        self, coupling: str = GAUSS_SEIDEL, fmus: Mapping[str, str | os.PathLike] | None = None
+        self,
+        coupling: str = GAUSS_SEIDEL,
+        fmus: Mapping[str, str | os.PathLike] | None = None,
+        user: Mapping[str, UserFmu] | None = None,
     ):
         self.coupling = coupling_name(coupling)
         self.fmus = fmus
+        self.user = dict(user or {})
 
     def system(self) -> CosimSystem:
         """The cached FMU instances this engine runs."""
-        return get_system(self.fmus)
+        return get_system(self.fmus, user=self.user)
+
+    def exact_engine(self) -> FmuEngine:
+        """The engine of the exact (reference) run.
+
+        A user's actuator FMU is bypassed: rths's own Actuator.fmu runs the
+        exact run's ideal actuator (pure delay 0), unless the user gave
+        exact-run parameters (``--exact-actuator-fmu-param``), in which case
+        the user's FMU runs with them. The other roles stay as they are.
+        """
+        actuator = self.user.get("actuator")
+        if actuator is None:
+            return self
+        user = {role: u for role, u in self.user.items() if role != "actuator"}
+        exact = actuator.for_exact_run()
+        if exact is not None:
+            user["actuator"] = exact
+        return FmuEngine(self.coupling, self.fmus, user)
+
+    def elastic_engine(self) -> FmuEngine:
+        """The engine of the elastic run that resolves a strength ratio into u_y.
+
+        The exact run's engine with rths's own Specimen.fmu (the linear spring
+        k = m omega^2) in place of a user's specimen.
+        """
+        exact = self.exact_engine()
+        if "specimen" not in exact.user:
+            return exact
+        user = {role: u for role, u in exact.user.items() if role != "specimen"}
+        return FmuEngine(self.coupling, self.fmus, user)
 
     def run(
         self,
@@ -146,9 +245,11 @@ class FmuEngine:
         if ag is None:
             raise RthsInputError("the system has no ground motion to run")
         parameters = fmu_parameters(system)
+        if self.user:
+            parameters = user_parameters(parameters, self.user, system)
         cosim = self.system()
         with cosim.lock:
-            cosim.configure(parameters)
+            cosim.configure(parameters, system.dt)
             out = cosim.run(ag, self.coupling, x_exact, record, limit)
         # back to the native engine's model units (the FMUs report physical ones)
         specimen = system.specimen
@@ -161,8 +262,13 @@ class FmuEngine:
             "max_abs_error": out.max_abs_error,
             "sum_sq_error": out.sum_sq_error,
             "sum_sq_exact": out.sum_sq_exact,
-            "energy_state": specimen.energy_state(out.hysteretic_energy),
-            "peak_hysteretic": out.peak_hysteretic_displacement / specimen.displacement_scale,
+            # None: a user's specimen without that output (never a number not computed)
+            "energy_state": None
+            if out.hysteretic_energy is None
+            else specimen.energy_state(out.hysteretic_energy),
+            "peak_hysteretic": None
+            if out.peak_hysteretic_displacement is None
+            else out.peak_hysteretic_displacement / specimen.displacement_scale,
         }
         summary = {name: values[name] for name in SUMMARY_FIELDS}
         history = None
@@ -188,4 +294,5 @@ __all__ = [
     "FmuEngine",
     "fmu_parameters",
     "get_system",
+    "user_parameters",
 ]

@@ -262,6 +262,9 @@ class FmuInstance:
         The ``.fmu`` file.
     instance_name : str
         Name of the instance (``structure``, ``actuator``, ...).
+    label : str, optional
+        How error messages name the FMU (default ``<model name> FMU``; a
+        user's FMU is named by its role and file).
 
     Attributes
     ----------
@@ -273,7 +276,7 @@ class FmuInstance:
         Set when an FMI call failed; the instance must then be replaced.
     """
 
-    def __init__(self, path: str | os.PathLike, instance_name: str):
+    def __init__(self, path: str | os.PathLike, instance_name: str, label: str | None = None):
         # lazy: fmpy, as above
         from fmpy import read_model_description
         from fmpy.fmi2 import FMU2Slave
@@ -285,6 +288,7 @@ class FmuInstance:
         if md.coSimulation is None:
             raise CosimError(f"{self.path}: not a co-simulation FMU")
         self.model = md.modelName
+        self.label = label or f"{self.model} FMU"
         self.model_description = md
         self.variables = {v.name: v for v in md.modelVariables}
         self.fmu = FMU2Slave(
@@ -424,7 +428,7 @@ class FmuInstance:
         self.log.clear()
         label = _STATUS[status] if status is not None and 0 <= status < len(_STATUS) else "failure"
         where = f" at t = {time:.10g} s" if time is not None else ""
-        head = f"{self.model} FMU (instance '{self.instance_name}'): {function} returned {label}{where}"
+        head = f"{self.label} (instance '{self.instance_name}'): {function} returned {label}{where}"
         if input_error:
             # the FMU's message already names it, the instance and the parameter
             text = "; ".join(messages)

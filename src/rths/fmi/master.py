@@ -131,12 +131,13 @@ class CosimRun:
         [m]
     peak_restoring_force : float
         [N]
-    peak_hysteretic_displacement : float
-        max |z| in physical units [m].
+    peak_hysteretic_displacement : float or None
+        max |z| in physical units [m] (None: the specimen FMU has no
+        ``hysteretic_displacement``).
     max_abs_error, sum_sq_error, sum_sq_exact : float
         Against ``x_exact`` [m], [m2], [m2] (0 without it).
-    hysteretic_energy : float
-        At the end [J].
+    hysteretic_energy : float or None
+        At the end [J] (None: the specimen FMU has no ``hysteretic_energy``).
     history : dict of numpy.ndarray or None
         ``displacement``, ``measured_displacement``, ``restoring_force``,
         ``velocity``, ``acceleration`` at t_i = i dt.
@@ -147,11 +148,11 @@ class CosimRun:
     peak_displacement: float
     peak_measured_displacement: float
     peak_restoring_force: float
-    peak_hysteretic_displacement: float
+    peak_hysteretic_displacement: float | None
     max_abs_error: float
     sum_sq_error: float
     sum_sq_exact: float
-    hysteretic_energy: float
+    hysteretic_energy: float | None
     history: dict | None
 
 
@@ -161,31 +162,80 @@ class CosimSystem:
     Parameters
     ----------
     fmus : mapping
-        ``{"Structure": path, "Actuator": path, "Specimen": path}``.
+        ``{"Structure": path, "Actuator": path, "Specimen": path}`` (rths's
+        FMUs or a user's, see :mod:`rths.fmi.userfmu`).
     groundmotion : path, optional
         A GroundMotion.fmu; then :meth:`run` takes the motion from it.
+    names : mapping, optional
+        ``{role: {rths name: FMU variable name}}``: the value references
+        come from these names (unmapped names are used as they are).
+        Optional variables: the structure's ``velocity`` (NaN in a recorded
+        history without it), the specimen's ``hysteretic_displacement`` and
+        ``hysteretic_energy`` (None in the run), the actuator's input
+        ``restoring_force`` (set to the specimen force at the start of each
+        step, before the actuator's doStep, when the FMU has it).
+    labels : mapping, optional
+        ``{role: how error messages name the FMU}``.
     """
 
-    def __init__(self, fmus: Mapping[str, str | os.PathLike], groundmotion=None):
-        self.structure = FmuInstance(fmus["Structure"], "structure")
-        self.actuator = FmuInstance(fmus["Actuator"], "actuator")
-        self.specimen = FmuInstance(fmus["Specimen"], "specimen")
+    def __init__(
+        self,
+        fmus: Mapping[str, str | os.PathLike],
+        groundmotion=None,
+        names: Mapping[str, Mapping[str, str]] | None = None,
+        labels: Mapping[str, str] | None = None,
+    ):
+        names = names or {}
+        labels = labels or {}
+
+        def n(role: str, name: str) -> str:
+            return names.get(role, {}).get(name, name)
+
+        self.names = {
+            role: dict(names.get(role, {})) for role in ("structure", "actuator", "specimen")
+        }
+        self.structure = FmuInstance(fmus["Structure"], "structure", labels.get("structure"))
+        self.actuator = FmuInstance(fmus["Actuator"], "actuator", labels.get("actuator"))
+        self.specimen = FmuInstance(fmus["Specimen"], "specimen", labels.get("specimen"))
         self.groundmotion = (
             None if groundmotion is None else FmuInstance(groundmotion, "groundmotion")
         )
         self.lock = threading.RLock()
         self.dt = None
-        # value references, built once
+        # value references from the (mapped) names, built once
         s, a, p = self.structure, self.actuator, self.specimen
-        self._vr_s_in = s.refs("ground_acceleration", "restoring_force")
-        self._vr_s_x = s.refs("displacement")
-        self._vr_s_va = s.refs("velocity", "acceleration")
-        self._vr_s_a = s.refs("acceleration")
-        self._vr_a_in = a.refs("command")
-        self._vr_a_out = a.refs("measured_displacement")
-        self._vr_p_in = p.refs("displacement")
-        self._vr_p_out = p.refs("restoring_force", "hysteretic_displacement")
-        self._vr_p_e = p.refs("hysteretic_energy")
+        self._vr_s_in = s.refs(
+            n("structure", "ground_acceleration"), n("structure", "restoring_force")
+        )
+        self._vr_s_x = s.refs(n("structure", "displacement"))
+        # velocity is optional (a user's structure): without it only a is read, into slot 6
+        self.has_velocity = n("structure", "velocity") in s.variables
+        if self.has_velocity:
+            self._vr_s_va = s.refs(n("structure", "velocity"), n("structure", "acceleration"))
+        else:
+            self._vr_s_va = s.refs(n("structure", "acceleration"))
+        self._p_va = 5 if self.has_velocity else 6
+        self._vr_s_a = s.refs(n("structure", "acceleration"))
+        self._vr_a_in = a.refs(n("actuator", "command"))
+        self._vr_a_out = a.refs(n("actuator", "measured_displacement"))
+        # optional actuator input: the specimen force at the start of the step (slot 1)
+        force = n("actuator", "restoring_force")
+        self._vr_a_r = (
+            a.refs(force)
+            if force in a.variables and a.variables[force].causality == "input"
+            else None
+        )
+        self._vr_p_in = p.refs(n("specimen", "displacement"))
+        # hysteretic_* are optional (a user's specimen): None in the run's summary then
+        self.has_hysteretic = n("specimen", "hysteretic_displacement") in p.variables
+        self.has_energy = n("specimen", "hysteretic_energy") in p.variables
+        if self.has_hysteretic:
+            self._vr_p_out = p.refs(
+                n("specimen", "restoring_force"), n("specimen", "hysteretic_displacement")
+            )
+        else:
+            self._vr_p_out = p.refs(n("specimen", "restoring_force"))
+        self._energy_name = n("specimen", "hysteretic_energy")
         if self.groundmotion is not None:
             self._vr_g = self.groundmotion.refs("ground_acceleration")
         # The shared buffer. Slots: 0 a_g | 1 r | 2 z | 3 x | 4 x_m | 5 v | 6 a.
@@ -205,12 +255,16 @@ class CosimSystem:
     def failed(self) -> bool:
         return any(inst.failed for inst in self.instances)
 
-    def configure(self, parameters: Mapping[str, Mapping[str, float | str]]) -> None:
+    def configure(
+        self, parameters: Mapping[str, Mapping[str, float | str]], dt: float | None = None
+    ) -> None:
         """Reset every instance and initialise it with ``parameters`` (by component).
 
-        A failed instance is replaced, never reused.
+        ``dt`` is the communication step [s] (default: the structure's
+        ``step_size`` parameter). A failed instance is replaced, never reused.
         """
-        dt = parameters["structure"].get("step_size", integrators.DEFAULT_DT)
+        if dt is None:
+            dt = parameters["structure"].get("step_size", integrators.DEFAULT_DT)
         self.dt = float(dt)
         for inst, role in (
             (self.structure, "structure"),
@@ -286,6 +340,12 @@ class CosimSystem:
         vSva, nSva = self._vr_s_va
         vAin, nAin = self._vr_a_in
         vAout, nAout = self._vr_a_out
+        force = self._vr_a_r is not None
+        if force:
+            vAr, nAr = self._vr_a_r
+        pva = self._ptr[self._p_va]
+        buf[5] = 0.0 if self.has_velocity else math.nan
+        buf[2] = 0.0  # stays 0 without hysteretic_displacement (reported as None)
         vPin, nPin = self._vr_p_in
         vPout, nPout = self._vr_p_out
         h = self.dt
@@ -320,7 +380,7 @@ class CosimSystem:
             t = (i - 1) * h
             if record:
                 # v, a at t_{i-1} from the inputs just placed: the native engine's state
-                if sS(cS, vSin, nSin, p0) > 1 or gS(cS, vSva, nSva, p5) > 1:
+                if sS(cS, vSin, nSin, p0) > 1 or gS(cS, vSva, nSva, pva) > 1:
                     raise S.fail("fmi2SetReal/fmi2GetReal", 2, t)
                 hv.append(buf[5])
                 ha.append(buf[6])
@@ -329,6 +389,8 @@ class CosimSystem:
                 if (s := sS(cS, vSin, nSin, p0)) > 1:
                     raise S.fail("fmi2SetReal", s, t)
                 if (s := sA(cA, vAin, nAin, p3)) > 1:
+                    raise A.fail("fmi2SetReal", s, t)
+                if force and (s := sA(cA, vAr, nAr, p1)) > 1:
                     raise A.fail("fmi2SetReal", s, t)
                 if (s := sP(cP, vPin, nPin, p4)) > 1:
                     raise P.fail("fmi2SetReal", s, t)
@@ -359,6 +421,8 @@ class CosimSystem:
                 if (s := gS(cS, vSx, nSx, p3)) > 1:
                     raise S.fail("fmi2GetReal", s, t)
                 if (s := sA(cA, vAin, nAin, p3)) > 1:
+                    raise A.fail("fmi2SetReal", s, t)
+                if force and (s := sA(cA, vAr, nAr, p1)) > 1:
                     raise A.fail("fmi2SetReal", s, t)
                 if (s := dA(cA, t, h, 1)) > 1:
                     raise A.fail("fmi2DoStep", s, t)
@@ -399,7 +463,7 @@ class CosimSystem:
                         buf[0] = agl[i]
                     elif dG(cG, t, h, 1) > 1 or gG(cG, vG, nG, p0) > 1:
                         raise G.fail("fmi2DoStep/fmi2GetReal", 2, t)
-                    if sS(cS, vSin, nSin, p0) <= 1 and gS(cS, vSva, nSva, p5) <= 1:
+                    if sS(cS, vSin, nSin, p0) <= 1 and gS(cS, vSva, nSva, pva) <= 1:
                         hv.append(buf[5])
                         ha.append(buf[6])
                 break
@@ -422,7 +486,7 @@ class CosimSystem:
         else:
             # the last step's acceleration (the native engine checks it too)
             t = (n - 1) * h
-            if sS(cS, vSin, nSin, p0) > 1 or gS(cS, vSva, nSva, p5) > 1:
+            if sS(cS, vSin, nSin, p0) > 1 or gS(cS, vSva, nSva, pva) > 1:
                 raise S.fail("fmi2SetReal/fmi2GetReal", 2, t)
             if record:
                 hv.append(buf[5])
@@ -444,7 +508,7 @@ class CosimSystem:
                 hv.append(math.nan)
                 ha.append(math.nan)
             hv, ha = hv[:k], ha[:k]
-        (energy,) = P.get("hysteretic_energy")
+        energy = P.get(self._energy_name)[0] if self.has_energy else None
         history = None
         if record:
             history = {
@@ -460,7 +524,7 @@ class CosimSystem:
             peak_displacement=peak_x,
             peak_measured_displacement=peak_xm,
             peak_restoring_force=peak_r,
-            peak_hysteretic_displacement=peak_z,
+            peak_hysteretic_displacement=peak_z if self.has_hysteretic else None,
             max_abs_error=max_err,
             sum_sq_error=sum_e2,
             sum_sq_exact=sum_x2,

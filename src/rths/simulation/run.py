@@ -109,8 +109,8 @@ class RunSummary:
     ductility: float | None
     exact_ductility: float | None
     yield_displacement: float | None
-    hysteretic_energy: float
-    exact_hysteretic_energy: float
+    hysteretic_energy: float | None
+    exact_hysteretic_energy: float | None
     stable: bool
     steps: int
     exact_steps: int
@@ -243,8 +243,13 @@ class PreparedRun:
             ductility=None if uy is None else s["peak_displacement"] / uy,
             exact_ductility=None if uy is None else peak_exact / uy,
             yield_displacement=uy,
-            hysteretic_energy=specimen.hysteretic_energy(s["energy_state"]),
-            exact_hysteretic_energy=specimen.hysteretic_energy(e["energy_state"]),
+            # None: a user's specimen FMU without hysteretic_energy
+            hysteretic_energy=None
+            if s["energy_state"] is None
+            else specimen.hysteretic_energy(s["energy_state"]),
+            exact_hysteretic_energy=None
+            if e["energy_state"] is None
+            else specimen.hysteretic_energy(e["energy_state"]),
             stable=bool(s["stable"]),
             steps=int(s["steps"]),
             exact_steps=int(e["steps"]),
@@ -272,14 +277,19 @@ def prepare(
     structure.validate()
     specimen.validate()
     eng = get_engine(engine) if isinstance(engine, str) else engine
-    uy = resolve_yield_displacement(ag, dt, structure, specimen, integrator, eng)
+    # An engine with a user's actuator FMU runs the exact run with the ideal
+    # actuator in its place (rths.fmi.engine.FmuEngine.exact_engine), and the
+    # elastic run of a strength ratio also with rths's linear specimen.
+    exact_eng = eng.exact_engine() if hasattr(eng, "exact_engine") else eng
+    elastic_eng = eng.elastic_engine() if hasattr(eng, "elastic_engine") else eng
+    uy = resolve_yield_displacement(ag, dt, structure, specimen, integrator, elastic_eng)
     system = System(
         structure, specimen.resolve(structure, uy), Actuator(), integrator, dt, ag
     ).validate()
     # the exact run itself may not blow up; a generous bound catches a broken model
     peak_ag = float(np.max(np.abs(ag)))
     scale = max(uy or 0.0, peak_ag / structure.omega**2, 1e-12)
-    exact = eng.run(system, record=True, limit=1e6 * scale)
+    exact = exact_eng.run(system, record=True, limit=1e6 * scale)
     if not exact.summary["stable"]:
         raise RthsInputError(
             f"the exact (zero-delay) run diverged at t = {exact.summary['steps'] * dt:.3f} s: "
