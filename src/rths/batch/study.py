@@ -65,6 +65,8 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import RthsInputError, require_delay
+from ..fmi.userfmu import ROLES as FMU_ROLES
+from ..fmi.userfmu import UserFmu, check_map, check_params, user_fmus_inputs
 from ..motions import (
     MAX_UNDERSAMPLING,
     SETS,
@@ -132,7 +134,9 @@ _TOP_KEYS = {
     "probe_delays": "list of times",
     "search_grid": "list of times",
     "rtol": "number",
+    "fmus": "tables [fmus.actuator], [fmus.structure], [fmus.specimen] of user FMUs",
 }
+_FMU_KEYS = ("file", "map", "parameters", "exact_parameters")
 _ACTUATOR_KEYS = ("model", "compensation", "compensation_delay")
 
 _DEFAULT_DAMPING = 0.02
@@ -351,6 +355,7 @@ class Task:
     dt: float
     search: SearchSpec
     engine: str
+    fmus: tuple[UserFmu, ...] = ()
 
     scale = _alias("scaling", "scale")
     scale_to_pga_g = _alias("scaling", "scale_to_pga_g")
@@ -423,7 +428,15 @@ class Task:
             inputs["params"] = dict(sp.params)
         if st.mass != _DEFAULT_MASS:
             inputs["mass"] = st.mass
+        # user FMUs: their content (SHA-256), map and parameters, never their path
+        if self.fmus:
+            inputs["fmus"] = user_fmus_inputs(self.user_fmus)
         return inputs
+
+    @property
+    def user_fmus(self) -> dict[str, UserFmu]:
+        """``{role: UserFmu}`` of the task's user FMUs (empty without)."""
+        return {u.role: u for u in self.fmus}
 
     def load_motion(self, load: Callable[[str], Motion] = load_motion) -> tuple[Motion, Motion]:
         """The task's motion: (as loaded, scaled as the task says).
@@ -458,6 +471,10 @@ class Task:
         """
         if motion is None:
             _, motion = self.load_motion()
+        if engine is None and self.fmus:
+            from ..fmi.engine import FmuEngine  # lazy: fmpy only with FMUs
+
+            engine = FmuEngine(user=self.user_fmus)
         return prepare(
             motion.resampled(self.dt).acceleration,
             self.dt,
@@ -505,6 +522,7 @@ class Study:
     rtol: float | None
     params: tuple[tuple[str, float], ...] = ()
     mass: float = _DEFAULT_MASS
+    fmus: tuple[UserFmu, ...] = ()
     _tasks: list[Task] = field(default_factory=list, repr=False, compare=False)
 
     @property
@@ -541,6 +559,12 @@ class Study:
             Engine the tasks run on (default: the study's). Not part of the ids.
         """
         engine = self.engine if engine is None else _check_engine(engine, "--engine")
+        if self.fmus and engine != "fmu":
+            roles = ", ".join(u.role for u in self.fmus)
+            raise RthsInputError(
+                f"the native engine cannot run the study's user FMUs ({roles}): user FMUs run "
+                "on the FMU engine; use --engine fmu"
+            )
         if self._tasks and self._tasks[0].engine == engine:
             return list(self._tasks)
         if self.yield_displacements is not None:
@@ -584,6 +608,7 @@ class Study:
                         self.targets, self.max_delay, self.probe_delays, self.search_grid, self.rtol
                     ),
                     engine=engine,
+                    fmus=self.fmus,
                 )
             )
         self._tasks[:] = tasks
@@ -986,8 +1011,13 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
         if "targets" in doc
         else (_DEFAULT_TARGET_PCT,)
     )
-    engine = check.string("engine", get("engine"), ENGINES) if "engine" in doc else "native"
     dt = check.time("dt", get("dt")) if "dt" in doc else DEFAULT_DT
+    fmus = _parse_fmus(check, get("fmus"), path.parent.resolve(), dt) if "fmus" in doc else ()
+    # a user FMU implies the FMU engine
+    default_engine = "fmu" if fmus else "native"
+    engine = check.string("engine", get("engine"), ENGINES) if "engine" in doc else default_engine
+    if fmus and engine != "fmu":
+        raise check.fail("engine", 'user FMUs ([fmus]) run on the FMU engine: engine = "fmu"')
     integrator = (
         check.string("integrator", get("integrator"), list(INTEGRATORS))
         if "integrator" in doc
@@ -1059,7 +1089,55 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
         rtol=rtol,
         params=params,
         mass=mass,
+        fmus=fmus,
     )
+
+
+def _parse_fmus(check: _Checker, value: Any, base: Path, dt: float) -> tuple[UserFmu, ...]:
+    """Validate the ``[fmus.<role>]`` tables into user FMUs, checked against ``dt``.
+
+    Each table: ``file`` (relative to the study file), ``map`` (a table
+    ``rthsname = "VAR"``), ``parameters`` (a table of numbers and strings),
+    ``exact_parameters`` (actuator only: the exact run uses the user's
+    actuator FMU with these values instead of rths's ideal actuator).
+    """
+    if not isinstance(value, dict):
+        raise check.fail("fmus", f"must be tables such as [fmus.actuator]; got {_show(value)}")
+    out = []
+    for role, table in value.items():
+        key = f"fmus.{role}"
+        if role not in FMU_ROLES:
+            raise check.fail(key, f"unknown role (known: {', '.join(FMU_ROLES)})")
+        if not isinstance(table, dict):
+            raise check.fail(key, f"must be a table, got {_show(table)}")
+        bad = [k for k in table if k not in _FMU_KEYS]
+        if bad:
+            raise check.fail(f"{key}.{bad[0]}", f"unknown key (known keys: {', '.join(_FMU_KEYS)})")
+        if "file" not in table:
+            raise check.fail(f"{key}.file", 'required, e.g. file = "my_actuator.fmu"')
+        file = Path(check.string(f"{key}.file", table["file"]))
+        file = file if file.is_absolute() else base / file
+        if not file.is_file():
+            raise check.fail(f"{key}.file", f"no such file {str(file)!r}")
+        for sub in ("map", "parameters", "exact_parameters"):
+            if sub in table and not isinstance(table[sub], dict):
+                raise check.fail(f"{key}.{sub}", f"must be a table, got {_show(table[sub])}")
+        if "exact_parameters" in table and role != "actuator":
+            raise check.fail(
+                f"{key}.exact_parameters", "only the actuator has an exact-run variant"
+            )
+        try:
+            mapping = check_map(table.get("map", {}), f"{key}.map", role)
+            params = check_params(table.get("parameters", {}), f"{key}.parameters")
+            exact = (
+                check_params(table["exact_parameters"], f"{key}.exact_parameters")
+                if "exact_parameters" in table
+                else None
+            )
+            out.append(UserFmu(role, file, mapping, params, exact).check(dt))
+        except RthsInputError as exc:
+            raise check.fail(key, str(exc)) from None
+    return tuple(out)
 
 
 def load_study(path: str | Path) -> Study:

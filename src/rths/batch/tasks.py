@@ -46,16 +46,25 @@ def _load_motion(spec: str) -> Motion:
 _engines = threading.local()
 
 
-def _engine(name: str):
-    """This thread's engine ``name``: created once, reused by every task.
+def _engine(name: str, fmus=()):
+    """This thread's engine ``name`` (with the task's user FMUs): created once, reused.
 
     Per thread because a Dask worker runs tasks in threads and an engine (the
     FMU one in particular) holds per-instance state.
     """
     cache = _engines.__dict__.setdefault("by_name", {})
-    if name not in cache:
-        cache[name] = get_engine(name)
-    return cache[name]
+    if not fmus:
+        if name not in cache:
+            cache[name] = get_engine(name)
+        return cache[name]
+    from ..fmi.engine import FmuEngine  # lazy: fmpy only with FMUs
+    from ..fmi.userfmu import user_fmus_key
+
+    user = {u.role: u for u in fmus}
+    key = (name, user_fmus_key(user))
+    if key not in cache:
+        cache[key] = FmuEngine(user=user)
+    return cache[key]
 
 
 def _task_row_base(task: Task) -> dict[str, Any]:
@@ -126,7 +135,7 @@ def run_task(task: Task) -> list[dict[str, Any]]:
             duration=loaded.duration,
             applied_scale=float(motion.metadata.get("scale", 1.0)) / float(meta.get("scale", 1.0)),
         )
-        prepared = task.prepare(_engine(task.engine), motion)
+        prepared = task.prepare(_engine(task.engine, task.fmus), motion)
         actuator = task.actuator.actuator()
         search = task.search
         results, _ = find_critical_delays(

@@ -56,6 +56,14 @@ def main(argv: list[str] | None = None) -> int:
         # the reader of our output went away (e.g. `| head`): not an error of ours
         sys.stderr.close()
         return 0
+    except RuntimeError as exc:
+        # An FMU that failed mid-run (fmi2Error/fmi2Fatal, e.g. a user's FMU): its
+        # CosimError names the FMU, the function and the time in one line.
+        instance = sys.modules.get("rths.fmi.instance")  # no CosimError without it
+        if instance is None or not isinstance(exc, instance.CosimError):
+            raise
+        print(f"rths {args.command}: error: {exc}", file=sys.stderr)
+        return 2
     except OSError as exc:
         # Last resort for a file that cannot be read or written and that no
         # handler named: one line with the path and the reason, no traceback.

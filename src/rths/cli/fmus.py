@@ -12,7 +12,9 @@ from ._options import (
     add_actuator_arguments,
     add_alias,
     add_structure_arguments,
+    add_user_fmu_arguments,
     configuration_from_args,
+    user_fmus_from_args,
 )
 from .motions import add_motion_arguments, motions_from_args
 
@@ -66,6 +68,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         ),
     )
     e.add_argument("--name", default="rths", help="name of the system (default rths)")
+    add_user_fmu_arguments(e)
     e.set_defaults(func=run_export_ssp)
     p.set_defaults(func=lambda args: _missing_action(p))
 
@@ -115,6 +118,9 @@ def run_export_ssp(args: argparse.Namespace) -> int:
         raise RthsInputError(f"the SSP package must be a .ssp file, got {args.file!r}")
     check_writable(path, "FILE.ssp")
     structure, actuator, dt, specimen = configuration_from_args(args)
+    user = user_fmus_from_args(args)
+    for u in user.values():  # before anything is computed or written
+        u.check(dt)
     (motion,) = motions_from_args(args)
     if abs(motion.dt - dt) > 1e-12 * dt:
         motion = motion.resampled(dt)
@@ -124,8 +130,18 @@ def run_export_ssp(args: argparse.Namespace) -> int:
     if args.for_jacobi:
         written = jacobi_actuator(actuator, dt)
     parameters = system_parameters(structure, specimen, written, uy, args.integrator, dt)
-    with writing(path, "FILE.ssp"):
-        export_ssp(path, parameters, motion.time, ag, dt, motion.id, args.name)
+    if user:
+        from ..fmi.engine import user_parameters
+        from ..fmi.ssp import export_ssp_with_user_fmus
+
+        parameters = user_parameters(parameters, user, written, dt)
+        with writing(path, "FILE.ssp"):
+            export_ssp_with_user_fmus(
+                path, parameters, motion.time, ag, dt, motion.id, args.name, user
+            )
+    else:
+        with writing(path, "FILE.ssp"):
+            export_ssp(path, parameters, motion.time, ag, dt, motion.id, args.name)
     print(f"wrote {path}")
     print(f"  motion     {motion.id}: {motion.npts} samples, dt = {dt:g} s")
     print(

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import signal
 import sys
 import threading
@@ -25,6 +26,7 @@ from collections.abc import Iterator
 from ..batch.study import load_study
 from ..errors import RthsInputError
 from ..simulation.engines import ENGINES
+from ._options import add_user_fmu_arguments, check_user_engine, user_fmus_from_args
 
 #: Default of ``--max-tasks``: a bigger study is refused unless asked for.
 MAX_TASKS = 100_000
@@ -86,6 +88,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "is expanded; raise it to run (or --dry-run) a bigger study",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_user_fmu_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -118,6 +121,23 @@ def _check_size(study, args: argparse.Namespace) -> None:
     )
 
 
+def _with_user_fmus(study, args: argparse.Namespace):
+    """The study with the ``--*-fmu`` options over its ``[fmus.*]`` tables."""
+    existing = {u.role: u for u in study.fmus}
+    user = user_fmus_from_args(args, existing)
+    if user == existing:
+        if user and args.engine is None:
+            args.engine = "fmu"
+        if user:
+            check_user_engine(args, user, explicit=True)
+        return study
+    check_user_engine(args, user, explicit=args.engine is not None)
+    for u in user.values():
+        u.check(study.dt)
+    engine = "fmu" if user else study.engine
+    return dataclasses.replace(study, fmus=tuple(user[r] for r in sorted(user)), engine=engine)
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``rths study``."""
     from ..batch import orchestration  # lazy: pyarrow, dask
@@ -133,6 +153,7 @@ def run(args: argparse.Namespace) -> int:
     if args.scheduler is not None:
         orchestration.check_scheduler_address(args.scheduler)
     study = load_study(args.file)
+    study = _with_user_fmus(study, args)
     _check_size(study, args)
     tasks = study.tasks(args.engine)
     if args.dry_run:

@@ -89,7 +89,8 @@ def fmu_parameters(system: System) -> dict[str, dict[str, float | str]]:
 def user_parameters(
     parameters: Mapping[str, Mapping[str, float | str]],
     user: Mapping[str, UserFmu],
-    system: System,
+    actuator: Actuator,
+    dt: float,
 ) -> dict[str, dict[str, float | str]]:
     """rths's parameters (:func:`fmu_parameters`) translated for the user FMUs.
 
@@ -98,10 +99,26 @@ def user_parameters(
     (``--*-fmu-param``) are applied over them. A nonzero actuator delay, a
     compensation or a model other than the pure delay, which the actuator
     FMU has no parameter for, is refused.
+
+    Parameters
+    ----------
+    parameters : mapping
+        rths's parameters by role (:func:`fmu_parameters`).
+    user : mapping
+        ``{role: UserFmu}``.
+    actuator : Actuator
+        The run's actuator (its delay, model and compensation are checked).
+    dt : float
+        Communication step [s] (each user FMU is checked against it).
+
+    Returns
+    -------
+    dict
+        The parameters by role, keyed by the FMUs' own variable names.
     """
     out = {role: dict(values) for role, values in parameters.items()}
     for role, u in user.items():
-        u.check(system.dt)
+        u.check(dt)
         own = out[role]
         translated: dict[str, float | str] = {}
         for name, value in own.items():
@@ -109,7 +126,6 @@ def user_parameters(
             if v is not None and v.causality == "parameter":
                 translated[u.var(name)] = value
         if role == "actuator":
-            actuator = system.actuator
             needs = {
                 "delay": (actuator.delay != 0.0, f"a nonzero delay ({actuator.delay:g} s)"),
                 "model": (actuator.model != "pure-delay", f"the {actuator.model} model"),
@@ -246,7 +262,7 @@ class FmuEngine:
             raise RthsInputError("the system has no ground motion to run")
         parameters = fmu_parameters(system)
         if self.user:
-            parameters = user_parameters(parameters, self.user, system)
+            parameters = user_parameters(parameters, self.user, system.actuator, system.dt)
         cosim = self.system()
         with cosim.lock:
             cosim.configure(parameters, system.dt)

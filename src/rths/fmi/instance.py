@@ -284,7 +284,8 @@ class FmuInstance:
         self.path = Path(path)
         self.instance_name = instance_name
         unzipdir = extract_fmu(self.path)
-        md = read_model_description(unzipdir)
+        # not validated: a user's FMU is checked for what rths needs (rths.fmi.userfmu)
+        md = read_model_description(unzipdir, validate=False)
         if md.coSimulation is None:
             raise CosimError(f"{self.path}: not a co-simulation FMU")
         self.model = md.modelName

@@ -15,6 +15,7 @@ import tempfile
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 from xml.etree.ElementTree import Element, SubElement, register_namespace, tostring
 
 import numpy as np
@@ -253,11 +254,44 @@ def export_ssp(
     return path
 
 
+def export_ssp_with_user_fmus(
+    path: str | os.PathLike,
+    parameters: Mapping[str, Mapping[str, float | str]],
+    time: np.ndarray,
+    acc_ms2: np.ndarray,
+    dt: float,
+    motion_description: str,
+    name: str,
+    user_fmus: Mapping[str, Any],
+) -> Path:
+    """Write an SSP 1.0 package in which some roles are the user's FMUs.
+
+    What ``rths fmus export-ssp --actuator-fmu ...`` calls (the SSD side is
+    not written yet: it refuses).
+
+    Parameters
+    ----------
+    path, time, acc_ms2, dt, motion_description, name
+        As :func:`export_ssp`.
+    parameters : mapping
+        Parameter values by role; for a role with a user FMU already keyed by
+        the FMU's own variable names and restricted to the parameters it has
+        (:func:`rths.fmi.engine.user_parameters`; the ``--*-fmu-param``
+        values applied last).
+    user_fmus : mapping
+        ``{role: rths.fmi.userfmu.UserFmu}``, each checked against ``dt``:
+        ``u.path`` (the file to put in ``resources/``), ``u.var(rths_name)``
+        (the connector names of the connections), ``u.model_description``.
+    """
+    raise RthsInputError("fmus export-ssp with user FMUs is not implemented yet")
+
+
 __all__ = [
     "CONNECTIONS",
     "CONNECTORS",
     "PARAMETER_SET_NAME",
     "export_ssp",
+    "export_ssp_with_user_fmus",
     "system_parameters",
     "system_structure_xml",
 ]

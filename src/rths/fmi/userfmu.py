@@ -352,6 +352,14 @@ class UserFmu:
                     f"--{self.role}-fmu: cannot read {path}: {exc.strerror}"
                 ) from None
 
+    def __getstate__(self) -> dict:
+        # what a worker process needs; the parsed model description is read again there
+        return {k: v for k, v in self.__dict__.items() if k in _FIELDS}
+
+    def __setstate__(self, state: dict) -> None:
+        for k, v in state.items():
+            object.__setattr__(self, k, v)
+
     # -- names
     @property
     def label(self) -> str:
@@ -392,8 +400,23 @@ class UserFmu:
     @cached_property
     def model_description(self):
         """fmpy's model description of the file (read once)."""
+        import zipfile
+        from xml.etree import ElementTree
+
         from fmpy import read_model_description  # lazy: fmpy (~50 ms)
 
+        try:  # the version first: fmpy reads FMI 3.0 descriptions differently
+            with zipfile.ZipFile(self.path) as zf:
+                root = ElementTree.fromstring(zf.read("modelDescription.xml"))
+        except (OSError, KeyError, zipfile.BadZipFile, ElementTree.ParseError) as exc:
+            raise RthsInputError(f"{self.label}: not a readable FMU ({exc})") from None
+        version = root.get("fmiVersion", "")
+        if version.startswith("3"):
+            raise self.fail(
+                None, "FMI 3.0 is not supported yet (rths runs FMI 2.0 co-simulation FMUs)"
+            )
+        if not version.startswith("2"):
+            raise self.fail(None, f"FMI {version!r} is not supported (FMI 2.0 co-simulation only)")
         try:
             return read_model_description(str(self.path), validate=False)
         except Exception as exc:  # a zip that is no FMU, an unreadable XML
@@ -531,6 +554,9 @@ class UserFmu:
                 "variable communication steps and has no step_size parameter to set "
                 f"(use --dt {max(n, 1) * h:g})",
             )
+
+
+_FIELDS = ("role", "path", "map", "parameters", "exact_parameters", "sha256")
 
 
 def user_fmus_key(fmus: Mapping[str, UserFmu] | None) -> tuple:

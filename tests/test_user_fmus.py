@@ -1,0 +1,534 @@
+"""Users' own FMUs in every role: maps, checks and refusals, failures mid-run, studies."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import textwrap
+import zipfile
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import synthetic_motion
+
+from rths.batch.study import load_study
+from rths.cli import main
+from rths.errors import RthsInputError
+from rths.fmi import build
+from rths.fmi.engine import FmuEngine
+from rths.fmi.userfmu import UserFmu, parse_map, parse_params
+from rths.physics.actuators import Actuator
+from rths.simulation.criticaldelay import find_critical_delays
+from rths.simulation.run import Specimen, Structure, prepare
+
+DT = 1.0 / 1024.0
+
+# rths's FMUs with renamed variables: the binary uses value references only
+RENAMES = {
+    "structure": {"ground_acceleration": "ag", "displacement": "x", "natural_frequency": "f"},
+    "actuator": {"command": "u", "measured_displacement": "y", "delay": "tau"},
+    "specimen": {"displacement": "d", "restoring_force": "F", "stiffness": "k"},
+}
+MAPS = {role: ",".join(f"{a}={b}" for a, b in r.items()) for role, r in RENAMES.items()}
+MODELS = {"structure": "Structure", "actuator": "Actuator", "specimen": "Specimen"}
+
+# a pythonfmu actuator (measured = command) that raises in doStep past fail_after [s]
+# once |command| > fail_above [m]
+FAILING = """
+from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
+
+
+class RthsTestFailingActuator(Fmi2Slave):
+    author = "rths tests"
+    description = "an actuator that fails mid-run"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.command = 0.0
+        self.measured_displacement = 0.0
+        self.delay = 0.0
+        self.fail_after = 0.5
+        self.fail_above = 0.0
+        self.register_variable(Real("command", causality=Fmi2Causality.input, start=0.0))
+        self.register_variable(
+            Real(
+                "measured_displacement",
+                causality=Fmi2Causality.output,
+                initial=Fmi2Initial.exact,
+                start=0.0,
+            )
+        )
+        for name in ("delay", "fail_after", "fail_above"):
+            self.register_variable(
+                Real(
+                    name,
+                    causality=Fmi2Causality.parameter,
+                    variability=Fmi2Variability.fixed,
+                    start=getattr(self, name),
+                )
+            )
+
+    def do_step(self, current_time, step_size):
+        if current_time > self.fail_after and abs(self.command) > self.fail_above:
+            raise RuntimeError("servo-valve model diverged")
+        self.measured_displacement = self.command
+        return True
+"""
+
+
+def edit_fmu(src: Path, dst: Path, edit) -> Path:
+    """Copy an FMU with its modelDescription.xml passed through ``edit(text) -> text``."""
+    with zipfile.ZipFile(src) as zi, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zo:
+        for item in zi.infolist():
+            data = zi.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                data = edit(data.decode("utf-8")).encode("utf-8")
+            zo.writestr(item, data)
+    return dst
+
+
+def rename(text: str, renames: dict[str, str]) -> str:
+    for old, new in renames.items():
+        text, n = re.subn(f'name="{old}"', f'name="{new}"', text)
+        assert n == 1, old
+    return text
+
+
+def edit_variable(text: str, name: str, old: str, new: str) -> str:
+    """Replace ``old`` by ``new`` inside the ScalarVariable ``name``."""
+    pattern = re.compile(rf'<ScalarVariable name="{name}".*?</ScalarVariable>', re.S)
+    block = pattern.search(text).group(0)
+    assert old in block, (name, old)
+    return text.replace(block, block.replace(old, new))
+
+
+@pytest.fixture(scope="session")
+def fmus(tmp_path_factory) -> dict[str, Path]:
+    """The test FMUs: renamed copies, broken copies, a failing pythonfmu actuator."""
+    d = tmp_path_factory.mktemp("user_fmus")
+    own = build.ensure_fmus()
+    out = {}
+    for role, renames in RENAMES.items():
+        out[role] = edit_fmu(
+            own[MODELS[role]], d / f"my_{role}.fmu", lambda t, r=renames: rename(t, r)
+        )
+    act = own["Actuator"]
+    out["no_output"] = edit_fmu(
+        act, d / "no_output.fmu", lambda t: rename(t, {"measured_displacement": "y"})
+    )
+    out["no_delay"] = edit_fmu(act, d / "no_delay.fmu", lambda t: rename(t, {"delay": "tau"}))
+    out["integer_command"] = edit_fmu(
+        act,
+        d / "integer_command.fmu",
+        lambda t: edit_variable(
+            t, "command", '<Real start="0.0" unit="m"/>', '<Integer start="0"/>'
+        ),
+    )
+    out["mm_command"] = edit_fmu(
+        act,
+        d / "mm_command.fmu",
+        lambda t: edit_variable(t, "command", 'unit="m"', 'unit="mm"').replace(
+            "<UnitDefinitions>",
+            '<UnitDefinitions>\n\t\t<Unit name="mm">\n\t\t\t<BaseUnit m="1" factor="0.001"/>\n\t\t</Unit>',
+        ),
+    )
+    out["kn_force"] = edit_fmu(
+        own["Specimen"],
+        d / "kn_force.fmu",
+        lambda t: edit_variable(t, "restoring_force", 'unit="N"', 'unit="kN"'),
+    )
+    out["fmi3"] = edit_fmu(
+        act, d / "fmi3.fmu", lambda t: t.replace('fmiVersion="2.0"', 'fmiVersion="3.0"')
+    )
+    out["me_only"] = edit_fmu(
+        act,
+        d / "me_only.fmu",
+        lambda t: re.sub(
+            r"<CoSimulation [^>]*/>", '<ModelExchange modelIdentifier="Actuator"/>', t
+        ),
+    )
+    # no step_size parameter and a default step that 1.5 ms is no multiple of
+    out["fixed_step"] = edit_fmu(
+        own["Structure"], d / "fixed_step.fmu", lambda t: rename(t, {"step_size": "h"})
+    )
+    # the failing pythonfmu actuator, built from a uniquely named script
+    from pythonfmu.builder import FmuBuilder
+
+    src = d / "failing_src"
+    src.mkdir()
+    script = src / "rths_test_failing_actuator.py"
+    script.write_text(FAILING, encoding="utf-8")
+    saved = list(sys.path)
+    try:
+        out["failing"] = Path(FmuBuilder.build_FMU(script, dest=d))
+    finally:
+        sys.path[:] = saved
+        sys.modules.pop("rths_test_failing_actuator", None)
+    return out
+
+
+def _user(fmus, *roles) -> dict[str, UserFmu]:
+    return {r: UserFmu(r, fmus[r], parse_map(MAPS[r], f"--{r}-map", r)) for r in roles}
+
+
+def _options(fmus, *roles) -> list[str]:
+    out = []
+    for r in roles:
+        out += [f"--{r}-fmu", str(fmus[r]), f"--{r}-map", MAPS[r]]
+    return out
+
+
+# --------------------------------------------------------------------------
+# Renamed copies with a map: the rths FMU engine's numbers, bit for bit
+# --------------------------------------------------------------------------
+@pytest.mark.parametrize("roles", [("actuator",), ("structure",), ("specimen",), tuple(RENAMES)])
+def test_renamed_copies_equal_the_rths_fmus(fmus, roles):
+    ag = synthetic_motion(duration=6.0, pga_g=0.3)
+    structure = Structure(1.5, 0.03, 2.0)
+    specimen = Specimen("strength-moderate", strength_ratio=4.0)
+    own = prepare(ag, DT, structure, specimen, engine=FmuEngine())
+    mine = prepare(ag, DT, structure, specimen, engine=FmuEngine(user=_user(fmus, *roles)))
+    assert mine.yield_displacement == own.yield_displacement
+    np.testing.assert_array_equal(mine.exact.history, own.exact.history)
+    act = Actuator(0.012)
+    a, ra = own.run(act, record=True)
+    b, rb = mine.run(act, record=True)
+    np.testing.assert_array_equal(rb.history, ra.history)
+    assert b == a and a.max_error_pct > 1.0
+
+
+def test_critical_delay_with_a_renamed_actuator_is_rths_s(fmus):
+    ag = synthetic_motion(duration=5.0, pga_g=0.3)
+    structure, specimen = Structure(2.0, 0.02), Specimen("linear")
+    searches = []
+    for engine in (FmuEngine(), FmuEngine(user=_user(fmus, "actuator"))):
+        prepared = prepare(ag, DT, structure, specimen, engine=engine)
+        searches.append(find_critical_delays(prepared, Actuator(), (5.0, 10.0), max_delay=0.03))
+    assert searches[0] == searches[1]
+    assert not searches[0][0][0].censored
+
+
+def test_simulate_cli_with_every_role_mapped(fmus, capsys):
+    base = ["simulate", "--motion", "farfield/2/a", "--freq", "2", "--delay", "6ms", "--json"]
+    assert main(base + ["--engine", "fmu"]) == 0
+    own = json.loads(capsys.readouterr().out)
+    # a user FMU implies the FMU engine: no --engine needed
+    assert main(base + _options(fmus, *RENAMES)) == 0
+    mine = json.loads(capsys.readouterr().out)
+    assert mine == own and mine["engine"] == "fmu"
+
+
+def test_critical_delay_cli_with_a_renamed_actuator(fmus, capsys):
+    base = ["critical-delay", "--motion", "farfield/2/a", "--freq", "2", "--max-delay", "30ms"]
+    base += ["--json"]
+    assert main(base + ["--engine", "fmu"]) == 0
+    own = json.loads(capsys.readouterr().out)
+    assert main(base + _options(fmus, "actuator")) == 0
+    assert json.loads(capsys.readouterr().out) == own
+
+
+def test_exact_run_with_the_users_actuator_and_its_parameters(fmus):
+    """--exact-actuator-fmu-param: the exact run is the user's FMU with those values."""
+    ag = synthetic_motion(duration=4.0, pga_g=0.3)
+    structure, specimen = Structure(2.0, 0.02), Specimen("linear")
+    user = _user(fmus, "actuator")
+    bypass = prepare(ag, DT, structure, specimen, engine=FmuEngine(user=user))
+    u = replace(user["actuator"], exact_parameters=(("tau", 0.0),))
+    same = prepare(ag, DT, structure, specimen, engine=FmuEngine(user={"actuator": u}))
+    np.testing.assert_array_equal(same.exact.history, bypass.exact.history)
+    # an exact run with a delay is a different reference: the MAX errors change
+    u4 = replace(user["actuator"], exact_parameters=(("tau", 0.004),))
+    shifted = prepare(ag, DT, structure, specimen, engine=FmuEngine(user={"actuator": u4}))
+    assert not np.array_equal(shifted.exact.history, bypass.exact.history)
+    a, _ = bypass.run(Actuator(0.004))
+    b, _ = shifted.run(Actuator(0.004))
+    assert a.max_error_pct > 1.0 and b.max_error_pct == 0.0
+
+
+def test_a_specimen_without_hysteretic_outputs_reports_none(fmus, tmp_path):
+    path = edit_fmu(
+        fmus["specimen"],
+        tmp_path / "bare.fmu",
+        lambda t: rename(t, {"hysteretic_energy": "E", "hysteretic_displacement": "z"}),
+    )
+    user = {"specimen": UserFmu("specimen", path, parse_map(MAPS["specimen"], "m", "specimen"))}
+    ag = synthetic_motion(duration=3.0, pga_g=0.3)
+    specimen = Specimen("strength-moderate", yield_displacement=0.01)
+    prepared = prepare(ag, DT, Structure(1.0), specimen, engine=FmuEngine(user=user))
+    s, _ = prepared.run(Actuator(0.005))
+    assert s.hysteretic_energy is None and s.exact_hysteretic_energy is None
+    own = prepare(ag, DT, Structure(1.0), specimen, engine=FmuEngine())
+    t, _ = own.run(Actuator(0.005))
+    assert t.hysteretic_energy > 0 and t.max_error_pct == s.max_error_pct
+
+
+# --------------------------------------------------------------------------
+# Refusals: one line naming the file, the variable and the problem; exit 2
+# --------------------------------------------------------------------------
+SIM = ["simulate", "--motion", "farfield/2/a", "--freq", "2"]
+
+
+def _refused(capsys, argv, *parts):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    line = err.strip().splitlines()[-1]
+    for part in parts:
+        assert part in line, (part, line)
+    return line
+
+
+@pytest.mark.parametrize(
+    "key, extra, parts",
+    [
+        ("no_output", [], ["no_output.fmu", "measured_displacement", "missing"]),
+        ("integer_command", [], ["integer_command.fmu", "command", "type Integer", "Real"]),
+        ("mm_command", [], ["mm_command.fmu", "command", "'mm'", "0.001 m"]),
+        ("fmi3", [], ["fmi3.fmu", "FMI 3.0 is not supported yet"]),
+        ("me_only", [], ["me_only.fmu", "not a co-simulation FMU"]),
+        (
+            "actuator",
+            ["--actuator-map", "command=tau,measured_displacement=y"],
+            ["my_actuator.fmu", "tau (rths command)", "causality parameter", "needs input"],
+        ),
+        (
+            "actuator",
+            ["--actuator-map", MAPS["actuator"], "--actuator-fmu-param", "gain=2"],
+            ["my_actuator.fmu", "--actuator-fmu-param gain", "no such variable"],
+        ),
+        (
+            "actuator",
+            ["--actuator-map", MAPS["actuator"], "--actuator-fmu-param", "u=2"],
+            ["my_actuator.fmu", "--actuator-fmu-param u", "not a parameter"],
+        ),
+        (
+            "actuator",
+            ["--actuator-map", MAPS["actuator"], "--actuator-fmu-param", "model=1"],
+            ["--actuator-fmu-param model", "String"],
+        ),
+        (
+            "actuator",
+            ["--actuator-map", "command=u,measured_displacement=y", "--delay", "5ms"],
+            ["my_actuator.fmu", "delay", "nonzero delay", "--actuator-map delay=VAR"],
+        ),
+        ("actuator", ["--actuator-map", "command"], ["--actuator-map expects RTHSNAME=VAR"]),
+        (
+            "actuator",
+            ["--actuator-map", "cmd=u"],
+            ["--actuator-map", "'cmd' is not an rths variable"],
+        ),
+        (
+            "actuator",
+            ["--actuator-map", MAPS["actuator"], "--actuator-fmu-param", "tau=1.5.3"],
+            ["--actuator-fmu-param tau", "neither a number nor a plain string"],
+        ),
+        (
+            "actuator",
+            ["--actuator-map", MAPS["actuator"], "--engine", "native"],
+            ["--engine native cannot run a user FMU", "--actuator-fmu"],
+        ),
+    ],
+)
+def test_actuator_refusals(fmus, capsys, key, extra, parts):
+    _refused(capsys, SIM + ["--actuator-fmu", str(fmus[key]), *extra], *parts)
+
+
+def test_wrong_force_unit_and_no_fixed_step(fmus, capsys):
+    _refused(
+        capsys,
+        SIM + ["--specimen-fmu", str(fmus["kn_force"])],
+        "kn_force.fmu",
+        "restoring_force",
+        "'kN' is 1000 N",
+    )
+    _refused(
+        capsys,
+        SIM + ["--structure-fmu", str(fmus["fixed_step"]), "--dt", "1.5ms"],
+        "fixed_step.fmu",
+        "dt = 0.0015 s",
+        "stepSize is 0.000976562 s",
+    )
+    # the same FMU at a whole multiple of its step is accepted by the check
+    UserFmu("structure", fmus["fixed_step"]).check(2 * DT)
+
+
+def test_options_without_their_fmu_and_a_missing_file(capsys, tmp_path):
+    _refused(
+        capsys, SIM + ["--specimen-map", "displacement=d"], "--specimen-map needs --specimen-fmu"
+    )
+    _refused(
+        capsys,
+        SIM + ["--structure-fmu", str(tmp_path / "nope.fmu")],
+        "--structure-fmu",
+        "no such file",
+    )
+
+
+def test_parsers():
+    assert parse_params(["a=1", "b=pure-delay", "c=-2e-3"], "--x") == {
+        "a": 1.0,
+        "b": "pure-delay",
+        "c": -0.002,
+    }
+    for bad in ("a", "=1", "a=", "a=nan", "a=1 2", "a='x'"):
+        with pytest.raises(RthsInputError, match="--x"):
+            parse_params([bad], "--x")
+    assert parse_map(" command = u ,delay=tau", "--m", "actuator") == {
+        "command": "u",
+        "delay": "tau",
+    }
+    with pytest.raises(RthsInputError, match="mapped twice"):
+        parse_map("command=u,command=v", "--m", "actuator")
+    with pytest.raises(RthsInputError, match="same FMU variable"):
+        parse_map("command=u,delay=u", "--m", "actuator")
+
+
+# --------------------------------------------------------------------------
+# An FMU that fails mid-run
+# --------------------------------------------------------------------------
+def test_an_fmu_failing_mid_run_names_fmu_function_and_time(fmus, capsys):
+    line = _refused(capsys, SIM + ["--actuator-fmu", str(fmus["failing"])])
+    assert "actuator FMU" in line and "RthsTestFailingActuator.fmu" in line
+    assert "fmi2DoStep" in line and "servo-valve model diverged" in line
+    t = float(re.search(r"at t = ([0-9.]+) s", line).group(1))
+    assert 0.5 < t <= 0.5 + 2 * DT
+
+
+STUDY = """
+name = "user"
+motions = ["farfield/2/a"]
+scales = [0.001, 1.0]
+frequencies = [2.0]
+presets = ["linear"]
+engine = "fmu"
+max_delay = "10ms"
+search_grid = ["5ms", "10ms"]
+rtol = 0.05
+
+[fmus.actuator]
+file = "{file}"
+parameters = {{ fail_above = 0.001 }}
+"""
+
+
+def _write_study(d: Path, text: str) -> Path:
+    d.mkdir(parents=True, exist_ok=True)
+    p = d / "study.toml"
+    p.write_text(textwrap.dedent(text), encoding="utf-8")
+    return p
+
+
+def test_a_failing_fmu_gives_an_error_row_and_the_study_goes_on(fmus, tmp_path, capsys):
+    import pandas as pd
+
+    study = _write_study(tmp_path, STUDY.format(file=fmus["failing"].name))
+    (tmp_path / fmus["failing"].name).write_bytes(fmus["failing"].read_bytes())
+    out = tmp_path / "out"
+    assert main(["study", str(study), "--out", str(out), "--workers", "1", "--no-progress"]) == 1
+    df = pd.read_parquet(out / "results.parquet").sort_values("scale")
+    assert list(df["status"]) == ["ok", "error"]
+    message = df["error"].iloc[1]
+    assert "RthsTestFailingActuator.fmu" in message and "fmi2DoStep" in message
+    assert "at t = " in message and "servo-valve model diverged" in message
+    assert df["critical_delay_s"].iloc[0] == 0.01  # measured = command: never reaches 10 %
+
+
+# --------------------------------------------------------------------------
+# Studies: TOML tables, task ids, resume after kill -9, a changed FMU reruns
+# --------------------------------------------------------------------------
+RENAMED_STUDY = """
+name = "renamed"
+motions = ["farfield/1,farfield/2"]
+frequencies = [1.0]
+presets = ["none"]
+strength_ratios = [4.0]
+dt = "{dt}"
+max_delay = "10ms"
+search_grid = ["5ms", "10ms"]
+rtol = 0.05
+
+[fmus.actuator]
+file = "my_actuator.fmu"
+map = {{ command = "u", measured_displacement = "y", delay = "tau" }}
+"""
+
+
+def test_study_tables_are_validated(fmus, tmp_path):
+    (tmp_path / "my_actuator.fmu").write_bytes(fmus["actuator"].read_bytes())
+    good = RENAMED_STUDY.format(dt=DT)
+    study = load_study(_write_study(tmp_path, good))
+    assert study.engine == "fmu" and study.fmus[0].role == "actuator"
+    task = study.tasks()[0]
+    assert task.inputs()["fmus"]["actuator"]["sha256"] == study.fmus[0].sha256
+    # the same study without the FMU keeps the ids of a study that never had one
+    plain = good.split("[fmus.actuator]")[0]
+    plain_task = load_study(_write_study(tmp_path / "plain", plain)).tasks()[0]
+    assert "fmus" not in plain_task.inputs() and plain_task.task_id != task.task_id
+    bad = {
+        'map = { cmd = "u" }': "'cmd' is not an rths variable",
+        'map = { command = "nothing" }': "nothing (rths command): missing",
+        "parameters = { tau = true }": "must be a number or a string",
+        "exact_parameters = 1": "must be a table",
+        'colour = "red"': "unknown key",
+    }
+    for line, message in bad.items():
+        text = (
+            good.replace(
+                'map = { command = "u", measured_displacement = "y", delay = "tau" }', line
+            )
+            if line.startswith("map")
+            else good + line + "\n"
+        )
+        with pytest.raises(RthsInputError, match=re.escape(message)) as info:
+            load_study(_write_study(tmp_path, text))
+        assert "fmus.actuator" in str(info.value)
+    with pytest.raises(RthsInputError, match="engine"):
+        load_study(_write_study(tmp_path, 'engine = "native"\n' + good))
+
+
+def _cli(*argv: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "rths", "study", *argv],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+
+
+@pytest.mark.slow
+def test_study_with_a_user_fmu_resumes_after_kill_and_reruns_when_the_fmu_changes(fmus, tmp_path):
+    from test_orchestration import _task_files, _wait_for_tasks
+
+    (tmp_path / "my_actuator.fmu").write_bytes(fmus["actuator"].read_bytes())
+    study = _write_study(tmp_path, RENAMED_STUDY.format(dt=2 * DT))
+    out = tmp_path / "out"
+    proc = _cli(str(study), "--out", str(out), "--workers", "2", "--no-progress")
+    _wait_for_tasks(proc, out, 1, timeout=120)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+    done = {p.stem for p in _task_files(out)}
+    assert 1 <= len(done) < 4, "the study finished before the kill"
+    rerun = _cli(str(study), "--out", str(out), "--workers", "2", "--no-progress")
+    stdout, stderr = rerun.communicate(timeout=300)
+    assert rerun.returncode == 0, stderr
+    assert f"{len(done)} already done, {4 - len(done)} run" in stdout
+    first = {p.stem for p in _task_files(out)}
+    assert done <= first and len(first) == 4
+    # other bytes, same variables: every task is new
+    edit_fmu(
+        fmus["actuator"],
+        tmp_path / "my_actuator.fmu",
+        lambda t: t.replace('author="rths"', 'author="rths, rebuilt"'),
+    )
+    again = _cli(str(study), "--out", str(out), "--workers", "1", "--limit", "1", "--no-progress")
+    stdout, stderr = again.communicate(timeout=300)
+    assert again.returncode == 0, stderr
+    assert "0 already done, 1 run" in stdout and "3 pending" in stdout
+    assert len({p.stem for p in _task_files(out)} - first) == 1
