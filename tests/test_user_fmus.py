@@ -532,3 +532,48 @@ def test_study_with_a_user_fmu_resumes_after_kill_and_reruns_when_the_fmu_change
     assert again.returncode == 0, stderr
     assert "0 already done, 1 run" in stdout and "3 pending" in stdout
     assert len({p.stem for p in _task_files(out)} - first) == 1
+
+
+def test_study_options_override_the_file(fmus, tmp_path, capsys):
+    (tmp_path / "my_actuator.fmu").write_bytes(fmus["actuator"].read_bytes())
+    text = RENAMED_STUDY.format(dt=DT)
+    study = _write_study(tmp_path, text)
+    out = str(tmp_path / "out")
+    assert main(["study", str(study), "--out", out, "--dry-run"]) == 0
+    with_file = capsys.readouterr().out
+    # a parameter added on the command line: other task ids (a new study hash)
+    argv = ["study", str(study), "--out", out, "--dry-run", "--actuator-fmu-param", "tau=0.001"]
+    assert main(argv) == 0
+    added = capsys.readouterr().out
+    assert with_file.split("study hash ")[1] != added.split("study hash ")[1]
+    # the FMU given on the command line to a study without [fmus]: the same tasks
+    plain = _write_study(tmp_path / "plain", text.split("[fmus.actuator]")[0])
+    argv = ["study", str(plain), "--out", out, "--dry-run", *_options(fmus, "actuator")]
+    assert main(argv) == 0
+    assert capsys.readouterr().out.split("study hash ")[1] == with_file.split("study hash ")[1]
+    _refused(capsys, ["study", str(study), "--out", out, "--engine", "native"], "native", "fmu")
+
+
+def test_export_ssp_checks_user_fmus_and_hands_them_on(fmus, tmp_path, capsys, monkeypatch):
+    from rths.fmi import ssp
+
+    seen = {}
+
+    def fake(path, parameters, time, ag, dt, motion, name, user_fmus):
+        seen.update(parameters=parameters, user=user_fmus, dt=dt)
+        Path(path).write_bytes(b"")
+        return Path(path)
+
+    monkeypatch.setattr(ssp, "export_ssp_with_user_fmus", fake)
+    base = ["fmus", "export-ssp", str(tmp_path / "x.ssp"), "--freq", "1", "--delay", "8ms"]
+    base += ["--motion", "farfield/1/a", "--preset", "linear"]
+    assert (
+        main(base + _options(fmus, "actuator") + ["--actuator-fmu-param", "model=pure-delay"]) == 0
+    )
+    assert set(seen["user"]) == {"actuator"}
+    # rths's parameters under the FMU's names, the user's values last
+    assert seen["parameters"]["actuator"]["tau"] == 0.008
+    assert "delay" not in seen["parameters"]["actuator"]
+    assert seen["parameters"]["structure"]["natural_frequency"] == 1.0
+    capsys.readouterr()
+    _refused(capsys, base + ["--actuator-fmu", str(fmus["no_output"])], "no_output.fmu", "missing")
