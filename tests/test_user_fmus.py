@@ -81,6 +81,60 @@ class RthsTestFailingActuator(Fmi2Slave):
         return True
 """
 
+# a pythonfmu actuator (measured = command) with the optional input restoring_force,
+# which it writes to log_file at each doStep
+FORCE_LOGGER = """
+from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real, String
+
+
+class RthsTestForceActuator(Fmi2Slave):
+    author = "rths tests"
+    description = "an ideal actuator that logs the specimen force it receives"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.command = 0.0
+        self.restoring_force = 0.0
+        self.measured_displacement = 0.0
+        self.log_file = ""
+        for name in ("command", "restoring_force"):
+            self.register_variable(Real(name, causality=Fmi2Causality.input, start=0.0))
+        self.register_variable(
+            Real(
+                "measured_displacement",
+                causality=Fmi2Causality.output,
+                initial=Fmi2Initial.exact,
+                start=0.0,
+            )
+        )
+        self.register_variable(
+            String("log_file", causality=Fmi2Causality.parameter,
+                   variability=Fmi2Variability.fixed, start="")
+        )
+
+    def do_step(self, current_time, step_size):
+        with open(self.log_file, "a") as f:
+            f.write(f"{current_time!r} {self.restoring_force!r}\\n")
+        self.measured_displacement = self.command
+        return True
+"""
+
+
+def build_pythonfmu(d: Path, module: str, source: str) -> Path:
+    """Build a pythonfmu FMU from ``source`` (a uniquely named module) into ``d``."""
+    from pythonfmu.builder import FmuBuilder
+
+    src = d / f"{module}_src"
+    src.mkdir()
+    script = src / f"{module}.py"
+    script.write_text(source, encoding="utf-8")
+    saved = list(sys.path)
+    try:
+        return Path(FmuBuilder.build_FMU(script, dest=d))
+    finally:
+        sys.path[:] = saved
+        sys.modules.pop(module, None)
+
 
 def edit_fmu(src: Path, dst: Path, edit) -> Path:
     """Copy an FMU with its modelDescription.xml passed through ``edit(text) -> text``."""
@@ -157,19 +211,8 @@ def fmus(tmp_path_factory) -> dict[str, Path]:
     out["fixed_step"] = edit_fmu(
         own["Structure"], d / "fixed_step.fmu", lambda t: rename(t, {"step_size": "h"})
     )
-    # the failing pythonfmu actuator, built from a uniquely named script
-    from pythonfmu.builder import FmuBuilder
-
-    src = d / "failing_src"
-    src.mkdir()
-    script = src / "rths_test_failing_actuator.py"
-    script.write_text(FAILING, encoding="utf-8")
-    saved = list(sys.path)
-    try:
-        out["failing"] = Path(FmuBuilder.build_FMU(script, dest=d))
-    finally:
-        sys.path[:] = saved
-        sys.modules.pop("rths_test_failing_actuator", None)
+    out["failing"] = build_pythonfmu(d, "rths_test_failing_actuator", FAILING)
+    out["force"] = build_pythonfmu(d, "rths_test_force_actuator", FORCE_LOGGER)
     return out
 
 
@@ -224,6 +267,7 @@ def test_simulate_cli_with_every_role_mapped(fmus, capsys):
     assert mine == own and mine["engine"] == "fmu"
 
 
+@pytest.mark.slow
 def test_critical_delay_cli_with_a_renamed_actuator(fmus, capsys):
     base = ["critical-delay", "--motion", "farfield/2/a", "--freq", "2", "--max-delay", "30ms"]
     base += ["--json"]
@@ -249,6 +293,36 @@ def test_exact_run_with_the_users_actuator_and_its_parameters(fmus):
     a, _ = bypass.run(Actuator(0.004))
     b, _ = shifted.run(Actuator(0.004))
     assert a.max_error_pct > 1.0 and b.max_error_pct == 0.0
+
+
+def test_an_actuator_with_a_restoring_force_input_receives_the_force(fmus, tmp_path):
+    """The optional actuator input gets r at the start of each step (before its doStep)."""
+    log = tmp_path / "forces.txt"
+    user = {"actuator": UserFmu("actuator", fmus["force"], parameters={"log_file": str(log)})}
+    ag = synthetic_motion(duration=2.0, pga_g=0.3)
+    specimen = Specimen("strength-moderate", yield_displacement=0.01)
+    own = prepare(ag, DT, Structure(2.0), specimen, engine=FmuEngine())
+    mine = prepare(ag, DT, Structure(2.0), specimen, engine=FmuEngine(user=user))
+    log.unlink(missing_ok=True)  # the elastic run of prepare does not use it, but be sure
+    _, raw = mine.run(Actuator(), record=True)
+    _, ref = own.run(Actuator(), record=True)
+    np.testing.assert_array_equal(raw.history, ref.history)  # measured = command: ideal
+    rows = np.loadtxt(log)
+    n = raw.history.shape[1]
+    assert rows.shape == (n - 1, 2)
+    np.testing.assert_array_equal(rows[:, 0], np.arange(n - 1) * DT)
+    # doStep t_i -> t_{i+1} received r_i, the specimen force at the start of the step
+    np.testing.assert_array_equal(rows[:, 1], raw.history[2, :-1])
+    assert np.max(np.abs(rows[:, 1])) > 0
+
+
+def test_delay_sweep_cli_with_a_renamed_actuator(fmus, capsys):
+    base = ["delay-sweep", "--motion", "farfield/2/a", "--freq", "2", "--delays", "0:8ms:4ms"]
+    base += ["--json"]
+    assert main(base + ["--engine", "fmu"]) == 0
+    own = json.loads(capsys.readouterr().out)
+    assert main(base + _options(fmus, "actuator")) == 0
+    assert json.loads(capsys.readouterr().out) == own
 
 
 def test_a_specimen_without_hysteretic_outputs_reports_none(fmus, tmp_path):
