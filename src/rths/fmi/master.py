@@ -117,6 +117,17 @@ def jacobi_actuator(actuator: Actuator, dt: float) -> Actuator:
     )
 
 
+def _compiled_default() -> bool:
+    """Whether :meth:`CosimSystem.run` uses the compiled loop unless told otherwise."""
+    from ..physics import _kernel
+
+    if _kernel.PURE_PYTHON:
+        return False
+    from . import compiled
+
+    return compiled.AVAILABLE
+
+
 # ----------------------------------------------------------------------------- system
 @dataclass
 class CosimRun:
@@ -195,6 +206,9 @@ class CosimSystem:
         self.buffer = (_F64 * 8)()
         base = ctypes.addressof(self.buffer)
         self._ptr = [ctypes.cast(base + 8 * k, ctypes.POINTER(_F64)) for k in range(8)]
+        #: run() steps with the compiled loop by default (see rths.fmi.compiled)
+        self.compiled = _compiled_default()
+        self._plan = None
 
     @property
     def instances(self) -> list[FmuInstance]:
@@ -230,6 +244,7 @@ class CosimSystem:
         record: bool = False,
         limit: float = math.inf,
         steps: int | None = None,
+        compiled: bool | None = None,
     ) -> CosimRun:
         """Run the configured system over a motion.
 
@@ -247,6 +262,11 @@ class CosimSystem:
         steps : int, optional
             Number of communication points (default: ``len(ag)``, or the
             GroundMotion FMU's record length).
+        compiled : bool, optional
+            Step with the numba-compiled loop of :mod:`rths.fmi.compiled` (same
+            results bit for bit) instead of the Python loop; default
+            :attr:`compiled` (True when numba is importable and
+            ``RTHS_PURE_PYTHON`` is unset).
         """
         coupling = coupling_name(coupling)
         gm = self.groundmotion
@@ -258,7 +278,7 @@ class CosimSystem:
                 exp = gm.model_description.defaultExperiment
                 steps = int(round(float(exp.stopTime) / float(exp.stepSize))) + 1
         else:
-            agl = np.ascontiguousarray(ag, dtype=np.float64).tolist()
+            agl = np.ascontiguousarray(ag, dtype=np.float64)
             if steps is None:
                 steps = len(agl)
             elif steps > len(agl):
@@ -268,8 +288,39 @@ class CosimSystem:
         exact = None
         if x_exact is not None and len(x_exact) == steps:
             exact = np.ascontiguousarray(x_exact, dtype=np.float64).tolist()
+        if self.compiled if compiled is None else compiled:
+            with self.lock:
+                return self._compiled_loop(agl, steps, coupling == JACOBI, x_exact, record, limit)
+        if agl is not None:
+            agl = agl.tolist()
         with self.lock:
             return self._loop(agl, steps, coupling == JACOBI, exact, record, float(limit))
+
+    def _compiled_loop(self, ag, n, jacobi, x_exact, record, limit) -> CosimRun:
+        """:meth:`_loop` compiled (:func:`rths.fmi.compiled.compiled_loop`)."""
+        from . import compiled
+
+        if self.failed:
+            raise CosimError("configure() the system again after a failure")
+        if self._plan is None:
+            self._plan = compiled.LoopPlan(self)
+        exact = x_exact if x_exact is not None and len(x_exact) == n else None
+        out = compiled.compiled_loop(self._plan, ag, n, jacobi, exact, record, limit, self.dt)
+        (energy,) = self.specimen.get("hysteretic_energy")
+        peak_x, peak_xm, peak_r, peak_z = (float(v) for v in out.peaks)
+        return CosimRun(
+            steps=out.steps,
+            stable=out.stable,
+            peak_displacement=peak_x,
+            peak_measured_displacement=peak_xm,
+            peak_restoring_force=peak_r,
+            peak_hysteretic_displacement=peak_z,
+            max_abs_error=out.max_abs_error,
+            sum_sq_error=out.sum_sq_error,
+            sum_sq_exact=out.sum_sq_exact,
+            hysteretic_energy=energy,
+            history=out.history,
+        )
 
     def _loop(self, agl, n, jacobi, exact, record, limit) -> CosimRun:
         S, A, P, G = self.structure, self.actuator, self.specimen, self.groundmotion
