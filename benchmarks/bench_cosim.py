@@ -20,7 +20,10 @@ Split of a step
 *master* is the master's own Python work per step: the same loop with every
 FMI function replaced by a Python function that returns ``fmi2OK`` at once
 (so it includes the cost of making nine Python calls, an upper bound of the
-master's share). *FMI calls* is the rest: ctypes, pythonfmu's C++ and Python
+master's share). It is the Python loop's (``compiled=False``), while the
+timed runs use the compiled loop, the default (:mod:`rths.fmi.compiled`, whose
+own cost ``bench_compiled_master.py`` measures), so it overstates the share.
+*FMI calls* is the rest: ctypes, pythonfmu's C++ and Python
 layers and the FMUs' own Python (the physics kernels in plain Python). The
 per-FMU table times each FMU's ``fmi2SetReal``/``fmi2DoStep``/``fmi2GetReal``
 in isolation with the inputs of a real run replayed.
@@ -109,7 +112,9 @@ def master_only(engine: FmuEngine, system_: System, exact, reps: int) -> float:
         saved.append((inst, inst.set_real, inst.do_step, inst.get_real))
         inst.set_real = inst.do_step = inst.get_real = ok
     try:
-        return best_of(lambda: system.run(ag, "gauss-seidel", exact, False, math.inf), reps)
+        return best_of(
+            lambda: system.run(ag, "gauss-seidel", exact, False, math.inf, compiled=False), reps
+        )
     finally:
         for inst, s, d, g in saved:
             inst.set_real, inst.do_step, inst.get_real = s, d, g
