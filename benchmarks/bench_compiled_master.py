@@ -24,7 +24,8 @@ statements and nine ctypes calls.
 
 *whole run vs native*: ``configure`` + compiled ``run`` (what ``FmuEngine.run``
 does, without the dict conversions) against ``NativeEngine().run`` of the
-same system, ratio in the same process and minute.
+same system, ratio in the same process and minute; *configure* is the C FMUs'
+fmi2Reset ... fmi2ExitInitializationMode through fmpy, once per run.
 
 The first run of everything (FMU extraction, numba compilation or cache
 load) is made and discarded before any timing; every figure is the best of
@@ -216,7 +217,8 @@ def main(argv=None) -> None:
 
     print("\nwhole run (configure + compiled run) against NativeEngine().run, same process:")
     head = (
-        f"{'case':<32}{'native us/step':>15}{'C FMUs':>10}{'ratio':>7}{'pythonfmu':>11}{'ratio':>7}"
+        f"{'case':<32}{'native us/step':>15}{'C FMUs':>10}{'ratio':>7}"
+        f"{'configure us/run':>18}{'pythonfmu':>11}{'ratio':>7}"
     )
     print(head)
     print("-" * len(head))
@@ -224,10 +226,11 @@ def main(argv=None) -> None:
         native.run(system, x_exact=exact)
         t_n = best_of(lambda s=system, e=exact: native.run(s, x_exact=e), args.reps)
         t_c = whole_seconds(c_cosim, c_params, ag, exact, args.reps)
+        t_conf = best_of(lambda p=c_params: c_cosim.configure(p), args.reps)
         t_p = whole_seconds(py_cosim, p_params, ag, exact, args.reps)
         print(
             f"{label:<32}{t_n * us:>15.3f}{t_c * us:>10.3f}{t_c / t_n:>7.2f}"
-            f"{t_p * us:>11.3f}{t_p / t_n:>7.1f}"
+            f"{t_conf * 1e6:>18.0f}{t_p * us:>11.3f}{t_p / t_n:>7.1f}"
         )
     print(f"\nload average at the end {os.getloadavg()[0]:.2f}")
     tmp.cleanup()
