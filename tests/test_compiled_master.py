@@ -290,3 +290,23 @@ def test_c_fmu_error_status_stops_the_compiled_loop(c_cosim, motion):
         0.0,
     )
     assert err.status == 3 and "whole multiple" in str(err)
+
+
+def test_python_fmi_callables_fall_back_to_the_python_loop(fmu_paths, motion):
+    """A master whose FMI functions are wrapped in Python runs them (the Python loop)."""
+    cosim = CosimSystem(fmu_paths)
+    system = make_system(motion, "none", Actuator(0.004))
+    cosim.configure(fmu_parameters(system))
+    expected = cosim.run(motion, record=True, compiled=False)
+    calls = []
+    real = cosim.specimen.do_step
+
+    def do_step(*args):
+        calls.append(args[1])
+        return real(*args)
+
+    cosim.specimen.do_step = do_step
+    cosim.configure(fmu_parameters(system))
+    out = cosim.run(motion, record=True)  # compiled by default, but cannot be
+    assert len(calls) == motion.size - 1
+    assert_identical(expected, out)

@@ -288,7 +288,7 @@ class CosimSystem:
         exact = None
         if x_exact is not None and len(x_exact) == steps:
             exact = np.ascontiguousarray(x_exact, dtype=np.float64).tolist()
-        if self.compiled if compiled is None else compiled:
+        if (self.compiled if compiled is None else compiled) and self._loop_plan() is not None:
             with self.lock:
                 return self._compiled_loop(agl, steps, coupling == JACOBI, x_exact, record, limit)
         if agl is not None:
@@ -296,14 +296,24 @@ class CosimSystem:
         with self.lock:
             return self._loop(agl, steps, coupling == JACOBI, exact, record, float(limit))
 
+    def _loop_plan(self):
+        """The compiled loop's :class:`rths.fmi.compiled.LoopPlan`, or None if the
+        instances' FMI functions are not C functions it can call (then ``_loop`` runs)."""
+        if self._plan is None:
+            from . import compiled
+
+            try:
+                self._plan = compiled.LoopPlan(self)
+            except (TypeError, ctypes.ArgumentError):
+                self._plan = False
+        return self._plan or None
+
     def _compiled_loop(self, ag, n, jacobi, x_exact, record, limit) -> CosimRun:
         """:meth:`_loop` compiled (:func:`rths.fmi.compiled.compiled_loop`)."""
         from . import compiled
 
         if self.failed:
             raise CosimError("configure() the system again after a failure")
-        if self._plan is None:
-            self._plan = compiled.LoopPlan(self)
         exact = x_exact if x_exact is not None and len(x_exact) == n else None
         out = compiled.compiled_loop(self._plan, ag, n, jacobi, exact, record, limit, self.dt)
         (energy,) = self.specimen.get("hysteretic_energy")
