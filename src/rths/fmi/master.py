@@ -285,14 +285,14 @@ class CosimSystem:
                 raise RthsInputError(f"{steps} steps requested from a motion of {len(agl)} samples")
         if steps < 2:
             raise RthsInputError("a run needs at least two samples")
-        exact = None
-        if x_exact is not None and len(x_exact) == steps:
-            exact = np.ascontiguousarray(x_exact, dtype=np.float64).tolist()
         if (self.compiled if compiled is None else compiled) and self._loop_plan() is not None:
             with self.lock:
                 return self._compiled_loop(agl, steps, coupling == JACOBI, x_exact, record, limit)
         if agl is not None:
             agl = agl.tolist()
+        exact = None
+        if x_exact is not None and len(x_exact) == steps:
+            exact = np.ascontiguousarray(x_exact, dtype=np.float64).tolist()
         with self.lock:
             return self._loop(agl, steps, coupling == JACOBI, exact, record, float(limit))
 
