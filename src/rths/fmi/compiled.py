@@ -128,14 +128,17 @@ if AVAILABLE:
         return sig, codegen
 
     @njit(cache=True)
-    def _run(fn, comp, vr, nvr, buf, ag, has_g, n, jacobi, exact, compare, record, limit, h, hist):
+    def _run(
+        fn, comp, vr, nvr, buf, ag, has_g, n, jacobi, exact, compare, record, limit, h, hist, va
+    ):
         """The loop of ``CosimSystem._loop``; see there. Arguments:
 
         fn[4, 3] int64   set/get/doStep addresses by role (S, A, P, G)
         comp[4] int64    component pointers
-        vr[7] int64      addresses of the value-reference arrays
-                         (S in, S x, S v a, A in, A out, P in, P out) and vr[7] S a, vr[8] G
-        nvr[9] int64     their lengths
+        vr[10] int64     addresses of the value-reference arrays
+                         (S in, S x, S v a, A in, A out, P in, P out) and vr[7] S a,
+                         vr[8] G, vr[9] the actuator's optional restoring_force input
+        nvr[10] int64    their lengths (0: the variable is absent)
         buf[8] float64   the master's shared buffer (slots of CosimSystem.buffer)
         hist[5, n]       x, x_m, r, v, a when ``record`` (v, a pre-filled with NaN)
         Returns (ints[8], floats[8]).
@@ -148,13 +151,16 @@ if AVAILABLE:
         p1 = base + 8
         p3 = base + 24
         p4 = base + 32
-        p5 = base + 40
+        # v, a are read into slots 5-6, or a alone into slot 6 (no velocity output)
+        p5 = base + 8 * va
         p7 = base + 56
         sS, gS, dS = fn[0, 0], fn[0, 1], fn[0, 2]
         sA, gA, dA = fn[1, 0], fn[1, 1], fn[1, 2]
         sP, gP, dP = fn[2, 0], fn[2, 1], fn[2, 2]
         gG, dG = fn[3, 1], fn[3, 2]
         cS, cA, cP, cG = comp[0], comp[1], comp[2], comp[3]
+        vAr, nAr = vr[9], nvr[9]
+        force = nAr > 0
         vSin, vSx, vSva, vAin, vAout, vPin, vPout, vSa, vG = (
             vr[0],
             vr[1],
@@ -254,6 +260,11 @@ if AVAILABLE:
                 if s > 1:
                     fail_role, fail_func, fail_status, fail_t = 1, _SET, s, t
                     break
+                if force:
+                    s = _fmi2_real(sA, cA, vAr, nAr, p1)
+                    if s > 1:
+                        fail_role, fail_func, fail_status, fail_t = 1, _SET, s, t
+                        break
                 s = _fmi2_real(sP, cP, vPin, nPin, p4)
                 if s > 1:
                     fail_role, fail_func, fail_status, fail_t = 2, _SET, s, t
@@ -296,6 +307,11 @@ if AVAILABLE:
                     if s > 1:
                         fail_role, fail_func, fail_status, fail_t = 1, _SET, s, t
                         break
+                    if force:
+                        s = _fmi2_real(sA, cA, vAr, nAr, p1)
+                        if s > 1:
+                            fail_role, fail_func, fail_status, fail_t = 1, _SET, s, t
+                            break
                     s = _fmi2_do_step(dA, cA, t, h, 1)
                     if s > 1:
                         fail_role, fail_func, fail_status, fail_t = 1, _STEP, s, t
@@ -491,10 +507,11 @@ class LoopPlan:
             cosim._vr_p_out,
             cosim._vr_s_a,
             getattr(cosim, "_vr_g", None),
+            cosim._vr_a_r,
         ]
         self._refs = refs  # the arrays the addresses point into stay alive
-        self.vr = np.zeros(9, np.int64)
-        self.nvr = np.zeros(9, np.int64)
+        self.vr = np.zeros(10, np.int64)
+        self.nvr = np.zeros(10, np.int64)
         for k, ref in enumerate(refs):
             if ref is not None:
                 array, size = ref
@@ -503,6 +520,7 @@ class LoopPlan:
         # a numpy view of the master's ctypes buffer: the same memory
         self.buf = np.ctypeslib.as_array(cosim.buffer)
         self.has_g = cosim.groundmotion is not None
+        self.va = int(cosim._p_va)  # buffer slot the structure's (v, a) or (a) is read into
 
     def components(self) -> np.ndarray:
         roles = [self.cosim.structure, self.cosim.actuator, self.cosim.specimen]
@@ -562,6 +580,7 @@ def compiled_loop(
         float(limit),
         float(dt),
         hist,
+        plan.va,
     )
     role = int(ints[_R_FAIL_ROLE])
     if role >= 0:

@@ -369,8 +369,11 @@ class CosimSystem:
         if self.failed:
             raise CosimError("configure() the system again after a failure")
         exact = x_exact if x_exact is not None and len(x_exact) == n else None
+        # as _loop: NaN velocities without a velocity output, z = 0 without hysteretic_displacement
+        self.buffer[5] = 0.0 if self.has_velocity else math.nan
+        self.buffer[2] = 0.0
         out = compiled.compiled_loop(self._plan, ag, n, jacobi, exact, record, limit, self.dt)
-        (energy,) = self.specimen.get("hysteretic_energy")
+        energy = self.specimen.get(self._energy_name)[0] if self.has_energy else None
         peak_x, peak_xm, peak_r, peak_z = (float(v) for v in out.peaks)
         return CosimRun(
             steps=out.steps,
@@ -378,7 +381,7 @@ class CosimSystem:
             peak_displacement=peak_x,
             peak_measured_displacement=peak_xm,
             peak_restoring_force=peak_r,
-            peak_hysteretic_displacement=peak_z,
+            peak_hysteretic_displacement=peak_z if self.has_hysteretic else None,
             max_abs_error=out.max_abs_error,
             sum_sq_error=out.sum_sq_error,
             sum_sq_exact=out.sum_sq_exact,
