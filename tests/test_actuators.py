@@ -19,9 +19,9 @@ def drive(actuator: Actuator, commands: np.ndarray, dt: float = DT) -> np.ndarra
     A = actuators.pack(actuator, dt)
     sent = np.zeros(actuators.history_length(A))
     raw = np.zeros(actuators.RAW_LENGTH)
-    count, lag, out = 0, 0.0, []
+    count, state, out = 0, np.zeros(actuators.STATE_SIZE), []
     for c in commands:
-        m, count, lag = actuators.actuator_step(A, sent, raw, count, lag, float(c))
+        m, count = actuators.actuator_step(A, sent, raw, count, state, float(c), 0.0)
         out.append(m)
     return np.array(out)
 
@@ -75,7 +75,7 @@ def test_inverse_compensation_cancels_its_own_actuator_model():
     raw = np.zeros(4)
     count, xm, out = 0, 0.0, []
     for c in commands:
-        s, count, _ = actuators.actuator_step(A, sent, raw, count, 0.0, float(c))
+        s, count = actuators.actuator_step(A, sent, raw, count, np.zeros(6), float(c), 0.0)
         xm = (s + (a - 1) * xm) / a  # the discrete first-order actuator model
         out.append(xm)
     np.testing.assert_allclose(out, commands, rtol=0, atol=1e-12)

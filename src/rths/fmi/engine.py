@@ -61,6 +61,9 @@ def fmu_parameters(system: System) -> dict[str, dict[str, float | str]]:
         else float(actuator.compensation_delay),
         "step_size": dt,
     }
+    if actuator.model == "servo-hydraulic":
+        a.update(actuator.plant_parameters)
+        a["specimen_stiffness"] = float(specimen.stiffness)
     p: dict[str, float | str] = {
         "stiffness": float(specimen.stiffness),
         "omega": float(specimen.omega),

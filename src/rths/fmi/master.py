@@ -21,6 +21,9 @@ This is the native engine's step order: with zero actuator delay the
 co-simulation is the monolithic solution and equals :class:`rths.simulation.engine.NativeEngine`
 to round-off; the only delay in the loop is the actuator's.
 
+An actuator FMU with an input ``restoring_force`` (the servo-hydraulic plant)
+gets the specimen's force r_i before its step, in both couplings.
+
 ``jacobi``: every FMU reads the outputs of the others at t_i, then all step
 (what fixed-step masters such as libcosim do). The actuator then receives
 x_i as the command for t_{i+1} (one step late) and the specimen x_m,i (one
@@ -101,6 +104,8 @@ def jacobi_actuator(actuator: Actuator, dt: float) -> Actuator:
     actuator.validate()
     loop = jacobi_loop_delay(dt)
     if actuator.model != "pure-delay":
+        # servo-hydraulic: the plant is linear in the command but the specimen's force
+        # reaches it one step stale, so the loop delay is not a pure shift either
         raise RthsInputError(
             f"the Jacobi loop delay ({loop:g} s) is a pure delay; it cannot be accounted for "
             f"in a {actuator.model} actuator"
@@ -183,6 +188,8 @@ class CosimSystem:
         self._vr_s_a = s.refs("acceleration")
         self._vr_a_in = a.refs("command")
         self._vr_a_out = a.refs("measured_displacement")
+        # an actuator with a plant loaded by the specimen (servo-hydraulic) reads r_i
+        self._vr_a_r = a.refs("restoring_force") if "restoring_force" in a.variables else None
         self._vr_p_in = p.refs("displacement")
         self._vr_p_out = p.refs("restoring_force", "hysteretic_displacement")
         self._vr_p_e = p.refs("hysteretic_energy")
@@ -286,6 +293,7 @@ class CosimSystem:
         vSva, nSva = self._vr_s_va
         vAin, nAin = self._vr_a_in
         vAout, nAout = self._vr_a_out
+        vAr, nAr = self._vr_a_r if self._vr_a_r is not None else (None, None)
         vPin, nPin = self._vr_p_in
         vPout, nPout = self._vr_p_out
         h = self.dt
@@ -330,6 +338,9 @@ class CosimSystem:
                     raise S.fail("fmi2SetReal", s, t)
                 if (s := sA(cA, vAin, nAin, p3)) > 1:
                     raise A.fail("fmi2SetReal", s, t)
+                # r at t_{i-1} as the specimen output it, like every Jacobi input
+                if vAr is not None and (s := sA(cA, vAr, nAr, p1)) > 1:
+                    raise A.fail("fmi2SetReal", s, t)
                 if (s := sP(cP, vPin, nPin, p4)) > 1:
                     raise P.fail("fmi2SetReal", s, t)
                 if (s := dS(cS, t, h, 1)) > 1:
@@ -359,6 +370,9 @@ class CosimSystem:
                 if (s := gS(cS, vSx, nSx, p3)) > 1:
                     raise S.fail("fmi2GetReal", s, t)
                 if (s := sA(cA, vAin, nAin, p3)) > 1:
+                    raise A.fail("fmi2SetReal", s, t)
+                # slot 1 still holds r_{i-1}: the specimen's force at the start of the step
+                if vAr is not None and (s := sA(cA, vAr, nAr, p1)) > 1:
                     raise A.fail("fmi2SetReal", s, t)
                 if (s := dA(cA, t, h, 1)) > 1:
                     raise A.fail("fmi2DoStep", s, t)

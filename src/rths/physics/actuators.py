@@ -12,6 +12,25 @@ Models
     T dx_m/dt + x_m = x_c with time constant T = ``delay`` (at low frequency
     its phase lag is omega T, like a pure delay of T), discretised exactly for
     a command that varies linearly over a step (first-order hold).
+``servo-hydraulic``
+    The servo-hydraulic plant of the vRTHS benchmark (Silva, Gomez, Maghareh,
+    Dyke & Spencer 2020): servo-valve a1b0 / (s**2 + b1 s + b2), actuator
+    1 / (s + a3), control-structure interaction a2 s with the specimen on the
+    actuator (m_e, c_e = 2 zeta_e sqrt(k_e m_e), k_e), closed by a unit
+    proportional controller with the pre-gain ``gain`` on the reference::
+
+        u = gain x_sent - x,   q'' + b1 q' + b2 q = a1b0 u,
+        F' + a3 F = q - a2 x',  m_e x'' + c_e x' + L = F,   x_m = x.
+
+    The load is L = k_e x + f_nl with f_nl = (k_e / k) r - k_e x, r the
+    specimen's restoring force for a structure of stiffness k (0 for the
+    linear specimen; 0 when k is not given: the benchmark's linear specimen).
+    The LTI part (input x_sent, first-order hold) is discretised exactly at dt
+    (matrix exponential of the augmented matrix, :func:`expm`); f_nl enters
+    with a zero-order hold from r at the start of the step. ``delay`` is an
+    extra pure delay in series before the plant (communication/computation),
+    default 0. The state is kept scaled: x [m], v / w0, F / k_e [m],
+    q / (k_e w0), q' / (k_e w0**2) with w0 = sqrt(b2).
 
 Compensation (applied to the command before the actuator)
 ----------------------------------------------------------
@@ -39,7 +58,35 @@ from ._kernel import kernel
 
 PURE_DELAY = 0
 FIRST_ORDER_LAG = 1
-MODELS = {"pure-delay": PURE_DELAY, "first-order-lag": FIRST_ORDER_LAG}
+SERVO_HYDRAULIC = 2
+MODELS = {
+    "pure-delay": PURE_DELAY,
+    "first-order-lag": FIRST_ORDER_LAG,
+    "servo-hydraulic": SERVO_HYDRAULIC,
+}
+
+#: The servo-hydraulic plant's parameters and their nominal values (vRTHS
+#: benchmark, F1_input_file.m): a1b0 [N/(m s3)], b1 [1/s], b2 [1/s2], a3
+#: [1/s], a2 [N/m], m_e [kg], zeta_e [-], k_e [N/m], gain [-]. zeta_e and a2
+#: may be 0, the others must be > 0.
+PLANT_PARAMETERS = {
+    "a1b0": 2.1283e13,
+    "b1": 425.0,
+    "b2": 9.9976e4,
+    "a3": 3.3,
+    "a2": 4.2297e6,
+    "m_e": 29.13,
+    "zeta_e": 0.0097,
+    "k_e": 1190e3,
+    "gain": 1.0261,
+}
+_PLANT_MAY_BE_ZERO = ("a2", "zeta_e")
+
+#: Length of the plant state array the caller keeps (slot 0: the first-order
+#: lag's x_m; servo-hydraulic: 5 scaled states and the previous sent command).
+STATE_SIZE = 6
+#: Order of the servo-hydraulic plant.
+PLANT_ORDER = 5
 
 COMP_NONE = 0
 COMP_POLYNOMIAL = 1
@@ -53,7 +100,14 @@ RAW_LENGTH = 4
 # module-level ints as compile-time constants. A_W0 .. A_W0 + 3 hold the
 # extrapolation weights.
 A_MODEL, A_TAU, A_DT, A_COMP, A_ORDER, A_INV_A, A_LAG_A, A_LAG_B0, A_LAG_B1, A_W0 = range(10)
-PACKED_SIZE = 14
+# servo-hydraulic: 1/k (0: no specimen force), Phi (5 x 5, row-major), the
+# input columns of the sent command w_i, of phi_i = f_nl / k_e, of w_{i+1} - w_i
+A_INV_K = 14
+A_PHI = 15
+A_GW = A_PHI + 25
+A_GF = A_GW + 5
+A_GD = A_GF + 5
+PACKED_SIZE = A_GD + 5
 
 
 @dataclass(frozen=True)
@@ -63,17 +117,30 @@ class Actuator:
     Attributes
     ----------
     delay : float
-        tau [s] >= 0: the pure delay, or the first-order lag's time constant.
-    model : {"pure-delay", "first-order-lag"}
+        tau [s] >= 0: the pure delay, the first-order lag's time constant, or
+        the servo-hydraulic plant's extra pure delay in series.
+    model : {"pure-delay", "first-order-lag", "servo-hydraulic"}
     compensation : {"none", "polynomial-0".."polynomial-3", "inverse"}
     compensation_delay : float or None
         tau_c [s] the compensator assumes; None means ``delay``.
+    a1b0, b1, b2, a3, a2, m_e, zeta_e, k_e, gain : float
+        The servo-hydraulic plant (:data:`PLANT_PARAMETERS`, the benchmark's
+        nominal values); ignored by the other models.
     """
 
     delay: float = 0.0
     model: str = "pure-delay"
     compensation: str = "none"
     compensation_delay: float | None = None
+    a1b0: float = PLANT_PARAMETERS["a1b0"]
+    b1: float = PLANT_PARAMETERS["b1"]
+    b2: float = PLANT_PARAMETERS["b2"]
+    a3: float = PLANT_PARAMETERS["a3"]
+    a2: float = PLANT_PARAMETERS["a2"]
+    m_e: float = PLANT_PARAMETERS["m_e"]
+    zeta_e: float = PLANT_PARAMETERS["zeta_e"]
+    k_e: float = PLANT_PARAMETERS["k_e"]
+    gain: float = PLANT_PARAMETERS["gain"]
 
     def validate(self) -> Actuator:
         """Raise :class:`RthsInputError` naming what is wrong."""
@@ -88,7 +155,29 @@ class Actuator:
             )
         if self.compensation_delay is not None:
             require_delay("compensation delay", self.compensation_delay)
+        for name in PLANT_PARAMETERS:
+            value = getattr(self, name)
+            try:
+                value = float(value)
+            except (TypeError, ValueError):
+                raise RthsInputError(
+                    f"actuator parameter {name} must be a number, got {value!r}"
+                ) from None
+            if name in _PLANT_MAY_BE_ZERO:
+                if not (math.isfinite(value) and value >= 0.0):
+                    raise RthsInputError(
+                        f"actuator parameter {name} must be finite and >= 0, got {value!r}"
+                    )
+            elif not (math.isfinite(value) and value > 0.0):
+                raise RthsInputError(
+                    f"actuator parameter {name} must be finite and > 0, got {value!r}"
+                )
         return self
+
+    @property
+    def plant_parameters(self) -> dict[str, float]:
+        """The servo-hydraulic plant's parameters, by name (:data:`PLANT_PARAMETERS`)."""
+        return {name: float(getattr(self, name)) for name in PLANT_PARAMETERS}
 
     @property
     def label(self) -> str:
@@ -108,10 +197,109 @@ def extrapolation_weights(order: int, steps_ahead: float) -> list[float]:
     return weights
 
 
-def pack(actuator: Actuator, dt: float) -> tuple:
-    """Pack an actuator for time step ``dt`` [s] into the tuple the kernels read."""
+def expm(matrix: list[list[float]]) -> list[list[float]]:
+    """Matrix exponential, standard library only (scaling and squaring, Taylor).
+
+    The matrix is halved until its infinity norm is <= 1/2; there 18 Taylor
+    terms are exact to round-off (0.5**19 / 19! ~ 1e-23), then squared back.
+    The C servo-hydraulic FMU ports this very sequence of operations.
+
+    Parameters
+    ----------
+    matrix : list of list of float
+        Square matrix (rows).
+    """
+    n = len(matrix)
+    norm = max(sum(abs(v) for v in row) for row in matrix)
+    squarings = 0
+    while norm > 0.5:
+        norm *= 0.5
+        squarings += 1
+    scale = math.ldexp(1.0, -squarings)
+    m = [[v * scale for v in row] for row in matrix]
+    out = [[1.0 if i == j else 0.0 for j in range(n)] for i in range(n)]
+    term = [row[:] for row in out]
+    for k in range(1, 19):
+        term = [
+            [sum(term[i][p] * m[p][j] for p in range(n)) / k for j in range(n)] for i in range(n)
+        ]
+        out = [[out[i][j] + term[i][j] for j in range(n)] for i in range(n)]
+    for _ in range(squarings):
+        out = [[sum(out[i][p] * out[p][j] for p in range(n)) for j in range(n)] for i in range(n)]
+    return out
+
+
+def plant_matrices(actuator: Actuator) -> tuple[list[list[float]], list[float], list[float]]:
+    """The servo-hydraulic plant's continuous state equations z' = A z + b_w w + b_f phi.
+
+    State z = [x, v / w0, F / k_e, q / (k_e w0), q' / (k_e w0**2)], w0 =
+    sqrt(b2), input w = x_sent [m] (the command after the extra delay) and
+    phi = f_nl / k_e [m] (the specimen's load beyond k_e x); x_m = z[0].
+
+    Returns
+    -------
+    A, b_w, b_f
+        5 x 5 state matrix [1/s] and the two input columns.
+    """
+    p = actuator.plant_parameters
+    w0 = math.sqrt(p["b2"])
+    we2 = p["k_e"] / p["m_e"]
+    ce_over_m = 2.0 * p["zeta_e"] * math.sqrt(we2)
+    hu = p["a1b0"] / (p["k_e"] * w0 * w0)
+    A = [
+        [0.0, w0, 0.0, 0.0, 0.0],
+        [-we2 / w0, -ce_over_m, we2 / w0, 0.0, 0.0],
+        [0.0, -p["a2"] / p["k_e"] * w0, -p["a3"], w0, 0.0],
+        [0.0, 0.0, 0.0, 0.0, w0],
+        [-hu, 0.0, 0.0, -p["b2"] / w0, -p["b1"]],
+    ]
+    b_w = [0.0, 0.0, 0.0, 0.0, hu * p["gain"]]
+    b_f = [0.0, -we2 / w0, 0.0, 0.0, 0.0]
+    return A, b_w, b_f
+
+
+def plant_discrete(
+    actuator: Actuator, dt: float
+) -> tuple[list[list[float]], list[float], list[float], list[float]]:
+    """The plant discretised exactly at ``dt`` [s]: z_{i+1} = Phi z_i + g_w w_i + g_f phi_i + g_d (w_{i+1} - w_i).
+
+    w is a first-order hold (linear over the step), phi a zero-order hold:
+    the exponential of the augmented matrix [[A, b_w, b_f, 0], [0, 0, 0, 1/dt], 0, 0] dt.
+    """
+    A, b_w, b_f = plant_matrices(actuator)
+    n = PLANT_ORDER
+    size = n + 3
+    M = [[0.0] * size for _ in range(size)]
+    for i in range(n):
+        for j in range(n):
+            M[i][j] = A[i][j] * dt
+        M[i][n] = b_w[i] * dt
+        M[i][n + 1] = b_f[i] * dt
+    M[n][n + 2] = 1.0  # w' = (w_{i+1} - w_i) / dt, times dt
+    E = expm(M)
+    phi = [E[i][:n] for i in range(n)]
+    return (
+        phi,
+        [E[i][n] for i in range(n)],
+        [E[i][n + 1] for i in range(n)],
+        [E[i][n + 2] for i in range(n)],
+    )
+
+
+def pack(actuator: Actuator, dt: float, specimen_stiffness: float = 0.0) -> tuple:
+    """Pack an actuator for time step ``dt`` [s] into the tuple the kernels read.
+
+    ``specimen_stiffness`` k [N/m] scales the specimen's force into the
+    servo-hydraulic plant's load (L = (k_e / k) r); 0 means the benchmark's
+    linear specimen (no specimen force enters).
+    """
     actuator.validate()
     dt = require_positive("dt", dt)
+    k = float(specimen_stiffness)
+    if not (math.isfinite(k) and k >= 0.0):
+        raise RthsInputError(
+            f"specimen stiffness must be finite and >= 0, got {specimen_stiffness!r}"
+        )
     tau = float(actuator.delay)
     tau_c = tau if actuator.compensation_delay is None else float(actuator.compensation_delay)
     values = [0.0] * PACKED_SIZE
@@ -135,6 +323,15 @@ def pack(actuator: Actuator, dt: float) -> tuple:
         values[A_LAG_A], values[A_LAG_B0], values[A_LAG_B1] = a, 1.0 - b, b - a
     else:
         values[A_LAG_A], values[A_LAG_B0], values[A_LAG_B1] = 0.0, 1.0, 0.0
+    if actuator.model == "servo-hydraulic":
+        values[A_INV_K] = 1.0 / k if k > 0.0 else 0.0
+        phi, g_w, g_f, g_d = plant_discrete(actuator, dt)
+        for i in range(PLANT_ORDER):
+            for j in range(PLANT_ORDER):
+                values[A_PHI + PLANT_ORDER * i + j] = phi[i][j]
+            values[A_GW + i] = g_w[i]
+            values[A_GF + i] = g_f[i]
+            values[A_GD + i] = g_d[i]
     return tuple(values)
 
 
@@ -144,7 +341,23 @@ def history_length(packed: tuple) -> int:
 
 
 @kernel
-def actuator_step(A, sent, raw, count, lag_state, command):
+def _plant_row(A, i, z0, z1, z2, z3, z4, w0, phi, dw):
+    """Row i of the servo-hydraulic plant's discrete step (one fixed summation order)."""
+    b = A_PHI + 5 * i
+    return (
+        A[b] * z0
+        + A[b + 1] * z1
+        + A[b + 2] * z2
+        + A[b + 3] * z3
+        + A[b + 4] * z4
+        + A[A_GW + i] * w0
+        + A[A_GF + i] * phi
+        + A[A_GD + i] * dw
+    )
+
+
+@kernel
+def actuator_step(A, sent, raw, count, state, command, force):
     """Send the command x_c,{i+1} and return the measured displacement x_m,{i+1}.
 
     Parameters
@@ -159,14 +372,20 @@ def actuator_step(A, sent, raw, count, lag_state, command):
         updated in place.
     count : int
         Number of commands sent so far (the sample index of this one).
-    lag_state : float
-        Measured displacement of the first-order lag at the previous step [m].
+    state : mutable float sequence
+        The plant state (length :data:`STATE_SIZE`, zeros at the start),
+        updated in place: slot 0 is the first-order lag's x_m; the
+        servo-hydraulic plant keeps its scaled state in 0-4 and the previous
+        sent command in 5.
     command : float
         The command displacement x_c,{i+1} [m].
+    force : float
+        The specimen's restoring force r_i at the start of the step [N] (read
+        by the servo-hydraulic plant only).
 
     Returns
     -------
-    measured, count, lag_state
+    measured, count
     """
     raw[count % 4] = command
     comp = A[A_COMP]
@@ -186,10 +405,12 @@ def actuator_step(A, sent, raw, count, lag_state, command):
     sent[count % length] = value
     newest = count
     count += 1
-    if A[A_MODEL] == 1.0:  # first-order lag
+    model = A[A_MODEL]
+    if model == 1.0:  # first-order lag
         previous_sent = sent[(newest - 1) % length] if newest >= 1 else 0.0
-        lag_state = A[A_LAG_A] * lag_state + A[A_LAG_B0] * value + A[A_LAG_B1] * previous_sent
-        return lag_state, count, lag_state
+        lag = A[A_LAG_A] * state[0] + A[A_LAG_B0] * value + A[A_LAG_B1] * previous_sent
+        state[0] = lag
+        return lag, count
     # pure delay: linear interpolation of the sent history at t - tau
     s = A[A_TAU] / A[A_DT]
     k = int(math.floor(s))
@@ -197,6 +418,22 @@ def actuator_step(A, sent, raw, count, lag_state, command):
     j = newest - k
     x1 = sent[j % length] if j >= 0 else 0.0
     if frac == 0.0:
-        return x1, count, lag_state
-    x0 = sent[(j - 1) % length] if j - 1 >= 0 else 0.0
-    return (1.0 - frac) * x1 + frac * x0, count, lag_state
+        delayed = x1
+    else:
+        x0 = sent[(j - 1) % length] if j - 1 >= 0 else 0.0
+        delayed = (1.0 - frac) * x1 + frac * x0
+    if model != 2.0:
+        return delayed, count
+    # servo-hydraulic plant from t_i to t_{i+1}: x_sent linear over the step,
+    # the specimen's load beyond k_e x held at its value at t_i
+    if newest >= 1:
+        z0, z1, z2, z3, z4, w0 = state[0], state[1], state[2], state[3], state[4], state[5]
+        phi = force * A[A_INV_K] - z0 if A[A_INV_K] != 0.0 else 0.0
+        dw = delayed - w0
+        state[0] = _plant_row(A, 0, z0, z1, z2, z3, z4, w0, phi, dw)
+        state[1] = _plant_row(A, 1, z0, z1, z2, z3, z4, w0, phi, dw)
+        state[2] = _plant_row(A, 2, z0, z1, z2, z3, z4, w0, phi, dw)
+        state[3] = _plant_row(A, 3, z0, z1, z2, z3, z4, w0, phi, dw)
+        state[4] = _plant_row(A, 4, z0, z1, z2, z3, z4, w0, phi, dw)
+    state[5] = delayed
+    return state[0], count

@@ -56,7 +56,7 @@ HISTORY_ROWS = (
 
 
 @kernel
-def _run_kernel(ag, S, P, A, sent, raw, x_exact, history, limit):
+def _run_kernel(ag, S, P, A, sent, raw, plant, x_exact, history, limit):
     n = ag.shape[0]
     compare = x_exact.shape[0] == n
     record = history.shape[1] == n
@@ -65,9 +65,8 @@ def _run_kernel(ag, S, P, A, sent, raw, x_exact, history, limit):
     eps = 0.0
     xm = 0.0
     r = 0.0
-    lag = 0.0
     # t_0: the structure is at rest; the actuator's history starts with x_c,0 = 0
-    xm, count, lag = actuator_step(A, sent, raw, 0, lag, 0.0)
+    xm, count = actuator_step(A, sent, raw, 0, plant, 0.0, 0.0)
     if record:
         history[0, 0] = 0.0
         history[1, 0] = xm
@@ -87,7 +86,8 @@ def _run_kernel(ag, S, P, A, sent, raw, x_exact, history, limit):
         state = structure_predict(S, state)
         x = state[0]
         xm_old = xm
-        xm, count, lag = actuator_step(A, sent, raw, count, lag, x)
+        # r is still r_i, the specimen's force at the start of the step
+        xm, count = actuator_step(A, sent, raw, count, plant, x, r)
         r, z, eps = specimen_step(P, z, eps, xm_old, xm)
         state = structure_correct(S, state, r, ag[i])
         steps = i + 1
@@ -205,9 +205,10 @@ class NativeEngine:
         S, P, A = pack(system)
         sent = np.zeros(actuators.history_length(A))
         raw = np.zeros(actuators.RAW_LENGTH)
+        plant = np.zeros(actuators.STATE_SIZE)
         exact = np.empty(0) if x_exact is None else np.ascontiguousarray(x_exact, dtype=np.float64)
         history = np.zeros((len(HISTORY_ROWS), n if record else 0))
-        values = _run_kernel(ag, S, P, A, sent, raw, exact, history, float(limit))
+        values = _run_kernel(ag, S, P, A, sent, raw, plant, exact, history, float(limit))
         summary = dict(zip(SUMMARY_FIELDS, values, strict=True))
         summary["steps"] = int(summary["steps"])
         summary["stable"] = bool(summary["stable"])

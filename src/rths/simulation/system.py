@@ -213,7 +213,8 @@ class System:
 
     def pack_actuator(self) -> tuple:
         """The tuple :func:`rths.physics.actuators.actuator_step` reads (:func:`rths.physics.actuators.pack`)."""
-        return actuators.pack(self.actuator, self.dt)
+        # the specimen's stiffness scales its force into the servo-hydraulic plant's load
+        return actuators.pack(self.actuator, self.dt, self.specimen.stiffness)
 
 
 __all__ = ["ResolvedSpecimen", "Structure", "System"]

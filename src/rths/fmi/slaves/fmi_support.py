@@ -65,6 +65,9 @@ UNITS = {
     "N": {"kg": 1, "m": 1, "s": -2},
     "N/m": {"kg": 1, "s": -2},
     "J": {"kg": 1, "m": 2, "s": -2},
+    "1/s": {"s": -1},
+    "1/s2": {"s": -2},
+    "N/(m.s3)": {"kg": 1, "s": -5},
 }
 
 #: Relative tolerance on the communication step of a fixed-step FMU. Masters

@@ -10,6 +10,13 @@ does, so that ``measured_displacement`` at t_0 is the actuator's response to it.
 ``measured_displacement`` does not depend directly on ``command``: it is
 computed in doStep.
 
+The servo-hydraulic plant (``model = "servo-hydraulic"``) reads its parameters
+(``a1b0`` ... ``gain``, the vRTHS benchmark's nominal values by default), the
+input ``restoring_force`` (the specimen's force r_i at the start of the step;
+the master sets it from the specimen's output) and ``specimen_stiffness`` k
+(the load is (k_e / k) r; 0, the default, means the benchmark's linear
+specimen and ``restoring_force`` is not read).
+
 A communication step of N whole ``step_size`` takes N internal steps with the
 command held at the value set for the step (zero-order hold: the command
 history then steps once per communication step); any other step is refused.
@@ -24,6 +31,19 @@ from rths_actuator_physics.physics.integrators import DEFAULT_DT
 
 _step = actuators.actuator_step
 
+#: The servo-hydraulic plant's parameters: name, unit, description.
+_PLANT = (
+    ("a1b0", "N/(m.s3)", "Servo-valve gain a1*beta0 of a1b0/(s^2 + b1 s + b2)"),
+    ("b1", "1/s", "Servo-valve coefficient beta1"),
+    ("b2", "1/s2", "Servo-valve coefficient beta2"),
+    ("a3", "1/s", "Actuator pole a3 of 1/(s + a3)"),
+    ("a2", "N/m", "Control-structure interaction a2 (feedback a2 s)"),
+    ("m_e", "kg", "Mass of the benchmark's specimen on the actuator"),
+    ("zeta_e", "1", "Damping ratio of the benchmark's specimen"),
+    ("k_e", "N/m", "Stiffness of the benchmark's specimen"),
+    ("gain", "1", "Pre-gain on the reference of the proportional controller"),
+)
+
 
 class Actuator(fs.RthsSlave):
     """Delayed actuator of a real-time hybrid simulation (rths)."""
@@ -33,7 +53,8 @@ class Actuator(fs.RthsSlave):
     author = "rths"
     description = (
         "Servo-hydraulic actuator of a real-time hybrid simulation: pure delay (linear "
-        "interpolation of the command history) or first-order lag, with optional delay "
+        "interpolation of the command history), first-order lag, or the vRTHS benchmark's "
+        "servo-hydraulic plant, with optional delay "
         "compensation (polynomial extrapolation or inverse model)."
     )
 
@@ -48,7 +69,10 @@ class Actuator(fs.RthsSlave):
             "Actuator delay tau >= 0: the pure delay, or the first-order lag's time constant",
         )
         fs.string_parameter(
-            self, "model", "pure-delay", "Actuator model: pure-delay or first-order-lag"
+            self,
+            "model",
+            "pure-delay",
+            "Actuator model: pure-delay, first-order-lag or servo-hydraulic",
         )
         fs.string_parameter(
             self,
@@ -77,11 +101,29 @@ class Actuator(fs.RthsSlave):
             "m",
             "Displacement x_m the actuator imposes on the specimen at the end of the step",
         )
+        # the servo-hydraulic plant (declared after the others: their value references stay)
+        fs.input(
+            self,
+            "restoring_force",
+            0.0,
+            "N",
+            "Specimen restoring force r at the start of the step (servo-hydraulic plant)",
+        )
+        fs.parameter(
+            self,
+            "specimen_stiffness",
+            0.0,
+            "N/m",
+            "Stiffness k the specimen force is scaled by (load (k_e/k) r); 0: the benchmark's "
+            "linear specimen, restoring_force unused",
+        )
+        for name, unit, text in _PLANT:
+            fs.parameter(self, name, actuators.PLANT_PARAMETERS[name], unit, text)
         self._A = None
         self._sent = None
         self._raw = None
         self._count = 0
-        self._lag = 0.0
+        self._state = None
 
     # -- the physics (the FMI life cycle is fs.RthsSlave's)
     def initialise(self):
@@ -91,24 +133,26 @@ class Actuator(fs.RthsSlave):
             model=self.model,
             compensation=self.compensation,
             compensation_delay=None if tau_c < 0.0 else tau_c,
+            **{name: getattr(self, name) for name in actuators.PLANT_PARAMETERS},
         )
-        A = actuators.pack(model, self.step_size)
+        A = actuators.pack(model, self.step_size, self.specimen_stiffness)
         self._A = A
         # plain lists: the kernel only indexes them
         self._sent = [0.0] * actuators.history_length(A)
         self._raw = [0.0] * actuators.RAW_LENGTH
         # t_0: the structure is at rest, its history starts with the command 0
-        measured, self._count, self._lag = _step(A, self._sent, self._raw, 0, 0.0, 0.0)
+        self._state = [0.0] * actuators.STATE_SIZE
+        measured, self._count = _step(A, self._sent, self._raw, 0, self._state, 0.0, 0.0)
         self.measured_displacement = measured
         return A[actuators.A_DT]
 
     def step(self, current_time, n):
         command = self.command
         A, sent, raw = self._A, self._sent, self._raw
-        count, lag = self._count, self._lag
+        count, state, force = self._count, self._state, self.restoring_force
         # N internal steps with the command held (zero-order hold)
         for _ in range(n):
-            measured, count, lag = _step(A, sent, raw, count, lag, command)
-        self._count, self._lag = count, lag
+            measured, count = _step(A, sent, raw, count, state, command, force)
+        self._count = count
         self.measured_displacement = measured
         return True
