@@ -75,7 +75,7 @@ from ..motions import (
     scale_to_pga,
 )
 from ..motions.suites import _builtin_index
-from ..physics.actuators import COMPENSATIONS, MODELS, Actuator
+from ..physics.actuators import COMPENSATIONS, MODELS, PLANT_PARAMETERS, Actuator
 from ..physics.boucwen import ENERGY_NORMALISATIONS, PARAMETER_NAMES, PRESETS, preset_parameters
 from ..physics.integrators import DEFAULT_DT, INTEGRATORS, check_resolution
 from ..simulation.engines import ENGINES, Engine
@@ -133,7 +133,7 @@ _TOP_KEYS = {
     "search_grid": "list of times",
     "rtol": "number",
 }
-_ACTUATOR_KEYS = ("model", "compensation", "compensation_delay")
+_ACTUATOR_KEYS = ("model", "compensation", "compensation_delay", *PLANT_PARAMETERS)
 
 _DEFAULT_DAMPING = 0.02
 _DEFAULT_TARGET_PCT = 10.0
@@ -157,15 +157,21 @@ class ActuatorSpec:
     compensation_delay : float or None
         tau_c [s] the compensator assumes; None means it tracks the actuator's
         delay (perfectly tuned compensation).
+    plant : tuple of (name, value)
+        Servo-hydraulic plant parameters given by the study (the others keep
+        the benchmark's nominal values), sorted by name.
     """
 
     model: str = "pure-delay"
     compensation: str = "none"
     compensation_delay: float | None = None
+    plant: tuple[tuple[str, float], ...] = ()
 
     def actuator(self, delay: float = 0.0) -> Actuator:
         """The :class:`rths.physics.actuators.Actuator` with ``delay`` [s]."""
-        return Actuator(delay, self.model, self.compensation, self.compensation_delay)
+        return Actuator(
+            delay, self.model, self.compensation, self.compensation_delay, **dict(self.plant)
+        )
 
     @property
     def label(self) -> str:
@@ -173,6 +179,8 @@ class ActuatorSpec:
         label = self.actuator().label
         if self.compensation_delay is not None:
             label += f"@{self.compensation_delay * 1e3:g}ms"
+        if self.plant:
+            label += "[" + ",".join(f"{k}={v:g}" for k, v in self.plant) + "]"
         return label
 
 
@@ -423,6 +431,9 @@ class Task:
             inputs["params"] = dict(sp.params)
         if st.mass != _DEFAULT_MASS:
             inputs["mass"] = st.mass
+        if a.model == "servo-hydraulic":
+            # every plant value, so that a change of the nominal values changes the id
+            inputs["actuator"]["plant"] = a.actuator().plant_parameters
         return inputs
 
     def load_motion(self, load: Callable[[str], Motion] = load_motion) -> tuple[Motion, Motion]:
@@ -978,7 +989,23 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
                 if "compensation_delay" in table
                 else None
             )
-            specs.append(ActuatorSpec(model, comp, tau_c))
+            plant = []
+            for name in PLANT_PARAMETERS:
+                if name in table:
+                    if model != "servo-hydraulic":
+                        raise check.fail(
+                            f"{key}.{name}", 'a plant parameter needs model = "servo-hydraulic"'
+                        )
+                    zero_ok = name in ("a2", "zeta_e")
+                    plant.append(
+                        (
+                            name,
+                            check.number(
+                                f"{key}.{name}", table[name], minimum=0.0, strict=not zero_ok
+                            ),
+                        )
+                    )
+            specs.append(ActuatorSpec(model, comp, tau_c, tuple(sorted(plant))))
         actuators = check.unique("actuators", specs)
 
     targets = (

@@ -15,7 +15,7 @@ import sys
 
 from ..errors import RthsInputError, require_delay, require_positive
 from ..motions import check_sampling
-from ..physics.actuators import COMPENSATIONS, MODELS, Actuator
+from ..physics.actuators import COMPENSATIONS, MODELS, PLANT_PARAMETERS, Actuator
 from ..physics.boucwen import ENERGY_NORMALISATIONS, PRESETS
 from ..physics.integrators import DEFAULT_DT, INTEGRATORS, check_resolution
 from ..simulation.engines import ENGINES
@@ -172,6 +172,36 @@ def add_actuator_arguments(parser: argparse.ArgumentParser, delay: bool = True) 
         default=None,
         help="delay the compensator assumes (default: the actuator delay)",
     )
+    g.add_argument(
+        "--actuator-param",
+        metavar="NAME=VALUE",
+        action="append",
+        default=[],
+        help=(
+            "a servo-hydraulic plant parameter (a1b0, b1, b2, a3, a2, m_e, zeta_e, k_e, gain; "
+            "default the vRTHS benchmark's nominal values); repeatable"
+        ),
+    )
+
+
+def plant_parameters_from(items: list[str], option: str = "--actuator-param") -> dict[str, float]:
+    """``["b1=430", ...]`` -> ``{"b1": 430.0}``, names checked against the plant's."""
+    out: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise RthsInputError(f"{option} expects NAME=VALUE, got {item!r}")
+        if name not in PLANT_PARAMETERS:
+            raise RthsInputError(
+                f"{option}: unknown servo-hydraulic parameter {name!r}; known: "
+                f"{', '.join(PLANT_PARAMETERS)}"
+            )
+        try:
+            out[name] = float(value)
+        except ValueError:
+            raise RthsInputError(f"{option} {name}: {value!r} is not a number") from None
+    return out
 
 
 def parse_params(items: list[str]) -> dict[str, float]:
@@ -255,7 +285,10 @@ def actuator_from_args(args: argparse.Namespace, delay: float | None = None) -> 
         comp_delay = require_delay(
             "--compensation-delay", parse_time(args.compensation_delay, "--compensation-delay")
         )
-    return Actuator(delay, args.actuator, args.compensation, comp_delay).validate()
+    plant = plant_parameters_from(getattr(args, "actuator_param", []) or [])
+    if plant and args.actuator != "servo-hydraulic":
+        raise RthsInputError("--actuator-param needs --actuator servo-hydraulic")
+    return Actuator(delay, args.actuator, args.compensation, comp_delay, **plant).validate()
 
 
 def note_if_undersampled(dt: float, motions) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from ..errors import RthsInputError, check_writable, writing
@@ -30,11 +31,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     b = fsub.add_parser(
         "build",
-        help="build Structure.fmu, Actuator.fmu and Specimen.fmu",
+        help="build Structure.fmu, Actuator.fmu, Specimen.fmu and ServoHydraulic.fmu",
         description=(
-            "Build the substructure FMUs. Without --out they go to the cache "
-            "($RTHS_FMU_CACHE, default ~/.cache/rths/fmus/<hash>/), reused until their "
-            "sources change."
+            "Build the substructure FMUs, and ServoHydraulic.fmu (the vRTHS benchmark's "
+            "servo-hydraulic plant in C) where a C compiler exists ($CC, cc, gcc or clang). "
+            "Without --out they go to the cache ($RTHS_FMU_CACHE, default "
+            "~/.cache/rths/fmus/<hash>/), reused until their sources change."
         ),
     )
     b.add_argument("--out", metavar="DIR", help="build into DIR instead of the cache")
@@ -76,7 +78,14 @@ def _missing_action(parser: argparse.ArgumentParser) -> int:
 
 
 def run_build(args: argparse.Namespace) -> int:
-    from ..fmi.build import build_fmus, cache_root, source_hash  # lazy: pythonfmu on use
+    from ..fmi.build import (  # lazy: pythonfmu on use
+        NO_COMPILER,
+        SERVOHYDRAULIC,
+        build_fmus,
+        cache_root,
+        servohydraulic_fmu,
+        source_hash,
+    )
 
     if args.out is None:
         paths = build_fmus(force=args.force)  # the cache names its own errors
@@ -84,6 +93,13 @@ def run_build(args: argparse.Namespace) -> int:
         check_writable(args.out, "--out", directory=True)
         with writing(args.out, "--out"):
             paths = build_fmus(args.out, force=args.force)
+    # the C plant where a compiler exists; without one the Python FMUs still are built
+    c_failed = False
+    try:
+        paths = {**paths, SERVOHYDRAULIC: servohydraulic_fmu(args.out, force=args.force)}
+    except RthsInputError as exc:
+        print(f"rths fmus build: {exc}", file=sys.stderr)
+        c_failed = str(exc) != NO_COMPILER
     problems = {}
     if args.validate:
         from fmpy.validation import validate_fmu  # lazy: fmpy (~50 ms)
@@ -102,7 +118,7 @@ def run_build(args: argparse.Namespace) -> int:
             if args.validate:
                 line += "  " + ("valid" if not problems[model] else "; ".join(problems[model]))
             print(line)
-    return 1 if any(problems.values()) else 0
+    return 1 if any(problems.values()) or c_failed else 0
 
 
 def run_export_ssp(args: argparse.Namespace) -> int:

@@ -8,6 +8,11 @@ FMUs
     variables.
 ``GroundMotion.fmu``
     one motion as a source FMU, built per motion by :func:`build_groundmotion_fmu`.
+``ServoHydraulic.fmu``
+    the vRTHS benchmark's servo-hydraulic plant written in C (sources in
+    ``rths/fmi/servohydraulic/``, compiled against fmpy's FMI 2.0 headers by
+    the C compiler found: ``$CC``, ``cc``, ``gcc`` or ``clang``), built beside
+    the others on demand by :func:`servohydraulic_fmu` (and by ``rths fmus build``).
 
 Every FMU bundles its own copy of the kernels as a uniquely named package
 (``rths_structure_physics``, ...) laid out like rths itself (``errors.py``,
@@ -31,9 +36,12 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
+import shlex
 import shutil
+import subprocess
 import sys
 import tempfile
+import zipfile
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 
@@ -96,6 +104,19 @@ _PACKAGE_DIR = Path(__file__).resolve().parents[1]  # the rths package
 _SOURCE_DIR = Path(__file__).resolve().parent / "slaves"
 _MOTION_CSV = "ground_motion.csv"
 
+#: The C FMU: model identifier and its source files (package data).
+SERVOHYDRAULIC = "ServoHydraulic"
+_C_DIR = Path(__file__).resolve().parent / "servohydraulic"
+_C_SOURCE = "servohydraulic.c"
+_C_FILES = (_C_SOURCE, "modelDescription.xml")
+#: -ffp-contract=off: no fused multiply-add, so that the C plant repeats the
+#: Python kernel's floating-point operations exactly.
+C_FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-ffp-contract=off")
+NO_COMPILER = (
+    "no C compiler found ($CC, cc, gcc or clang): ServoHydraulic.fmu (the C servo-hydraulic "
+    "plant) is not built; the Python FMUs are"
+)
+
 
 def physics_package(model: str) -> str:
     """Name of the kernel package bundled into the FMU ``model``."""
@@ -110,6 +131,8 @@ def _slave_sources() -> dict[str, bytes]:
     for name in KERNEL_FILES:
         files[f"kernels/{name}"] = (_PACKAGE_DIR / name).read_bytes()
     files[f"kernels/{_KERNEL_MODULE}"] = IDENTITY_KERNEL.encode()
+    for name in _C_FILES:
+        files[f"c/{name}"] = (_C_DIR / name).read_bytes()
     return files
 
 
@@ -271,6 +294,103 @@ def ensure_fmus() -> dict[str, Path]:
     return paths
 
 
+def find_c_compiler() -> list[str] | None:
+    """The C compiler command: ``$CC`` if set (and found), else ``cc``, ``gcc`` or ``clang``."""
+    env = os.environ.get("CC", "").strip()
+    if env:
+        words = shlex.split(env)
+        path = shutil.which(words[0])
+        return [path, *words[1:]] if path else None
+    for name in ("cc", "gcc", "clang"):
+        path = shutil.which(name)
+        if path:
+            return [path]
+    return None
+
+
+def fmi2_headers() -> Path:
+    """The directory of the FMI 2.0 headers that fmpy ships (``fmi2Functions.h``)."""
+    import fmpy  # lazy: only to build the C FMU
+
+    return Path(fmpy.__file__).resolve().parent / "c-code"
+
+
+def build_servohydraulic_fmu(out: str | os.PathLike) -> Path:
+    """Compile the C servo-hydraulic plant into the FMU file ``out``.
+
+    The FMU holds ``modelDescription.xml``, ``binaries/<platform>/ServoHydraulic.<ext>``
+    and ``sources/servohydraulic.c`` (so that others can rebuild it). Written
+    aside and renamed: never a partial file.
+
+    Raises
+    ------
+    RthsInputError
+        :data:`NO_COMPILER` where no C compiler exists, or the compiler's error.
+    """
+    import fmpy  # lazy
+
+    compiler = find_c_compiler()
+    if compiler is None:
+        raise RthsInputError(NO_COMPILER)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    binary = f"binaries/{fmpy.platform}/{SERVOHYDRAULIC}{fmpy.sharedLibraryExtension}"
+    with tempfile.TemporaryDirectory(prefix="rths-servohydraulic-") as tmp:
+        library = Path(tmp) / f"{SERVOHYDRAULIC}{fmpy.sharedLibraryExtension}"
+        command = [
+            *compiler,
+            *C_FLAGS,
+            "-I",
+            str(fmi2_headers()),
+            str(_C_DIR / _C_SOURCE),
+            "-o",
+            str(library),
+            "-lm",
+        ]
+        done = subprocess.run(command, capture_output=True, text=True)
+        if done.returncode != 0:
+            first = (done.stderr or done.stdout).strip().splitlines()
+            raise RthsInputError(
+                f"compiling ServoHydraulic.fmu with {compiler[0]} failed: "
+                + (first[0] if first else f"exit code {done.returncode}")
+            )
+        partial = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as fmu:
+            fmu.write(_C_DIR / "modelDescription.xml", "modelDescription.xml")
+            fmu.write(_C_DIR / _C_SOURCE, f"sources/{_C_SOURCE}")
+            fmu.write(library, binary)
+        os.replace(partial, out)
+    return out
+
+
+def servohydraulic_fmu(dest: str | os.PathLike | None = None, force: bool = False) -> Path:
+    """Path of ServoHydraulic.fmu, beside the cached FMU set (built on first use).
+
+    Parameters
+    ----------
+    dest : path, optional
+        Directory to build into instead of the cache (``cache_root() / source_hash()``).
+    force : bool
+        Rebuild even if it exists.
+
+    Raises
+    ------
+    RthsInputError
+        Where no C compiler exists (:data:`NO_COMPILER`).
+    """
+    if dest is None:
+        target = cache_root() / source_hash()
+    else:
+        target = Path(dest)
+    path = target / f"{SERVOHYDRAULIC}.fmu"
+    if path.is_file() and not force:
+        return path
+    if dest is None:
+        with writing(cache_root(), "RTHS_FMU_CACHE"):
+            return build_servohydraulic_fmu(path)
+    return build_servohydraulic_fmu(path)
+
+
 def motion_csv(time: np.ndarray, acceleration: np.ndarray, description: str = "") -> str:
     """The CSV text a GroundMotion FMU reads (17 significant digits: exact round trip)."""
     time = np.asarray(time, dtype=np.float64)
@@ -319,9 +439,15 @@ def build_groundmotion_fmu(
 
 __all__ = [
     "BUILD_FORMAT",
+    "NO_COMPILER",
+    "SERVOHYDRAULIC",
     "SUBSTRUCTURES",
     "build_fmus",
     "build_groundmotion_fmu",
+    "build_servohydraulic_fmu",
+    "find_c_compiler",
+    "fmi2_headers",
+    "servohydraulic_fmu",
     "cache_root",
     "ensure_fmus",
     "motion_csv",
