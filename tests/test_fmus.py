@@ -58,6 +58,18 @@ EXPECTED = {
         "step_size": ("parameter", "s"),
         "command": ("input", "m"),
         "measured_displacement": ("output", "m"),
+        # the servo-hydraulic plant
+        "restoring_force": ("input", "N"),
+        "specimen_stiffness": ("parameter", "N/m"),
+        "a1b0": ("parameter", "N/(m.s3)"),
+        "b1": ("parameter", "1/s"),
+        "b2": ("parameter", "1/s2"),
+        "a3": ("parameter", "1/s"),
+        "a2": ("parameter", "N/m"),
+        "m_e": ("parameter", "kg"),
+        "zeta_e": ("parameter", "1"),
+        "k_e": ("parameter", "N/m"),
+        "gain": ("parameter", "1"),
     },
     "Specimen": {
         "stiffness": ("parameter", "N/m"),
@@ -235,8 +247,11 @@ def test_build_leaves_no_modules_behind(fmu_paths, tmp_path):
 def test_cli_build(fmu_paths, capsys):
     assert cli_main(["fmus", "build", "--validate", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["fmus"] == {m: str(p) for m, p in fmu_paths.items()}
-    assert out["problems"] == {"Structure": [], "Actuator": [], "Specimen": []}
+    expected = {m: str(p) for m, p in fmu_paths.items()}
+    if fmus.find_c_compiler() is not None:  # the C plant, beside the others
+        expected["ServoHydraulic"] = str(fmus.servohydraulic_fmu())
+    assert out["fmus"] == expected
+    assert out["problems"] == {m: [] for m in expected}
 
 
 def _instance(path, name):
@@ -333,8 +348,9 @@ def test_structure_substeps_a_multiple_of_its_step(fmu_paths):
 def test_actuator_substeps_with_the_command_held(fmu_paths):
     path = fmu_paths["Actuator"]
     params = {"delay": 0.01}
-    rc1, fine, err1 = _fmpy_simulate(path, DT, 0.05, params, {"command": 0.02})
-    rc4, coarse, err4 = _fmpy_simulate(path, 4 * DT, 0.05, params, {"command": 0.02})
+    inputs = {"command": 0.02, "restoring_force": 0.0}  # every input, or fmpy warns on stdout
+    rc1, fine, err1 = _fmpy_simulate(path, DT, 0.05, params, inputs)
+    rc4, coarse, err4 = _fmpy_simulate(path, 4 * DT, 0.05, params, inputs)
     assert rc1 == 0 and rc4 == 0, err1 + err4
     assert coarse["measured_displacement"] == fine["measured_displacement"][::4]
     measured = np.array(coarse["measured_displacement"])

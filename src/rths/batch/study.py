@@ -990,18 +990,22 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
                 else None
             )
             plant = []
-            for name in PLANT_PARAMETERS:
-                if name in table:
+            for plant_name in PLANT_PARAMETERS:
+                if plant_name in table:
                     if model != "servo-hydraulic":
                         raise check.fail(
-                            f"{key}.{name}", 'a plant parameter needs model = "servo-hydraulic"'
+                            f"{key}.{plant_name}",
+                            'a plant parameter needs model = "servo-hydraulic"',
                         )
-                    zero_ok = name in ("a2", "zeta_e")
+                    zero_ok = plant_name in ("a2", "zeta_e")
                     plant.append(
                         (
-                            name,
+                            plant_name,
                             check.number(
-                                f"{key}.{name}", table[name], minimum=0.0, strict=not zero_ok
+                                f"{key}.{plant_name}",
+                                table[plant_name],
+                                minimum=0.0,
+                                strict=not zero_ok,
                             ),
                         )
                     )
