@@ -44,7 +44,7 @@ def drive(actuator, commands, forces=None, k=0.0, dt=DT):
     A = actuators.pack(actuator, dt, k)
     sent = np.zeros(actuators.history_length(A))
     raw = np.zeros(actuators.RAW_LENGTH)
-    state = np.zeros(actuators.STATE_SIZE)
+    state = np.array(actuators.initial_state(A))
     forces = np.zeros(len(commands)) if forces is None else forces
     out, count = [], 0
     for i, c in enumerate(commands):

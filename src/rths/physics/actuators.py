@@ -82,11 +82,19 @@ PLANT_PARAMETERS = {
 }
 _PLANT_MAY_BE_ZERO = ("a2", "zeta_e")
 
-#: Length of the plant state array the caller keeps (slot 0: the first-order
-#: lag's x_m; servo-hydraulic: 5 scaled states and the previous sent command).
+#: Length of the dynamic part of the plant state array the caller keeps
+#: (:func:`initial_state`): slot 0 is the first-order lag's x_m; the
+#: servo-hydraulic plant keeps its 5 scaled states in 0-4 and the previous
+#: sent command in 5, followed by its coefficients (slots ``ST_*``).
 STATE_SIZE = 6
 #: Order of the servo-hydraulic plant.
 PLANT_ORDER = 5
+# the plant's coefficients in the state array, in the packed tuple's order
+ST_INV_K = STATE_SIZE
+ST_PHI = ST_INV_K + 1
+ST_GW = ST_PHI + 25
+ST_GF = ST_GW + 5
+ST_GD = ST_GF + 5
 
 COMP_NONE = 0
 COMP_POLYNOMIAL = 1
@@ -100,14 +108,19 @@ RAW_LENGTH = 4
 # module-level ints as compile-time constants. A_W0 .. A_W0 + 3 hold the
 # extrapolation weights.
 A_MODEL, A_TAU, A_DT, A_COMP, A_ORDER, A_INV_A, A_LAG_A, A_LAG_B0, A_LAG_B1, A_W0 = range(10)
-# servo-hydraulic: 1/k (0: no specimen force), Phi (5 x 5, row-major), the
-# input columns of the sent command w_i, of phi_i = f_nl / k_e, of w_{i+1} - w_i
-A_INV_K = 14
-A_PHI = 15
+PACKED_SIZE = 14
+# servo-hydraulic only, after those: 1/k (0: no specimen force), Phi (5 x 5,
+# row-major), the input columns of the sent command w_i, of phi_i = f_nl / k_e
+# and of w_{i+1} - w_i. The other models keep the 14-value tuple (numba passes
+# it by value: 41 more values cost the pure delay ~50 % per step, measured);
+# :func:`initial_state` copies these into the plant's state array, where the
+# kernel reads them.
+A_INV_K = PACKED_SIZE
+A_PHI = A_INV_K + 1
 A_GW = A_PHI + 25
 A_GF = A_GW + 5
 A_GD = A_GF + 5
-PACKED_SIZE = A_GD + 5
+PLANT_PACKED_SIZE = A_GD + 5
 
 
 @dataclass(frozen=True)
@@ -302,7 +315,8 @@ def pack(actuator: Actuator, dt: float, specimen_stiffness: float = 0.0) -> tupl
         )
     tau = float(actuator.delay)
     tau_c = tau if actuator.compensation_delay is None else float(actuator.compensation_delay)
-    values = [0.0] * PACKED_SIZE
+    size = PLANT_PACKED_SIZE if actuator.model == "servo-hydraulic" else PACKED_SIZE
+    values = [0.0] * size
     values[A_MODEL] = float(MODELS[actuator.model])
     values[A_TAU] = tau
     values[A_DT] = dt
@@ -340,20 +354,90 @@ def history_length(packed: tuple) -> int:
     return int(math.floor(packed[A_TAU] / packed[A_DT])) + 3
 
 
+def initial_state(packed: tuple) -> list[float]:
+    """The plant state array at rest for :func:`actuator_step` (the caller keeps it).
+
+    :data:`STATE_SIZE` zeros, then for the servo-hydraulic plant its discrete
+    coefficients (from the packed tuple), which the kernel reads there.
+    """
+    return [0.0] * STATE_SIZE + [float(v) for v in packed[PACKED_SIZE:]]
+
+
 @kernel
-def _plant_row(A, i, z0, z1, z2, z3, z4, w0, phi, dw):
-    """Row i of the servo-hydraulic plant's discrete step (one fixed summation order)."""
-    b = A_PHI + 5 * i
-    return (
-        A[b] * z0
-        + A[b + 1] * z1
-        + A[b + 2] * z2
-        + A[b + 3] * z3
-        + A[b + 4] * z4
-        + A[A_GW + i] * w0
-        + A[A_GF + i] * phi
-        + A[A_GD + i] * dw
-    )
+def _delayed(A, sent, newest, length):
+    """The sent history at t - tau by linear interpolation (the pure delay's reading)."""
+    s = A[A_TAU] / A[A_DT]
+    k = int(math.floor(s))
+    frac = s - k
+    j = newest - k
+    x1 = sent[j % length] if j >= 0 else 0.0
+    if frac == 0.0:
+        return x1
+    x0 = sent[(j - 1) % length] if j - 1 >= 0 else 0.0
+    return (1.0 - frac) * x1 + frac * x0
+
+
+@kernel
+def _plant_step(state, newest, delayed, force):
+    """Advance the servo-hydraulic plant by one step; return x_m,{i+1} [m]."""
+    # from t_i to t_{i+1}: x_sent linear over the step,
+    # the specimen's load beyond k_e x held at its value at t_i
+    if newest >= 1:
+        z0, z1, z2, z3, z4, w0 = state[0], state[1], state[2], state[3], state[4], state[5]
+        phi = force * state[ST_INV_K] - z0 if state[ST_INV_K] != 0.0 else 0.0
+        dw = delayed - w0
+        state[0] = (
+            state[ST_PHI + 0] * z0
+            + state[ST_PHI + 1] * z1
+            + state[ST_PHI + 2] * z2
+            + state[ST_PHI + 3] * z3
+            + state[ST_PHI + 4] * z4
+            + state[ST_GW + 0] * w0
+            + state[ST_GF + 0] * phi
+            + state[ST_GD + 0] * dw
+        )
+        state[1] = (
+            state[ST_PHI + 5] * z0
+            + state[ST_PHI + 6] * z1
+            + state[ST_PHI + 7] * z2
+            + state[ST_PHI + 8] * z3
+            + state[ST_PHI + 9] * z4
+            + state[ST_GW + 1] * w0
+            + state[ST_GF + 1] * phi
+            + state[ST_GD + 1] * dw
+        )
+        state[2] = (
+            state[ST_PHI + 10] * z0
+            + state[ST_PHI + 11] * z1
+            + state[ST_PHI + 12] * z2
+            + state[ST_PHI + 13] * z3
+            + state[ST_PHI + 14] * z4
+            + state[ST_GW + 2] * w0
+            + state[ST_GF + 2] * phi
+            + state[ST_GD + 2] * dw
+        )
+        state[3] = (
+            state[ST_PHI + 15] * z0
+            + state[ST_PHI + 16] * z1
+            + state[ST_PHI + 17] * z2
+            + state[ST_PHI + 18] * z3
+            + state[ST_PHI + 19] * z4
+            + state[ST_GW + 3] * w0
+            + state[ST_GF + 3] * phi
+            + state[ST_GD + 3] * dw
+        )
+        state[4] = (
+            state[ST_PHI + 20] * z0
+            + state[ST_PHI + 21] * z1
+            + state[ST_PHI + 22] * z2
+            + state[ST_PHI + 23] * z3
+            + state[ST_PHI + 24] * z4
+            + state[ST_GW + 4] * w0
+            + state[ST_GF + 4] * phi
+            + state[ST_GD + 4] * dw
+        )
+    state[5] = delayed
+    return state[0]
 
 
 @kernel
@@ -373,10 +457,10 @@ def actuator_step(A, sent, raw, count, state, command, force):
     count : int
         Number of commands sent so far (the sample index of this one).
     state : mutable float sequence
-        The plant state (length :data:`STATE_SIZE`, zeros at the start),
-        updated in place: slot 0 is the first-order lag's x_m; the
-        servo-hydraulic plant keeps its scaled state in 0-4 and the previous
-        sent command in 5.
+        The plant state, :func:`initial_state` at the start, updated in
+        place: slot 0 is the first-order lag's x_m; the servo-hydraulic plant
+        keeps its scaled state in 0-4, the previous sent command in 5 and its
+        coefficients after them.
     command : float
         The command displacement x_c,{i+1} [m].
     force : float
@@ -411,6 +495,9 @@ def actuator_step(A, sent, raw, count, state, command, force):
         lag = A[A_LAG_A] * state[0] + A[A_LAG_B0] * value + A[A_LAG_B1] * previous_sent
         state[0] = lag
         return lag, count
+    if model == 2.0:  # servo-hydraulic: the pure delay, then the plant
+        delayed = _delayed(A, sent, newest, length)
+        return _plant_step(state, newest, delayed, force), count
     # pure delay: linear interpolation of the sent history at t - tau
     s = A[A_TAU] / A[A_DT]
     k = int(math.floor(s))
@@ -418,22 +505,6 @@ def actuator_step(A, sent, raw, count, state, command, force):
     j = newest - k
     x1 = sent[j % length] if j >= 0 else 0.0
     if frac == 0.0:
-        delayed = x1
-    else:
-        x0 = sent[(j - 1) % length] if j - 1 >= 0 else 0.0
-        delayed = (1.0 - frac) * x1 + frac * x0
-    if model != 2.0:
-        return delayed, count
-    # servo-hydraulic plant from t_i to t_{i+1}: x_sent linear over the step,
-    # the specimen's load beyond k_e x held at its value at t_i
-    if newest >= 1:
-        z0, z1, z2, z3, z4, w0 = state[0], state[1], state[2], state[3], state[4], state[5]
-        phi = force * A[A_INV_K] - z0 if A[A_INV_K] != 0.0 else 0.0
-        dw = delayed - w0
-        state[0] = _plant_row(A, 0, z0, z1, z2, z3, z4, w0, phi, dw)
-        state[1] = _plant_row(A, 1, z0, z1, z2, z3, z4, w0, phi, dw)
-        state[2] = _plant_row(A, 2, z0, z1, z2, z3, z4, w0, phi, dw)
-        state[3] = _plant_row(A, 3, z0, z1, z2, z3, z4, w0, phi, dw)
-        state[4] = _plant_row(A, 4, z0, z1, z2, z3, z4, w0, phi, dw)
-    state[5] = delayed
-    return state[0], count
+        return x1, count
+    x0 = sent[(j - 1) % length] if j - 1 >= 0 else 0.0
+    return (1.0 - frac) * x1 + frac * x0, count

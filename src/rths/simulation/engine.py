@@ -205,7 +205,7 @@ class NativeEngine:
         S, P, A = pack(system)
         sent = np.zeros(actuators.history_length(A))
         raw = np.zeros(actuators.RAW_LENGTH)
-        plant = np.zeros(actuators.STATE_SIZE)
+        plant = np.array(actuators.initial_state(A))
         exact = np.empty(0) if x_exact is None else np.ascontiguousarray(x_exact, dtype=np.float64)
         history = np.zeros((len(HISTORY_ROWS), n if record else 0))
         values = _run_kernel(ag, S, P, A, sent, raw, plant, exact, history, float(limit))

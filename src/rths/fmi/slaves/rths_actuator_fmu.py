@@ -141,7 +141,7 @@ class Actuator(fs.RthsSlave):
         self._sent = [0.0] * actuators.history_length(A)
         self._raw = [0.0] * actuators.RAW_LENGTH
         # t_0: the structure is at rest, its history starts with the command 0
-        self._state = [0.0] * actuators.STATE_SIZE
+        self._state = actuators.initial_state(A)
         measured, self._count = _step(A, self._sent, self._raw, 0, self._state, 0.0, 0.0)
         self.measured_displacement = measured
         return A[actuators.A_DT]
