@@ -360,3 +360,18 @@ def test_cli_build_without_compiler_still_builds_the_python_fmus(monkeypatch, tm
     assert code == 0
     assert build.NO_COMPILER in captured.err
     assert "Actuator" in captured.out and "ServoHydraulic" not in captured.out
+
+
+def test_ssp_connects_the_specimen_force_to_the_plant_only_for_it():
+    from rths.fmi import ssp
+
+    system = prepare(
+        synthetic_motion(duration=0.2, dt=DT), DT, Structure(1.0, 0.02, 1.0), Specimen("linear"),
+        "CR", "native",
+    ).system  # fmt: skip
+    needle = b'startElement="specimen" startConnector="restoring_force" endElement="actuator"'
+    for actuator, expected in ((Actuator(0.0, "servo-hydraulic"), True), (Actuator(0.002), False)):
+        xml = ssp.system_structure_xml(fmu_parameters(system.with_actuator(actuator)), DT, 1.0)
+        assert (needle in xml) is expected
+        # the structure's input, and the actuator's with the plant
+        assert xml.count(b'<ssd:Connector name="restoring_force" kind="input"') == 1 + expected

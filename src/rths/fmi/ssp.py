@@ -103,6 +103,9 @@ CONNECTIONS = (
     ("groundmotion", "ground_acceleration", "structure", "ground_acceleration"),
 )
 
+#: With the servo-hydraulic actuator model: the specimen's force loads the plant.
+PLANT_CONNECTION = ("specimen", "restoring_force", "actuator", "restoring_force")
+
 _COMPONENT_FMU = {
     "structure": "Structure",
     "actuator": "Actuator",
@@ -140,7 +143,11 @@ def system_structure_xml(
         {"name": name, "description": description or "RTHS loop: structure, actuator, specimen"},
     )
     elements = SubElement(system, _q(_SSD, "Elements"))
+    # the servo-hydraulic plant is loaded by the specimen's force: one more connection
+    plant = parameters.get("actuator", {}).get("model") == "servo-hydraulic"
     for component, connectors in CONNECTORS.items():
+        if plant and component == "actuator":
+            connectors = {**connectors, "restoring_force": ("input", "N")}
         node = SubElement(
             elements,
             _q(_SSD, "Component"),
@@ -172,7 +179,8 @@ def system_structure_xml(
                         raise RthsInputError(f"{component}.{pname} = {value!r} is not finite")
                     SubElement(par, _q(_SSV, "Real"), {"value": repr(float(value))})
     connections = SubElement(system, _q(_SSD, "Connections"))
-    for start, start_con, end, end_con in CONNECTIONS:
+    loop = CONNECTIONS + (PLANT_CONNECTION,) if plant else CONNECTIONS
+    for start, start_con, end, end_con in loop:
         SubElement(
             connections,
             _q(_SSD, "Connection"),
