@@ -375,3 +375,54 @@ def test_ssp_connects_the_specimen_force_to_the_plant_only_for_it():
         assert (needle in xml) is expected
         # the structure's input, and the actuator's with the plant
         assert xml.count(b'<ssd:Connector name="restoring_force" kind="input"') == 1 + expected
+
+
+def _study(tmp_path, actuators: str):
+    from rths.batch.study import load_study
+
+    path = tmp_path / "s.toml"
+    path.write_text(
+        'name = "sh"\nmotions = ["farfield/1/a"]\nfrequencies = [1.0]\npresets = ["linear"]\n'
+        f"actuators = [{actuators}]\n"
+    )
+    return load_study(path)
+
+
+def test_study_reads_plant_parameters_and_hashes_them(tmp_path):
+    nominal = _study(tmp_path, '{ model = "servo-hydraulic" }').tasks()[0]
+    changed = _study(tmp_path, '{ model = "servo-hydraulic", a3 = 4.0 }').tasks()[0]
+    assert nominal.actuator.actuator(0.002).plant_parameters == PLANT_PARAMETERS
+    assert changed.actuator.actuator(0.002).a3 == 4.0 and changed.actuator.label.endswith("[a3=4]")
+    assert nominal.inputs()["actuator"]["plant"]["a3"] == 3.3
+    assert nominal.task_id != changed.task_id
+    plain = _study(tmp_path, '{ model = "pure-delay" }').tasks()[0]
+    assert "plant" not in plain.inputs()["actuator"]  # existing studies keep their ids
+    with pytest.raises(RthsInputError, match=r"actuators\[0\]\.b1: a plant parameter needs"):
+        _study(tmp_path, '{ model = "pure-delay", b1 = 3.0 }')
+    with pytest.raises(RthsInputError, match=r"actuators\[0\]\.b1: must be > 0"):
+        _study(tmp_path, '{ model = "servo-hydraulic", b1 = -3.0 }')
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--actuator-param", "bogus=1"], "unknown servo-hydraulic parameter 'bogus'"),
+        (["--actuator-param", "b2=-4"], "actuator parameter b2 must be finite and > 0"),
+        (["--actuator-param", "b2"], "--actuator-param expects NAME=VALUE"),
+    ],
+)
+def test_cli_actuator_param_errors(args, message, capsys):
+    from rths.cli import main as cli_main
+
+    base = ["simulate", "--motion", "farfield/1/a", "--freq", "1", "--actuator", "servo-hydraulic"]
+    assert cli_main([*base, *args]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
+
+
+def test_cli_actuator_param_needs_the_plant(capsys):
+    from rths.cli import main as cli_main
+
+    args = ["simulate", "--motion", "farfield/1/a", "--freq", "1", "--actuator-param", "a3=4"]
+    assert cli_main(args) == 2
+    assert "--actuator-param needs --actuator servo-hydraulic" in capsys.readouterr().err

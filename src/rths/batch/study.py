@@ -27,6 +27,8 @@ examples in ``orchestration/README.md``; in short::
     [[actuators]]
     model = "pure-delay"
     compensation = "none"
+    # model = "servo-hydraulic" takes the plant's parameters as keys too
+    # (a1b0, b1, b2, a3, a2, m_e, zeta_e, k_e, gain; default the vRTHS benchmark's)
 
 Validation is strict: an unknown key, a value of the wrong type, an empty list
 or a duplicate value raises :class:`rths.errors.RthsInputError` naming the file
