@@ -19,6 +19,10 @@ What is timed
   fmi2DoStep and one fmi2GetReal, in µs per step; beside it the Python
   Actuator.fmu (pythonfmu) doing the same with ``model = servo-hydraulic``.
   Needs a C compiler for the C FMU (skipped with a note otherwise).
+* A whole co-simulation run (rths's master, Gauss-Seidel, 10 s of the motion,
+  stiffness-significant specimen) with the Python Actuator.fmu
+  (``servo-hydraulic``) and with ServoHydraulic.fmu as the actuator, in µs
+  per step.
 """
 
 from __future__ import annotations
@@ -128,6 +132,44 @@ def fmu_alone(n: int, reps: int) -> None:
         print(f"{label:<26} {best:12.2f} {med:8.2f}")
 
 
+def cosim(ag: np.ndarray, reps: int) -> None:
+    from rths.errors import RthsInputError
+    from rths.fmi import build
+    from rths.fmi.engine import fmu_parameters
+    from rths.fmi.master import CosimSystem
+    from rths.physics.actuators import Actuator
+    from rths.simulation.run import Specimen, Structure, prepare
+
+    prepared = prepare(
+        ag, DT, Structure(1.0, 0.02, 1.0), Specimen("stiffness-significant", strength_ratio=4.0)
+    )
+    system = prepared.system.with_actuator(Actuator(0.0, "servo-hydraulic"))
+    parameters = fmu_parameters(system)
+    fmus = build.ensure_fmus()
+    cases = [("Actuator.fmu (pythonfmu)", fmus["Actuator"], parameters)]
+    try:
+        c_parameters = {**parameters, "actuator": dict(parameters["actuator"])}
+        for name in ("model", "compensation", "compensation_delay"):
+            del c_parameters["actuator"][name]
+        cases.append(("ServoHydraulic.fmu (C)", build.servohydraulic_fmu(), c_parameters))
+    except RthsInputError as exc:
+        print(f"C FMU skipped: {exc}")
+    print(f"\nco-simulation run (Gauss-Seidel, {ag.size} steps), actuator:")
+    print(f"{'FMU':<26} {'best µs/step':>12} {'median':>8}")
+    for label, path, params in cases:
+        cs = CosimSystem({**fmus, "Actuator": path})
+        times = []
+        for _ in range(reps):
+            cs.configure(params)
+            t0 = time.perf_counter()
+            cs.run(system.ground_acceleration)
+            times.append(time.perf_counter() - t0)
+        print(
+            f"{label:<26} {min(times) / ag.size * 1e6:12.2f} "
+            f"{statistics.median(times) / ag.size * 1e6:8.2f}"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reps", type=int, default=9)
@@ -137,6 +179,7 @@ def main() -> None:
     ag = synthetic_motion(duration=args.seconds)
     native(ag, args.reps)
     fmu_alone(args.fmu_steps, max(3, args.reps // 3))
+    cosim(ag[: int(10.0 / DT)], max(3, args.reps // 3))
 
 
 if __name__ == "__main__":
