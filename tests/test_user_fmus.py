@@ -373,8 +373,8 @@ def _refused(capsys, argv, *parts):
         ),
         (
             "actuator",
-            ["--actuator-map", MAPS["actuator"], "--actuator-fmu-param", "gain=2"],
-            ["my_actuator.fmu", "--actuator-fmu-param gain", "no such variable"],
+            ["--actuator-map", MAPS["actuator"], "--actuator-fmu-param", "wobble=2"],
+            ["my_actuator.fmu", "--actuator-fmu-param wobble", "no such variable"],
         ),
         (
             "actuator",

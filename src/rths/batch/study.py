@@ -27,6 +27,8 @@ examples in ``orchestration/README.md``; in short::
     [[actuators]]
     model = "pure-delay"
     compensation = "none"
+    # model = "servo-hydraulic" takes the plant's parameters as keys too
+    # (a1b0, b1, b2, a3, a2, m_e, zeta_e, k_e, gain; default the vRTHS benchmark's)
 
 Validation is strict: an unknown key, a value of the wrong type, an empty list
 or a duplicate value raises :class:`rths.errors.RthsInputError` naming the file
@@ -77,7 +79,7 @@ from ..motions import (
     scale_to_pga,
 )
 from ..motions.suites import _builtin_index
-from ..physics.actuators import COMPENSATIONS, MODELS, Actuator
+from ..physics.actuators import COMPENSATIONS, MODELS, PLANT_PARAMETERS, Actuator
 from ..physics.boucwen import ENERGY_NORMALISATIONS, PARAMETER_NAMES, PRESETS, preset_parameters
 from ..physics.integrators import DEFAULT_DT, INTEGRATORS, check_resolution
 from ..simulation.engines import ENGINES, Engine
@@ -137,7 +139,7 @@ _TOP_KEYS = {
     "fmus": "tables [fmus.actuator], [fmus.structure], [fmus.specimen] of user FMUs",
 }
 _FMU_KEYS = ("file", "map", "parameters", "exact_parameters")
-_ACTUATOR_KEYS = ("model", "compensation", "compensation_delay")
+_ACTUATOR_KEYS = ("model", "compensation", "compensation_delay", *PLANT_PARAMETERS)
 
 _DEFAULT_DAMPING = 0.02
 _DEFAULT_TARGET_PCT = 10.0
@@ -161,15 +163,21 @@ class ActuatorSpec:
     compensation_delay : float or None
         tau_c [s] the compensator assumes; None means it tracks the actuator's
         delay (perfectly tuned compensation).
+    plant : tuple of (name, value)
+        Servo-hydraulic plant parameters given by the study (the others keep
+        the benchmark's nominal values), sorted by name.
     """
 
     model: str = "pure-delay"
     compensation: str = "none"
     compensation_delay: float | None = None
+    plant: tuple[tuple[str, float], ...] = ()
 
     def actuator(self, delay: float = 0.0) -> Actuator:
         """The :class:`rths.physics.actuators.Actuator` with ``delay`` [s]."""
-        return Actuator(delay, self.model, self.compensation, self.compensation_delay)
+        return Actuator(
+            delay, self.model, self.compensation, self.compensation_delay, **dict(self.plant)
+        )
 
     @property
     def label(self) -> str:
@@ -177,6 +185,8 @@ class ActuatorSpec:
         label = self.actuator().label
         if self.compensation_delay is not None:
             label += f"@{self.compensation_delay * 1e3:g}ms"
+        if self.plant:
+            label += "[" + ",".join(f"{k}={v:g}" for k, v in self.plant) + "]"
         return label
 
 
@@ -428,6 +438,9 @@ class Task:
             inputs["params"] = dict(sp.params)
         if st.mass != _DEFAULT_MASS:
             inputs["mass"] = st.mass
+        if a.model == "servo-hydraulic":
+            # every plant value, so that a change of the nominal values changes the id
+            inputs["actuator"]["plant"] = a.actuator().plant_parameters
         # user FMUs: their content (SHA-256), map and parameters, never their path
         if self.fmus:
             inputs["fmus"] = user_fmus_inputs(self.user_fmus)
@@ -1003,7 +1016,27 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
                 if "compensation_delay" in table
                 else None
             )
-            specs.append(ActuatorSpec(model, comp, tau_c))
+            plant = []
+            for plant_name in PLANT_PARAMETERS:
+                if plant_name in table:
+                    if model != "servo-hydraulic":
+                        raise check.fail(
+                            f"{key}.{plant_name}",
+                            'a plant parameter needs model = "servo-hydraulic"',
+                        )
+                    zero_ok = plant_name in ("a2", "zeta_e")
+                    plant.append(
+                        (
+                            plant_name,
+                            check.number(
+                                f"{key}.{plant_name}",
+                                table[plant_name],
+                                minimum=0.0,
+                                strict=not zero_ok,
+                            ),
+                        )
+                    )
+            specs.append(ActuatorSpec(model, comp, tau_c, tuple(sorted(plant))))
         actuators = check.unique("actuators", specs)
 
     targets = (

@@ -21,6 +21,9 @@ This is the native engine's step order: with zero actuator delay the
 co-simulation is the monolithic solution and equals :class:`rths.simulation.engine.NativeEngine`
 to round-off; the only delay in the loop is the actuator's.
 
+An actuator FMU with an input ``restoring_force`` (the servo-hydraulic plant)
+gets the specimen's force r_i before its step, in both couplings.
+
 ``jacobi``: every FMU reads the outputs of the others at t_i, then all step
 (what fixed-step masters such as libcosim do). The actuator then receives
 x_i as the command for t_{i+1} (one step late) and the specimen x_m,i (one
@@ -101,6 +104,8 @@ def jacobi_actuator(actuator: Actuator, dt: float) -> Actuator:
     actuator.validate()
     loop = jacobi_loop_delay(dt)
     if actuator.model != "pure-delay":
+        # servo-hydraulic: the plant is linear in the command but the specimen's force
+        # reaches it one step stale, so the loop delay is not a pure shift either
         raise RthsInputError(
             f"the Jacobi loop delay ({loop:g} s) is a pure delay; it cannot be accounted for "
             f"in a {actuator.model} actuator"
@@ -454,6 +459,7 @@ class CosimSystem:
                     raise S.fail("fmi2SetReal", s, t)
                 if (s := sA(cA, vAin, nAin, p3)) > 1:
                     raise A.fail("fmi2SetReal", s, t)
+                # r at t_{i-1} as the specimen output it, like every Jacobi input
                 if force and (s := sA(cA, vAr, nAr, p1)) > 1:
                     raise A.fail("fmi2SetReal", s, t)
                 if (s := sP(cP, vPin, nPin, p4)) > 1:
@@ -486,6 +492,7 @@ class CosimSystem:
                     raise S.fail("fmi2GetReal", s, t)
                 if (s := sA(cA, vAin, nAin, p3)) > 1:
                     raise A.fail("fmi2SetReal", s, t)
+                # slot 1 still holds r_{i-1}: the specimen's force at the start of the step
                 if force and (s := sA(cA, vAr, nAr, p1)) > 1:
                     raise A.fail("fmi2SetReal", s, t)
                 if (s := dA(cA, t, h, 1)) > 1:
