@@ -651,3 +651,115 @@ def test_export_ssp_checks_user_fmus_and_hands_them_on(fmus, tmp_path, capsys, m
     assert seen["parameters"]["structure"]["natural_frequency"] == 1.0
     capsys.readouterr()
     _refused(capsys, base + ["--actuator-fmu", str(fmus["no_output"])], "no_output.fmu", "missing")
+
+
+# --------------------------------------------------------------------------
+# SSP with user FMUs inside: schema-valid, and libcosim runs what rths runs
+# --------------------------------------------------------------------------
+def _ssd_values(element) -> dict:
+    """An SSD component's parameter values (Real as float)."""
+    pset = element.parameterBindings[0].parameterValues[0]
+    return {p.name: float(p.value) if p.type == "Real" else p.value for p in pset.parameters}
+
+
+def _our_jacobi_run(paths: dict, names: dict, parameters: dict, ag, dt) -> dict:
+    from rths.fmi.master import CosimSystem
+
+    system = CosimSystem(paths, names=names)
+    system.configure(parameters, dt)
+    return system.run(ag, "jacobi", record=True).history
+
+
+def test_ssp_with_every_role_a_renamed_fmu_is_valid_and_libcosim_runs_it(fmus, tmp_path):
+    pytest.importorskip("libcosimpy")
+    from fmpy.ssp.ssd import read_ssd
+    from test_libcosim import _observe, rel
+
+    from rths.fmi import ssp
+    from rths.fmi.engine import user_parameters
+
+    ag = synthetic_motion(duration=1.5, dt=DT, seed=4, pga_g=0.4)
+    t = np.arange(ag.size) * DT
+    user = _user(fmus, *RENAMES)
+    for u in user.values():
+        u.check(DT)
+    actuator = Actuator(0.006, compensation="polynomial-1")
+    params = ssp.system_parameters(
+        Structure(1.2, 0.03),
+        Specimen("stiffness-moderate", yield_displacement=0.005),
+        actuator,
+        0.005,
+        "CR",
+        DT,
+    )
+    params = user_parameters(params, user, actuator, DT)
+    path = ssp.export_ssp(tmp_path / "user.ssp", params, t, ag, DT, "synthetic", user_fmus=user)
+    ssd = read_ssd(str(path), validate=True)  # the SSP 1.0 schema
+    sources = {c.name: c.source for c in ssd.system.elements}
+    assert sources["actuator"] == "resources/actuator-my_actuator.fmu"
+    with zipfile.ZipFile(path) as zf:
+        names = set(zf.namelist())
+    assert "resources/Actuator.fmu" not in names  # replaced, not shipped beside
+    assert {"resources/structure-my_structure.fmu", "resources/GroundMotion.fmu"} <= names
+    ends = {(c.startElement, c.startConnector, c.endElement, c.endConnector)
+            for c in ssd.system.connections}  # fmt: skip
+    assert ("structure", "x", "actuator", "u") in ends
+    assert ("actuator", "y", "specimen", "d") in ends
+    assert ("specimen", "F", "structure", "restoring_force") in ends
+
+    from libcosimpy.CosimExecution import CosimExecution
+
+    execution = CosimExecution.from_ssp_file(str(path))
+    theirs = _observe(
+        execution, ag.size, (("structure", "x"), ("actuator", "y"), ("specimen", "F"))
+    )
+    paths = {MODELS[r]: fmus[r] for r in RENAMES}
+    ours = _our_jacobi_run(paths, {r: RENAMES[r] for r in RENAMES}, params, ag, DT)
+    assert rel(ours["displacement"][1:], theirs["x"]) <= 1e-9
+    assert rel(ours["measured_displacement"][1:], theirs["measured_displacement"]) <= 1e-9
+    assert rel(ours["restoring_force"][1:], theirs["F"]) <= 1e-9
+
+
+def test_ssp_with_the_c_plant_as_actuator_runs_in_libcosim(tmp_path, capsys):
+    pytest.importorskip("libcosimpy")
+    from fmpy.ssp.ssd import read_ssd
+    from test_libcosim import _observe, rel
+
+    try:
+        plant = build.servohydraulic_fmu()
+    except RthsInputError as exc:
+        pytest.skip(str(exc))  # no C compiler here
+    ag_g = synthetic_motion(duration=1.5, dt=DT, seed=8, pga_g=0.3) / 9.80665
+    motion = tmp_path / "motion.txt"
+    np.savetxt(motion, np.column_stack([np.arange(ag_g.size) * DT, ag_g]), fmt="%.17g")
+    path = tmp_path / "plant.ssp"
+    argv = ["fmus", "export-ssp", str(path), "--freq", "1.5", "--preset", "stiffness-slight"]
+    argv += ["--yield-disp", "0.004", "--motion", str(motion), "--actuator-fmu", str(plant)]
+    # rths's servo-hydraulic model cannot be set on the C plant: it is the model already
+    assert main(argv + ["--actuator", "servo-hydraulic"]) == 2
+    assert "leave --actuator out" in capsys.readouterr().err
+    assert main(argv) == 0
+    ssd = read_ssd(str(path), validate=True)
+    ends = {(c.startElement, c.startConnector, c.endElement, c.endConnector)
+            for c in ssd.system.connections}  # fmt: skip
+    # the plant is loaded by the specimen's force, as the rths master wires it
+    assert ("specimen", "restoring_force", "actuator", "restoring_force") in ends
+    element = next(c for c in ssd.system.elements if c.name == "actuator")
+    values = _ssd_values(element)
+    assert values["specimen_stiffness"] > 0  # rths's specimen loads the plant
+    assert "model" not in values  # the C plant has no such parameter
+
+    from libcosimpy.CosimExecution import CosimExecution
+
+    execution = CosimExecution.from_ssp_file(str(path))
+    theirs = _observe(execution, ag_g.size)
+    own = build.ensure_fmus()
+    paths = {"Structure": own["Structure"], "Actuator": plant, "Specimen": own["Specimen"]}
+    params = {
+        role: _ssd_values(el)
+        for el in ssd.system.elements
+        if el.name != "groundmotion" and (role := el.name)
+    }
+    ours = _our_jacobi_run(paths, {}, params, ag_g * 9.80665, DT)
+    assert rel(ours["displacement"][1:], theirs["displacement"]) <= 1e-9
+    assert rel(ours["restoring_force"][1:], theirs["restoring_force"]) <= 1e-9

@@ -165,6 +165,8 @@ def run_export_ssp(args: argparse.Namespace) -> int:
         f" {args.integrator}; specimen {specimen.preset}"
         + (f", u_y = {uy:.6g} m" if uy is not None else "")
     )
+    for role, u in user.items():
+        print(f"  {role:<10} user FMU {u.path.name} (as resources/{role}-{u.path.name})")
     if args.for_jacobi:
         print(
             f"  actuator   {actuator.label}, delay {actuator.delay * 1e3:g} ms written as "

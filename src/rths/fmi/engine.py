@@ -101,7 +101,10 @@ def user_parameters(
     FMU has that parameter (after the map), then the user's own values
     (``--*-fmu-param``) are applied over them. A nonzero actuator delay, a
     compensation or a model other than the pure delay, which the actuator
-    FMU has no parameter for, is refused.
+    FMU has no parameter for, is refused. A user actuator FMU with a
+    ``specimen_stiffness`` parameter gets the specimen's stiffness k [N/m]
+    whatever rths's actuator model (a servo-hydraulic plant FMU scales the
+    specimen's force by it, see docs/physics.md).
 
     Parameters
     ----------
@@ -122,7 +125,12 @@ def user_parameters(
     out = {role: dict(values) for role, values in parameters.items()}
     for role, u in user.items():
         u.check(dt)
-        own = out[role]
+        own = dict(out[role])
+        if role == "actuator" and "specimen" in out and "stiffness" in out["specimen"]:
+            # an actuator loaded by the specimen (a servo-hydraulic plant FMU such as
+            # rths's ServoHydraulic.fmu) scales the specimen's force by its stiffness,
+            # whatever rths's own actuator model is
+            own.setdefault("specimen_stiffness", out["specimen"]["stiffness"])
         translated: dict[str, float | str] = {}
         for name, value in own.items():
             v = u.variables.get(u.var(name))
@@ -142,7 +150,12 @@ def user_parameters(
                     raise u.fail(
                         name,
                         f"missing: {what} needs the actuator FMU's {name} parameter "
-                        f"(map it with --actuator-map {name}=VAR)",
+                        f"(map it with --actuator-map {name}=VAR"
+                        + (
+                            ", or leave --actuator out: the FMU is the actuator model)"
+                            if name == "model"
+                            else ")"
+                        ),
                     )
         translated.update(dict(u.parameters))
         out[role] = translated

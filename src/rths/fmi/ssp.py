@@ -127,14 +127,48 @@ def _q(ns: str, tag: str) -> str:
     return f"{{{ns}}}{tag}"
 
 
+def user_fmu_source(user) -> str:
+    """Where a user's FMU goes in the package: ``resources/<role>-<file name>``."""
+    return f"resources/{user.role}-{user.path.name}"
+
+
+def _component_connectors(component: str, plant: bool, user) -> dict[str, tuple[str, str]]:
+    """Connector name -> (kind, unit) of one component, in the FMU's own names.
+
+    rths's FMUs have the connectors of :data:`CONNECTORS` (the actuator also
+    ``restoring_force`` with the servo-hydraulic plant); a user's FMU has
+    those of them it has, under its own names (its ``restoring_force`` input
+    when it has one, as the master wires it).
+    """
+    connectors = dict(CONNECTORS[component])
+    if component == "actuator" and (plant or user is not None):
+        connectors["restoring_force"] = ("input", "N")
+    if user is None:
+        return connectors
+    out = {}
+    for rths_name, (kind, unit) in connectors.items():
+        var = user.variables.get(user.var(rths_name))
+        if var is not None and var.causality == kind:
+            out[user.var(rths_name)] = (kind, unit)
+    return out
+
+
 def system_structure_xml(
     parameters: Mapping[str, Mapping[str, float | str]],
     dt: float,
     stop_time: float,
     name: str = "rths",
     description: str = "",
+    user_fmus: Mapping[str, Any] | None = None,
 ) -> bytes:
-    """The SystemStructure.ssd of the RTHS loop with inline parameter values."""
+    """The SystemStructure.ssd of the RTHS loop with inline parameter values.
+
+    ``user_fmus`` (``{role: rths.fmi.userfmu.UserFmu}``) puts a user's FMU in
+    a role: its source is :func:`user_fmu_source`, its connectors and the
+    connections use its own variable names, and ``parameters[role]`` must
+    already be in those names (:func:`rths.fmi.engine.user_parameters`).
+    """
+    user_fmus = dict(user_fmus or {})
     for prefix, ns in (("ssd", _SSD), ("ssc", _SSC), ("ssv", _SSV), ("osp", _OSP)):
         register_namespace(prefix, ns)
     root = Element(_q(_SSD, "SystemStructureDescription"), {"version": "1.0", "name": name})
@@ -146,17 +180,17 @@ def system_structure_xml(
     elements = SubElement(system, _q(_SSD, "Elements"))
     # the servo-hydraulic plant is loaded by the specimen's force: one more connection
     plant = parameters.get("actuator", {}).get("model") == "servo-hydraulic"
-    for component, connectors in CONNECTORS.items():
-        if plant and component == "actuator":
-            connectors = {**connectors, "restoring_force": ("input", "N")}
+    present: dict[str, dict[str, tuple[str, str]]] = {}
+    for component in CONNECTORS:
+        user = user_fmus.get(component)
+        connectors = present[component] = _component_connectors(component, plant, user)
+        source = (
+            f"resources/{_COMPONENT_FMU[component]}.fmu" if user is None else user_fmu_source(user)
+        )
         node = SubElement(
             elements,
             _q(_SSD, "Component"),
-            {
-                "name": component,
-                "source": f"resources/{_COMPONENT_FMU[component]}.fmu",
-                "type": "application/x-fmu-sharedlibrary",
-            },
+            {"name": component, "source": source, "type": "application/x-fmu-sharedlibrary"},
         )
         cons = SubElement(node, _q(_SSD, "Connectors"))
         for con_name, (kind, unit) in connectors.items():
@@ -180,8 +214,16 @@ def system_structure_xml(
                         raise RthsInputError(f"{component}.{pname} = {value!r} is not finite")
                     SubElement(par, _q(_SSV, "Real"), {"value": repr(float(value))})
     connections = SubElement(system, _q(_SSD, "Connections"))
-    loop = CONNECTIONS + (PLANT_CONNECTION,) if plant else CONNECTIONS
+
+    def fmu_name(component: str, con: str) -> str:
+        user = user_fmus.get(component)
+        return con if user is None else user.var(con)
+
+    loop = CONNECTIONS + (PLANT_CONNECTION,)
     for start, start_con, end, end_con in loop:
+        start_con, end_con = fmu_name(start, start_con), fmu_name(end, end_con)
+        if start_con not in present[start] or end_con not in present[end]:
+            continue  # the plant's force input, where the actuator has none
         SubElement(
             connections,
             _q(_SSD, "Connection"),
@@ -219,6 +261,7 @@ def export_ssp(
     dt: float,
     motion_description: str = "",
     name: str = "rths",
+    user_fmus: Mapping[str, Any] | None = None,
 ) -> Path:
     """Write an SSP 1.0 package of the RTHS loop.
 
@@ -236,17 +279,23 @@ def export_ssp(
         Name of the motion.
     name : str
         Name of the system.
+    user_fmus : mapping, optional
+        ``{role: rths.fmi.userfmu.UserFmu}``: a user's FMU in place of rths's
+        in that role (see :func:`export_ssp_with_user_fmus`).
 
     Returns
     -------
     pathlib.Path
         ``path``. The package holds ``SystemStructure.ssd`` and
-        ``resources/{Structure,Actuator,Specimen,GroundMotion}.fmu``.
+        ``resources/{Structure,Actuator,Specimen,GroundMotion}.fmu`` (a user's
+        FMU as ``resources/<role>-<file name>`` in place of its role's).
     """
     path = Path(path)
-    fmus = ensure_fmus()
+    user_fmus = dict(user_fmus or {})
+    replaced = {_COMPONENT_FMU[role] for role in user_fmus}
+    fmus = {model: fmu for model, fmu in ensure_fmus().items() if model not in replaced}
     stop_time = float(time[-1])
-    ssd = system_structure_xml(parameters, dt, stop_time, name, motion_description)
+    ssd = system_structure_xml(parameters, dt, stop_time, name, motion_description, user_fmus)
     with tempfile.TemporaryDirectory(prefix="rths-ssp-") as tmp:
         gm = build_groundmotion_fmu(
             time, acc_ms2, Path(tmp) / "GroundMotion.fmu", motion_description
@@ -257,6 +306,8 @@ def export_ssp(
             zf.writestr("SystemStructure.ssd", ssd)
             for model, fmu in fmus.items():
                 zf.write(fmu, f"resources/{model}.fmu")
+            for user in user_fmus.values():
+                zf.write(user.path, user_fmu_source(user))
             zf.write(gm, "resources/GroundMotion.fmu")
         os.replace(partial, path)
     return path
@@ -274,8 +325,14 @@ def export_ssp_with_user_fmus(
 ) -> Path:
     """Write an SSP 1.0 package in which some roles are the user's FMUs.
 
-    What ``rths fmus export-ssp --actuator-fmu ...`` calls (the SSD side is
-    not written yet: it refuses).
+    What ``rths fmus export-ssp --actuator-fmu ...`` calls. Each user FMU is
+    stored as ``resources/<role>-<file name>``; its connectors are the rths
+    connectors it has, under its own names (:attr:`UserFmu.map`), so the
+    connections of :data:`CONNECTIONS` join the mapped variables; its
+    parameter values go in the one parameter set :data:`PARAMETER_SET_NAME`
+    like every other component's. The actuator's ``restoring_force`` input,
+    when the FMU has one, is connected to the specimen's force, as the rths
+    master wires it.
 
     Parameters
     ----------
@@ -291,7 +348,9 @@ def export_ssp_with_user_fmus(
         ``u.path`` (the file to put in ``resources/``), ``u.var(rths_name)``
         (the connector names of the connections), ``u.model_description``.
     """
-    raise RthsInputError("fmus export-ssp with user FMUs is not implemented yet")
+    return export_ssp(
+        path, parameters, time, acc_ms2, dt, motion_description, name, user_fmus=user_fmus
+    )
 
 
 __all__ = [
@@ -300,6 +359,7 @@ __all__ = [
     "PARAMETER_SET_NAME",
     "export_ssp",
     "export_ssp_with_user_fmus",
+    "user_fmu_source",
     "system_parameters",
     "system_structure_xml",
 ]
