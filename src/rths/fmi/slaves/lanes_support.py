@@ -1,0 +1,302 @@
+"""Base of the lane slaves: L systems per instance, vectorised set/get.
+
+Bundled into every lane FMU as ``rths_lanes_<name>_l<L>_physics/lanes_support.py``
+(next to :mod:`fmi_support` and the kernels).
+
+A lane FMU declares every variable of the single-system FMU once per lane,
+``<name>_0 … <name>_{L-1}``, registered lane after lane so that the value
+references of one variable's lanes are consecutive (and the inputs of one FMU
+form consecutive blocks). All Real values live in one flat store indexed by
+value reference (a numpy array when the kernels are compiled by numba, a
+list otherwise), so ``fmi2SetReal``/``fmi2GetReal`` on a consecutive range of
+value references is one slice assignment or one slice copy, instead of
+pythonfmu's (or :mod:`fmi_support`'s) Python call per value. Any other
+access takes a checked per-value path with the single FMUs' rules (fixed
+parameters refuse changes after initialisation, outputs cannot be set).
+
+The lane count is part of the FMU's name: the slave script is
+``rths_lanes_<name>_l<L>_fmu.py`` and reads L from its own module name.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Variability
+from pythonfmu.variables import Real, String
+
+from . import fmi_support as fs
+from .errors import RthsInputError
+from .physics import _kernel
+
+#: True when the lane loops run compiled (numba in the host Python, and
+#: RTHS_PURE_PYTHON not set).
+COMPILED = not _kernel.PURE_PYTHON
+
+_STORED, _INPUT, _PARAMETER, _COMPUTED, _STRING = range(5)
+
+
+def lanes_of(module_name: str) -> int:
+    """The lane count L from a slave module name ``rths_lanes_<name>_l<L>_fmu``."""
+    match = re.fullmatch(r"rths_lanes_[a-z]+_l(\d+)_fmu", module_name)
+    if match is None:
+        raise RuntimeError(f"{module_name!r} is not a lane slave module name")
+    return int(match.group(1))
+
+
+def new_array(values):
+    """A float store of ``values``: numpy array when compiled, list otherwise."""
+    if COMPILED:
+        import numpy as np
+
+        return np.array(values, dtype=np.float64)
+    return [float(v) for v in values]
+
+
+def new_table(rows):
+    """Per-lane rows (packed parameters, states): 2-D array when compiled, list of lists."""
+    if COMPILED:
+        import numpy as np
+
+        return np.array(rows, dtype=np.float64)
+    return [list(map(float, r)) for r in rows]
+
+
+class LaneSlave(fs.RthsSlave):
+    """A slave carrying :attr:`lanes` independent systems (see the module docstring)."""
+
+    lanes = 1
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._kinds = []  # per value reference
+        self._start = []
+        self._strings = {}
+        self._lane0 = {}  # variable name -> value reference of lane 0
+        self._lane_getters = {}
+        self._store = None
+        self._vr_list = None
+        self._input_end = None
+        self._stored_end = None
+
+    # -- registration (in __init__ of a slave, lane after lane)
+    def _add(self, var, kind, start, unit, depends, initial, lane):
+        getter = self._getter(var.name, kind, lane)
+        var.getter = getter
+        setter = None if kind in (_STORED, _COMPUTED) else self._setter(var.name, kind)
+        var.setter = setter
+        info = fs._Variable(var.name, unit, depends, initial)
+        fs._register(self, var, info, getter, setter, kind == _STRING)
+        vr = var.value_reference
+        assert vr == len(self._kinds)
+        self._kinds.append(kind)
+        self._start.append(start if kind != _STRING else 0.0)
+        if kind == _STRING:
+            self._strings[vr] = start
+        return vr
+
+    def _getter(self, name, kind, lane):
+        slave = self
+
+        if kind == _STRING:
+
+            def get():
+                return slave._strings[slave._lane0_vr(name, lane)]
+        elif kind == _COMPUTED:
+
+            def get():
+                return slave._lane_getters[name.rsplit("_", 1)[0]](lane)
+        else:
+
+            def get():
+                return float(slave._value(name, lane))
+
+        return get
+
+    def _setter(self, name, kind):
+        slave = self
+        base = name.rsplit("_", 1)[0]
+        lane = int(name.rsplit("_", 1)[1])
+
+        def set_(value):
+            if kind != _INPUT and slave._fmi_initialized:
+                raise RthsInputError(
+                    f"{slave._fmi_model} '{slave.instance_name}': parameter {name} is fixed "
+                    "and cannot change after initialisation (reset the FMU first)"
+                )
+            vr = slave._lane0[base] + lane
+            if kind == _STRING:
+                slave._strings[vr] = str(value)
+            else:
+                slave._store[vr] = float(value)
+
+        return set_
+
+    def _lane0_vr(self, name, lane):
+        return self._lane0[name.rsplit("_", 1)[0]] + lane
+
+    def _value(self, name, lane):
+        store = self._store
+        vr = self._lane0[name.rsplit("_", 1)[0]] + lane
+        return self._start[vr] if store is None else store[vr]
+
+    def _lanes(self, name, kind, make, start, unit, depends=(), initial=None):
+        first = None
+        for lane in range(self.lanes):
+            deps = None if depends is None else tuple(f"{d}_{lane}" for d in depends)
+            vr = self._add(make(f"{name}_{lane}"), kind, start, unit, deps, initial, lane)
+            if first is None:
+                first = vr
+        self._lane0[name] = first
+
+    def lane_parameter(self, name, start, unit, description):
+        """A Real parameter per lane (``variability="fixed"``)."""
+        self._lanes(
+            name,
+            _PARAMETER,
+            lambda n: Real(
+                n,
+                causality=Fmi2Causality.parameter,
+                variability=Fmi2Variability.fixed,
+                description=description,
+            ),
+            float(start),
+            unit,
+            depends=None,
+        )
+
+    def lane_string_parameter(self, name, start, description):
+        """A String parameter per lane (``variability="fixed"``)."""
+        self._lanes(
+            name,
+            _STRING,
+            lambda n: String(
+                n,
+                causality=Fmi2Causality.parameter,
+                variability=Fmi2Variability.fixed,
+                description=description,
+            ),
+            str(start),
+            None,
+            depends=None,
+        )
+
+    def lane_input(self, name, start, unit, description):
+        """A continuous Real input per lane."""
+        self._lanes(
+            name,
+            _INPUT,
+            lambda n: Real(
+                n,
+                causality=Fmi2Causality.input,
+                variability=Fmi2Variability.continuous,
+                description=description,
+            ),
+            float(start),
+            unit,
+            depends=None,
+        )
+
+    def lane_output(self, name, unit, description, getter=None, depends=(), initial="exact"):
+        """A continuous Real output per lane: stored (``getter`` None) or computed by
+        ``getter(lane)``."""
+        kind = _STORED if getter is None else _COMPUTED
+        if getter is not None:
+            self._lane_getters[name] = getter
+        self._lanes(
+            name,
+            kind,
+            lambda n: Real(
+                n,
+                causality=Fmi2Causality.output,
+                variability=Fmi2Variability.continuous,
+                initial=Fmi2Initial[initial],
+                description=description,
+            ),
+            0.0,
+            unit,
+            depends=tuple(depends),
+            initial=initial,
+        )
+
+    def finish_variables(self):
+        """Build the store and the fast-path tables (end of a slave's ``__init__``)."""
+        kinds = self._kinds
+        n = len(kinds)
+        self._store = new_array(self._start)
+        self._vr_list = list(range(n))
+        # for each value reference: the end of the run of same-class variables it
+        # starts, so that a range [lo, hi) is one class iff hi <= end[lo]
+        self._input_end = self._runs(lambda k: k == _INPUT)
+        self._stored_end = self._runs(lambda k: k in (_STORED, _INPUT, _PARAMETER))
+
+    def _runs(self, accept):
+        kinds = self._kinds
+        n = len(kinds)
+        end = [0] * n
+        stop = n
+        for vr in range(n - 1, -1, -1):
+            if not accept(kinds[vr]):
+                stop = vr
+                end[vr] = 0
+            else:
+                end[vr] = stop
+        return end
+
+    def lane(self, name, lane=0):
+        """Value of the Real variable ``<name>_<lane>``."""
+        return self._store[self._lane0[name] + lane]
+
+    def string(self, name, lane=0):
+        """Value of the String variable ``<name>_<lane>``."""
+        return self._strings[self._lane0[name] + lane]
+
+    def offset(self, name):
+        """Value reference of lane 0 of ``name`` (its lanes follow)."""
+        return self._lane0[name]
+
+    # -- vectorised accessors (the co-simulation's hot path)
+    def set_real(self, vrs, values):
+        n = len(vrs)
+        if n:
+            lo = vrs[0]
+            hi = lo + n
+            if 0 <= lo < len(self._kinds) and hi <= self._input_end[lo]:
+                if vrs == self._vr_list[lo:hi]:
+                    self._store[lo:hi] = values
+                    return
+        fs.set_real(self, vrs, values)
+
+    def get_real(self, vrs):
+        n = len(vrs)
+        if n:
+            lo = vrs[0]
+            hi = lo + n
+            if 0 <= lo < len(self._kinds) and hi <= self._stored_end[lo]:
+                if vrs == self._vr_list[lo:hi]:
+                    if COMPILED:
+                        return self._store[lo:hi].tolist()
+                    return self._store[lo:hi]
+        return fs.get_real(self, vrs)
+
+    def set_string(self, vrs, values):
+        fs.set_string(self, vrs, values)
+
+    def get_string(self, vrs):
+        return fs.get_string(self, vrs)
+
+    def same_step(self, name):
+        """The common fixed step [s] of every lane's ``name``; refuses different ones."""
+        first = self.lane(name, 0)
+        for lane in range(1, self.lanes):
+            value = self.lane(name, lane)
+            if value != first:
+                raise RthsInputError(
+                    f"every lane must have the same {name}: lane 0 has {first!r} s, "
+                    f"lane {lane} {value!r} s"
+                )
+        return float(first)
+
+
+_nan = math.nan

@@ -1,0 +1,124 @@
+"""Actuator-L<L>.fmu: L independent delayed actuators in one FMU.
+
+The lane variant of ``Actuator.fmu`` (:mod:`rths_actuator_fmu`): every
+variable exists once per lane (``delay_0``, ``command_0``, …) with the same
+meaning; one communication step advances every lane with
+:func:`actuators.actuator_step` (:func:`lanes.actuator_lanes`, compiled by
+numba when the host has it). All lanes share one ``step_size``. A lane sent a
+non-finite command stops (its ``measured_displacement`` is NaN); the others
+go on.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+
+from pythonfmu.default_experiment import DefaultExperiment
+
+LANES = int(__name__.rsplit("_l", 1)[1].split("_")[0])
+_PACKAGE = __name__[: -len("_fmu")] + "_physics"
+_ls = importlib.import_module(_PACKAGE + ".lanes_support")
+_actuators = importlib.import_module(_PACKAGE + ".physics.actuators")
+_integrators = importlib.import_module(_PACKAGE + ".physics.integrators")
+_lanes = importlib.import_module(_PACKAGE + ".physics.lanes")
+
+_step = _actuators.actuator_step
+_lane = _lanes.actuator_lane
+_all_lanes = _lanes.actuator_lanes
+
+
+class Actuator(_ls.LaneSlave):
+    """L delayed actuators of real-time hybrid simulations (rths), stepped together."""
+
+    model_name = "Actuator"
+    lanes = LANES
+    author = "rths"
+    description = (
+        f"{LANES} independent servo-hydraulic actuators of real-time hybrid simulations "
+        "(lanes): pure delay or first-order lag, optional delay compensation."
+    )
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.modelName = f"ActuatorL{LANES}"
+        self.default_experiment = DefaultExperiment(
+            start_time=0.0, step_size=_integrators.DEFAULT_DT
+        )
+        self.lane_parameter("delay", 0.0, "s", "Actuator delay tau >= 0")
+        self.lane_string_parameter("model", "pure-delay", "pure-delay or first-order-lag")
+        self.lane_string_parameter(
+            "compensation", "none", "none, polynomial-0 .. polynomial-3, or inverse"
+        )
+        self.lane_parameter(
+            "compensation_delay", -1.0, "s", "Delay the compensator assumes; < 0: equal to delay"
+        )
+        self.lane_parameter(
+            "step_size", _integrators.DEFAULT_DT, "s", "Fixed step (the same in every lane)"
+        )
+        self.lane_input("command", 0.0, "m", "Command displacement x_c at the end of the step")
+        self.lane_output(
+            "measured_displacement",
+            "m",
+            "Displacement x_m imposed on the specimen at the end of the step (NaN: stopped)",
+        )
+        self.finish_variables()
+        self._A = None
+
+    def initialise(self):
+        dt = self.same_step("step_size")
+        packed, lengths = [], []
+        for lane in range(LANES):
+            tau_c = self.lane("compensation_delay", lane)
+            model = _actuators.Actuator(
+                delay=float(self.lane("delay", lane)),
+                model=self.string("model", lane),
+                compensation=self.string("compensation", lane),
+                compensation_delay=None if tau_c < 0.0 else float(tau_c),
+            )
+            A = _actuators.pack(model, float(self.lane("step_size", lane)))
+            packed.append(A)
+            lengths.append(_actuators.history_length(A))
+        # one ring length for every lane: a longer ring keeps more of the history and
+        # reads the same samples
+        length = max(lengths)
+        self._A = _ls.new_table(packed) if _ls.COMPILED else packed
+        self._sent = _ls.new_table([[0.0] * length for _ in range(LANES)])
+        self._raw = _ls.new_table([[0.0] * _actuators.RAW_LENGTH for _ in range(LANES)])
+        self._counts = _ls.new_array([0.0] * LANES)
+        self._lags = _ls.new_array([0.0] * LANES)
+        self._dead = _ls.new_array([0.0] * LANES)
+        m = self.offset("measured_displacement")
+        # t_0: every structure is at rest, its history starts with the command 0
+        for lane in range(LANES):
+            self._store[m + lane] = _lane(
+                self._A[lane], self._sent[lane], self._raw[lane], self._counts, self._lags,
+                lane, 0.0, 1,
+            )  # fmt: skip
+        return dt
+
+    def step(self, current_time, n):
+        store = self._store
+        c, m = self.offset("command"), self.offset("measured_displacement")
+        if _ls.COMPILED:
+            _all_lanes(
+                self._A, self._sent, self._raw, self._counts, self._lags, self._dead, store,
+                c, m, LANES, n,
+            )  # fmt: skip
+            return True
+        A, sent, raw, counts, lags, dead = (
+            self._A, self._sent, self._raw, self._counts, self._lags, self._dead
+        )  # fmt: skip
+        for lane in range(LANES):
+            if dead[lane] != 0.0:
+                continue
+            command = store[c + lane]
+            try:
+                if not abs(command) < math.inf:
+                    raise ValueError(command)
+                value = _lane(A[lane], sent[lane], raw[lane], counts, lags, lane, command, n)
+            except (ArithmeticError, ValueError):
+                dead[lane] = 1.0
+                value = math.nan
+            store[m + lane] = value
+        return True

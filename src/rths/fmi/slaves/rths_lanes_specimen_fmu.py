@@ -1,0 +1,159 @@
+"""Specimen-L<L>.fmu: L independent Bouc-Wen (or linear) specimens in one FMU.
+
+The lane variant of ``Specimen.fmu`` (:mod:`rths_specimen_fmu`): every
+variable exists once per lane (``stiffness_0``, ``displacement_0``,
+``restoring_force_0``, …) with the same meaning; one communication step
+advances every lane with :func:`boucwen.specimen_step`
+(:func:`lanes.specimen_lanes`, compiled by numba when the host has it). A
+lane that diverges (a non-finite displacement, or an increment needing more
+than 10⁶ Runge-Kutta sub-steps) stops: its outputs are NaN, the others go on.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+
+from pythonfmu.default_experiment import DefaultExperiment
+
+LANES = int(__name__.rsplit("_l", 1)[1].split("_")[0])
+_PACKAGE = __name__[: -len("_fmu")] + "_physics"
+_ls = importlib.import_module(_PACKAGE + ".lanes_support")
+_boucwen = importlib.import_module(_PACKAGE + ".physics.boucwen")
+_integrators = importlib.import_module(_PACKAGE + ".physics.integrators")
+_lanes = importlib.import_module(_PACKAGE + ".physics.lanes")
+_errors = importlib.import_module(_PACKAGE + ".errors")
+
+_lane = _lanes.specimen_lane
+_all_lanes = _lanes.specimen_lanes
+_KIND, _SUBSTEP, _SCALE = _boucwen.P_KIND, _boucwen.P_SUBSTEP, _boucwen.P_SCALE
+
+
+class Specimen(_ls.LaneSlave):
+    """L generalized Bouc-Wen specimens of real-time hybrid simulations (rths)."""
+
+    model_name = "Specimen"
+    lanes = LANES
+    author = "rths"
+    description = (
+        f"{LANES} independent experimental substructures of real-time hybrid simulations "
+        "(lanes): generalized Bouc-Wen springs (or linear springs)."
+    )
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.modelName = f"SpecimenL{LANES}"
+        self.default_experiment = DefaultExperiment(
+            start_time=0.0, step_size=_integrators.DEFAULT_DT
+        )
+        self.lane_parameter("stiffness", (2.0 * math.pi) ** 2, "N/m", "Initial stiffness k")
+        self.lane_parameter("mass", 1.0, "kg", "Mass; omega = sqrt(k / m) when omega is NaN")
+        self.lane_parameter("omega", math.nan, "rad/s", "omega of the degradation energy")
+        self.lane_parameter("yield_displacement", 0.01, "m", "Physical yield displacement u_y")
+        self.lane_string_parameter("preset", "none", "Degradation case")
+        for name in _boucwen.PARAMETER_NAMES:
+            self.lane_parameter(name, math.nan, "1", f"Bouc-Wen {name}; NaN: the preset's")
+        self.lane_string_parameter("energy_normalisation", "model", "model or dimensionless")
+        self.lane_parameter("substep", math.nan, "1", "Longest RK sub-step; NaN: z_u / 100")
+        self.lane_input("displacement", 0.0, "m", "Displacement x_m imposed on the specimen")
+        # consecutive blocks: one fmi2GetReal reads r and z of every lane
+        self.lane_output("restoring_force", "N", "Restoring force r")
+        # the model-unit states, so that a master reproduces the native engine's
+        # summaries bit for bit (no unit round trip)
+        self.lane_output("hysteretic_state", "1", "Hysteretic variable z in model units (z_model)")
+        self.lane_output(
+            "hysteretic_displacement",
+            "m",
+            "Hysteretic displacement z in physical units (z_model u_y / z_u)",
+            getter=self._hysteretic_displacement,
+        )
+        self.lane_output(
+            "hysteretic_energy",
+            "J",
+            "Energy dissipated and stored by the hysteretic spring",
+            getter=self._energy,
+        )
+        self.lane_output(
+            "energy_state",
+            "1",
+            "Degradation energy state eps in model units (what the kernels integrate)",
+            getter=lambda lane: 0.0 if self._P is None else float(self._eps[lane]),
+        )
+        self.finish_variables()
+        self._P = None
+
+    def initialise(self):
+        packed = []
+        for lane in range(LANES):
+            overrides = {}
+            for name in _boucwen.PARAMETER_NAMES:
+                value = float(self.lane(name, lane))
+                if value == value:
+                    overrides[name] = value
+            parameters = _boucwen.preset_parameters(self.string("preset", lane), overrides)
+            k = float(self.lane("stiffness", lane))
+            omega = float(self.lane("omega", lane))
+            if omega != omega:
+                mass = float(self.lane("mass", lane))
+                if not (mass > 0.0 and math.isfinite(mass)):
+                    raise _errors.RthsInputError(
+                        f"mass_{lane} must be finite and > 0, got {mass!r}"
+                    )
+                omega = math.sqrt(k / mass) if k > 0.0 else k
+            substep = float(self.lane("substep", lane))
+            packed.append(
+                _boucwen.pack(
+                    parameters,
+                    k,
+                    omega,
+                    float(self.lane("yield_displacement", lane)),
+                    self.string("energy_normalisation", lane),
+                    None if substep != substep else substep,
+                )
+            )
+        self._P = _ls.new_table(packed) if _ls.COMPILED else packed
+        self._zs = _ls.new_array([0.0] * LANES)
+        self._eps = _ls.new_array([0.0] * LANES)
+        self._xms = _ls.new_array([0.0] * LANES)
+        self._dead = _ls.new_array([0.0] * LANES)
+        r, z = self.offset("restoring_force"), self.offset("hysteretic_state")
+        self._store[r : r + LANES] = [0.0] * LANES
+        self._store[z : z + LANES] = [0.0] * LANES
+        return None  # rate-independent: any communication step
+
+    def step(self, current_time, n):
+        store = self._store
+        d, r, z = (self.offset(k) for k in ("displacement", "restoring_force", "hysteretic_state"))
+        P, zs, eps, xms, dead = self._P, self._zs, self._eps, self._xms, self._dead
+        if _ls.COMPILED:
+            _all_lanes(P, zs, eps, xms, dead, store, d, r, z, LANES, _KIND, _SUBSTEP, _SCALE)
+            return True
+        for lane in range(LANES):
+            if dead[lane] != 0.0:
+                continue
+            Pl = P[lane]
+            try:
+                value = _lane(
+                    Pl, zs, eps, xms, lane, store[d + lane], Pl[_KIND], Pl[_SUBSTEP], Pl[_SCALE]
+                )
+            except (ArithmeticError, ValueError):
+                value = math.nan
+            if value != value:
+                dead[lane] = 1.0
+                store[r + lane] = math.nan
+                store[z + lane] = math.nan
+                continue
+            store[r + lane] = value
+            store[z + lane] = zs[lane]
+        return True
+
+    def _hysteretic_displacement(self, lane):
+        if self._P is None:
+            return 0.0
+        return float(self._zs[lane]) * float(self._P[lane][_SCALE])
+
+    def _energy(self, lane):
+        if self._P is None:
+            return 0.0
+        P = tuple(float(v) for v in self._P[lane])
+        return _boucwen.hysteretic_energy(P, float(self._eps[lane]))

@@ -1,0 +1,156 @@
+"""Structure-L<L>.fmu: L independent analytical substructures in one FMU.
+
+The lane variant of ``Structure.fmu`` (:mod:`rths_structure_fmu`): every
+variable ``<name>`` of the single FMU exists once per lane as ``<name>_0``
+… ``<name>_{L-1}`` with the same meaning, unit and rules; one communication
+step advances every lane with the same kernels
+(:func:`lanes.structure_lanes`, compiled by numba when the host has it). All
+lanes share one ``step_size`` (refused otherwise). A lane whose acceleration
+becomes non-finite stops (its ``displacement`` is NaN, its ``acceleration``
+shows the culprit); the other lanes go on and the step succeeds.
+
+Built as ``rths_lanes_structure_l<L>_fmu.py`` next to the package
+``rths_lanes_structure_l<L>_physics`` (:func:`rths.fmi.lanes_build.build_lane_fmus`).
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+
+from pythonfmu.default_experiment import DefaultExperiment
+
+LANES = int(__name__.rsplit("_l", 1)[1].split("_")[0])
+_PACKAGE = __name__[: -len("_fmu")] + "_physics"
+_ls = importlib.import_module(_PACKAGE + ".lanes_support")
+_integrators = importlib.import_module(_PACKAGE + ".physics.integrators")
+_lanes = importlib.import_module(_PACKAGE + ".physics.lanes")
+
+_start = _integrators.structure_start
+_correct = _integrators.structure_correct
+_lane = _lanes.structure_lane
+_all_lanes = _lanes.structure_lanes
+
+
+class Structure(_ls.LaneSlave):
+    """L SDOF structures of real-time hybrid simulations (rths), stepped together."""
+
+    model_name = "Structure"
+    lanes = LANES
+    author = "rths"
+    description = (
+        f"{LANES} independent analytical substructures of real-time hybrid simulations "
+        "(lanes): SDOF mass and damping, fixed-step explicit integration; the restoring "
+        "forces come from the specimens."
+    )
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.modelName = f"StructureL{LANES}"
+        self.default_experiment = DefaultExperiment(
+            start_time=0.0, step_size=_integrators.DEFAULT_DT
+        )
+        self.lane_parameter("natural_frequency", 1.0, "Hz", "Natural frequency f of the structure")
+        self.lane_parameter("damping_ratio", 0.02, "1", "Viscous damping ratio zeta")
+        self.lane_parameter("mass", 1.0, "kg", "Mass m")
+        self.lane_string_parameter(
+            "integrator", "CR", "Integration algorithm: CR, Newmark-explicit or central-difference"
+        )
+        self.lane_parameter(
+            "step_size",
+            _integrators.DEFAULT_DT,
+            "s",
+            "Fixed integration step (the same in every lane)",
+        )
+        # consecutive blocks: one fmi2SetReal sets both inputs of every lane
+        self.lane_input(
+            "ground_acceleration", 0.0, "m/s2", "Ground acceleration a_g at the start of the step"
+        )
+        self.lane_input(
+            "restoring_force",
+            0.0,
+            "N",
+            "Restoring force r of the specimen at the start of the step",
+        )
+        inputs = ("ground_acceleration", "restoring_force")
+        self.lane_output(
+            "displacement", "m", "Displacement x at the end of the step (NaN: the lane diverged)"
+        )
+        self.lane_output(
+            "velocity",
+            "m/s",
+            "Velocity v at the current communication point, from the current inputs",
+            getter=lambda lane: self._corrected(lane)[1],
+            depends=inputs,
+        )
+        self.lane_output(
+            "acceleration",
+            "m/s2",
+            "Acceleration a at the current communication point, from the current inputs",
+            getter=lambda lane: self._corrected(lane)[2],
+            depends=inputs,
+            initial="calculated",
+        )
+        self.finish_variables()
+        self._S = None
+        self._st = None
+        self._dead = None
+        self._started = False
+
+    def initialise(self):
+        dt = self.same_step("step_size")
+        rows = []
+        for lane in range(LANES):
+            rows.append(
+                _integrators.pack(
+                    self.string("integrator", lane),
+                    self.lane("step_size", lane),
+                    self.lane("natural_frequency", lane),
+                    self.lane("damping_ratio", lane),
+                    self.lane("mass", lane),
+                )
+            )
+        self._S = _ls.new_table(rows) if _ls.COMPILED else [tuple(r) for r in rows]
+        self._st = _ls.new_table([[0.0] * 5 for _ in range(LANES)])
+        self._dead = _ls.new_array([0.0] * LANES)
+        self._started = False
+        x0 = self.offset("displacement")
+        self._store[x0 : x0 + LANES] = [0.0] * LANES
+        return dt
+
+    def step(self, current_time, n):
+        store = self._store
+        ag, r, x = (
+            self.offset(k) for k in ("ground_acceleration", "restoring_force", "displacement")
+        )
+        if _ls.COMPILED:
+            _all_lanes(self._S, self._st, self._dead, store, self._started, ag, r, x, LANES, n)
+        else:
+            S, st, dead = self._S, self._st, self._dead
+            for lane in range(LANES):
+                if dead[lane] != 0.0:
+                    continue
+                try:
+                    value = _lane(
+                        S[lane], st[lane], store[r + lane], store[ag + lane], self._started, n
+                    )
+                except (ArithmeticError, ValueError):
+                    value = math.nan
+                if value != value:
+                    dead[lane] = 1.0
+                store[x + lane] = value
+        self._started = True
+        return True
+
+    def _corrected(self, lane):
+        """Lane ``lane``'s state at the communication point completed with its inputs."""
+        r = self.lane("restoring_force", lane)
+        ag = self.lane("ground_acceleration", lane)
+        if self._S is None:  # not initialised yet: at rest
+            mass = self.lane("mass", lane)
+            return 0.0, 0.0, (-ag - r / mass if mass > 0.0 else math.nan)
+        S = tuple(float(v) for v in self._S[lane])
+        if not self._started:
+            return _start(S, 0.0, 0.0, r, ag)
+        state = tuple(float(v) for v in self._st[lane])
+        return _correct(S, state, float(r), float(ag))
