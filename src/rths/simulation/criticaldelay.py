@@ -8,7 +8,14 @@ as tau grows from 0:
    grid delay whose MAX error exceeds the target (an unstable run counts as
    exceeding);
 2. the crossing inside that bracket is refined with Brent's method
-   (:func:`scipy.optimize.brentq`) to ``rtol`` relative (default 0.5 %).
+   (:func:`brent_root`, scipy's ``brentq`` ported to Python, to the last bit)
+   to ``rtol`` relative (default 0.5 %).
+
+The search is :class:`CriticalDelaySearch`, an ask/tell object (it asks for
+one delay at a time and is told the run's summary), so that many searches can
+be advanced together through a batched engine
+(:func:`find_critical_delays_lockstep`); :func:`find_critical_delays` drives
+one with the prepared run's own engine.
 
 MAX error vs delay need not be monotonic; the search reports the first
 crossing the grid resolves. A case whose error never exceeds the target up to
@@ -19,10 +26,9 @@ bound as its critical delay, and it is never dropped.
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
-
-from scipy.optimize import brentq
 
 from ..errors import RthsInputError, require_delay, require_nonnegative, require_positive
 from ..physics.actuators import Actuator
@@ -73,27 +79,217 @@ class CriticalDelayResult:
         return asdict(self)
 
 
-class _Probe:
-    """MAX error as a function of delay, each delay run at most once."""
+def brent_root(xa: float, xb: float, xtol: float, rtol: float, maxiter: int):
+    """Brent's root finder as a generator: yields x, is sent f(x); returns the root.
 
-    def __init__(self, prepared: PreparedRun, actuator: Actuator):
+    A line-by-line port of scipy's ``brentq`` (``scipy/optimize/Zeros/brentq.c``,
+    Brent 1973 / Charles Harris' C version), so that driving it with the same
+    function gives the same iterates and the same root to the last bit as
+    :func:`scipy.optimize.brentq` (tested). Written as a generator so that a
+    search can be advanced one function evaluation at a time (ask/tell).
+
+    Raises
+    ------
+    ValueError
+        If f(xa) and f(xb) have the same sign (scipy's message).
+    RuntimeError
+        If it has not converged after ``maxiter`` iterations (scipy's ``disp``).
+    """
+    if not xtol > 0.0:
+        raise ValueError(f"xtol too small ({xtol:g} <= 0)")
+    if rtol < 4.0 * sys.float_info.epsilon:
+        raise ValueError(f"rtol too small ({rtol:g} < {4.0 * sys.float_info.epsilon:g})")
+    xpre, xcur = float(xa), float(xb)
+    xblk = fblk = spre = scur = 0.0
+    fpre = float((yield xpre))
+    fcur = float((yield xcur))
+    if fpre == 0.0:
+        return xpre
+    if fcur == 0.0:
+        return xcur
+    if math.copysign(1.0, fpre) == math.copysign(1.0, fcur):
+        raise ValueError("f(a) and f(b) must have different signs")
+    for _ in range(maxiter):
+        if fpre != 0.0 and fcur != 0.0 and math.copysign(1.0, fpre) != math.copysign(1.0, fcur):
+            xblk = xpre
+            fblk = fpre
+            spre = scur = xcur - xpre
+        if abs(fblk) < abs(fcur):
+            xpre, xcur, xblk = xcur, xblk, xcur
+            fpre, fcur, fblk = fcur, fblk, fcur
+        delta = (xtol + rtol * abs(xcur)) / 2.0
+        sbis = (xblk - xcur) / 2.0
+        if fcur == 0.0 or abs(sbis) < delta:
+            return xcur
+        if abs(spre) > delta and abs(fcur) < abs(fpre):
+            if xpre == xblk:
+                stry = -fcur * (xcur - xpre) / (fcur - fpre)  # interpolate
+            else:
+                dpre = (fpre - fcur) / (xpre - xcur)  # extrapolate
+                dblk = (fblk - fcur) / (xblk - xcur)
+                stry = -fcur * (fblk * dblk - fpre * dpre) / (dblk * dpre * (fblk - fpre))
+            if 2.0 * abs(stry) < min(abs(spre), 3.0 * abs(sbis) - delta):
+                spre = scur  # good short step
+                scur = stry
+            else:
+                spre = sbis
+                scur = sbis
+        else:
+            spre = sbis
+            scur = sbis
+        xpre = xcur
+        fpre = fcur
+        if abs(scur) > delta:
+            xcur += scur
+        else:
+            xcur += delta if sbis > 0 else -delta
+        fcur = float((yield xcur))
+    raise RuntimeError(f"Failed to converge after {maxiter} iterations, value is {xcur}")
+
+
+class CriticalDelaySearch:
+    """The critical-delay search of one configuration, driven one run at a time.
+
+    ``ask()`` gives the next delay [s] to run (None when the search is done),
+    ``tell(summary)`` hands back that run's :class:`RunSummary`; ``result()``
+    then gives what :func:`find_critical_delays` returns. The sequence of
+    delays is exactly that of :func:`find_critical_delays` (which drives this
+    class with :meth:`PreparedRun.run`), so any engine, or a lane engine running
+    many searches in lockstep (:func:`find_critical_delays_lockstep`), gives
+    the same critical delays. Each delay is asked at most once.
+
+    Parameters are those of :func:`find_critical_delays`.
+    """
+
+    def __init__(
+        self,
+        prepared: PreparedRun,
+        actuator: Actuator,
+        targets_pct: Sequence[float] = (10.0,),
+        max_delay: float = 0.05,
+        grid: Sequence[float] | None = None,
+        rtol: float = 0.005,
+    ):
+        self.max_delay = require_delay("max delay", max_delay, positive=True)
+        self.rtol = require_positive("rtol", rtol)
+        self.targets = [require_positive("target", t) for t in targets_pct]
+        if not self.targets:
+            raise RthsInputError("at least one MAX-error target is needed")
         self.prepared = prepared
         self.actuator = actuator
+        self.grid = grid
         self.cache: dict[float, RunSummary] = {}
+        self._steps = self._search()
+        self._asked: float | None = None
+        self._result = None
+        self._advance(None)
 
-    def summary(self, delay: float) -> RunSummary:
+    # -- ask/tell
+    def ask(self) -> float | None:
+        """The delay [s] to run next, or None when the search is done."""
+        return self._asked
+
+    def actuator_at(self, delay: float) -> Actuator:
+        """The actuator to run for ``delay`` [s]."""
+        return replace(self.actuator, delay=delay)
+
+    def tell(self, summary: RunSummary) -> None:
+        """The summary of the run at the delay :meth:`ask` gave."""
+        if self._asked is None:
+            raise RthsInputError("the critical-delay search asked for no run")
+        self._advance(summary)
+
+    @property
+    def done(self) -> bool:
+        return self._asked is None
+
+    def result(self) -> tuple[list[CriticalDelayResult], list[tuple[float, float]]]:
+        """``(results, probes)`` as :func:`find_critical_delays` returns them."""
+        if self._result is None:
+            raise RthsInputError("the critical-delay search is not finished")
+        return self._result
+
+    def _advance(self, summary) -> None:
+        try:
+            self._asked = self._steps.send(summary)
+        except StopIteration as stop:
+            self._asked = None
+            self._result = stop.value
+
+    # -- the search, as a generator of the delays it needs
+    def _summary(self, delay: float):
         if delay not in self.cache:
-            summary, _ = self.prepared.run(replace(self.actuator, delay=delay))
-            self.cache[delay] = summary
+            self.cache[delay] = yield delay
         return self.cache[delay]
 
-    def error(self, delay: float) -> float:
+    def _error(self, delay: float):
         if delay == 0.0:
             return 0.0
-        s = self.summary(delay)
+        s = yield from self._summary(delay)
         if not s.stable or not math.isfinite(s.max_error_pct):
             return UNSTABLE_ERROR_PCT
         return s.max_error_pct
+
+    def _search(self):
+        max_delay, rtol, targets = self.max_delay, self.rtol, self.targets
+        points = sorted(
+            {g for g in (self.grid or DEFAULT_GRID) if 0.0 < g < max_delay} | {max_delay}
+        )
+
+        # the first grid delay that exceeds each target (None: censored)
+        brackets: dict[float, tuple[float, float] | None] = {}
+        lower = 0.0
+        pending = sorted(set(targets))
+        for g in points:
+            if not pending:
+                break
+            err = yield from self._error(g)
+            while pending and err > pending[0]:
+                brackets[pending.pop(0)] = (lower, g)
+            lower = g
+        for t in pending:
+            brackets[t] = None
+
+        found: dict[float, tuple[float, bool]] = {}
+        for t, bracket in brackets.items():
+            if bracket is None:
+                found[t] = (max_delay, True)
+                continue
+            lo, hi = bracket
+            brent = brent_root(lo, hi, rtol * lo if lo > 0 else 1e-7, rtol / 4, 60)
+            x = next(brent)
+            while True:
+                value = (yield from self._error(x)) - t
+                try:
+                    x = brent.send(value)
+                except StopIteration as stop:
+                    root = stop.value
+                    break
+            found[t] = (float(root), False)
+
+        prepared = self.prepared
+        exact = prepared.exact.summary
+        uy = prepared.yield_displacement
+        ductility = None if uy is None else exact["peak_displacement"] / uy
+        at_critical = {}
+        for t in targets:
+            at_critical[t] = yield from self._summary(found[t][0])
+        results = [
+            CriticalDelayResult(
+                target_pct=float(t),
+                critical_delay_s=float(found[t][0]),
+                censored=found[t][1],
+                ductility=ductility,
+                ductility_at_critical=at_critical[t].ductility,
+                max_error_at_critical_pct=float(at_critical[t].max_error_pct),
+                n_runs=len(self.cache),
+            )
+            for t in targets
+        ]
+        probes = []
+        for d in sorted(self.cache):
+            probes.append((d, (yield from self._error(d))))
+        return results, probes
 
 
 def find_critical_delays(
@@ -130,62 +326,49 @@ def find_critical_delays(
     probes : list of (delay_s, max_error_pct)
         Every delayed run made, sorted by delay.
     """
-    max_delay = require_delay("max delay", max_delay, positive=True)
-    require_positive("rtol", rtol)
-    targets = [require_positive("target", t) for t in targets_pct]
-    if not targets:
-        raise RthsInputError("at least one MAX-error target is needed")
-    points = sorted({g for g in (grid or DEFAULT_GRID) if 0.0 < g < max_delay} | {max_delay})
-    probe = _Probe(prepared, actuator)
+    search = CriticalDelaySearch(prepared, actuator, targets_pct, max_delay, grid, rtol)
+    while (delay := search.ask()) is not None:
+        summary, _ = prepared.run(search.actuator_at(delay))
+        search.tell(summary)
+    return search.result()
 
-    # the first grid delay that exceeds each target (None: censored)
-    brackets: dict[float, tuple[float, float] | None] = {}
-    lower = 0.0
-    pending = sorted(set(targets))
-    for g in points:
-        if not pending:
+
+def find_critical_delays_lockstep(
+    searches: Sequence[CriticalDelaySearch], engine
+) -> list[tuple[list[CriticalDelayResult], list[tuple[float, float]]]]:
+    """Advance many searches together: each round, one batched run of every unfinished one.
+
+    Parameters
+    ----------
+    searches : sequence of CriticalDelaySearch
+        Fresh searches (their prepared runs all with the same dt).
+    engine
+        An engine with ``run_many(systems, x_exacts, limits) -> list[RawRun]``
+        (e.g. :class:`rths.fmi.lanes.LaneEngine`, which runs up to L systems per
+        FMI call).
+
+    Returns
+    -------
+    list
+        Per search, ``(results, probes)``, identical to
+        :func:`find_critical_delays` of the same configuration: the searches
+        ask the same delays whatever runs them.
+    """
+    searches = list(searches)
+    while True:
+        asking = [(s, d) for s in searches if (d := s.ask()) is not None]
+        if not asking:
             break
-        err = probe.error(g)
-        while pending and err > pending[0]:
-            brackets[pending.pop(0)] = (lower, g)
-        lower = g
-    for t in pending:
-        brackets[t] = None
-
-    found: dict[float, tuple[float, bool]] = {}
-    for t, bracket in brackets.items():
-        if bracket is None:
-            found[t] = (max_delay, True)
-            continue
-        lo, hi = bracket
-        root = brentq(
-            lambda d, t=t: probe.error(d) - t,
-            lo,
-            hi,
-            xtol=rtol * lo if lo > 0 else 1e-7,
-            rtol=rtol / 4,
-            maxiter=60,
-        )
-        found[t] = (float(root), False)
-
-    exact = prepared.exact.summary
-    uy = prepared.yield_displacement
-    ductility = None if uy is None else exact["peak_displacement"] / uy
-    at_critical = {t: probe.summary(found[t][0]) for t in targets}
-    results = [
-        CriticalDelayResult(
-            target_pct=float(t),
-            critical_delay_s=float(found[t][0]),
-            censored=found[t][1],
-            ductility=ductility,
-            ductility_at_critical=at_critical[t].ductility,
-            max_error_at_critical_pct=float(at_critical[t].max_error_pct),
-            n_runs=len(probe.cache),
-        )
-        for t in targets
-    ]
-    probes = sorted((d, probe.error(d)) for d in probe.cache)
-    return results, probes
+        systems, exacts, limits = [], [], []
+        for s, d in asking:
+            actuator = s.actuator_at(d).validate()
+            systems.append(s.prepared.system.with_actuator(actuator))
+            exacts.append(s.prepared.exact_displacement)
+            limits.append(s.prepared.limit)
+        raws = engine.run_many(systems, exacts, limits)
+        for (s, _), raw in zip(asking, raws, strict=True):
+            s.tell(s.prepared._summarise(raw))
+    return [s.result() for s in searches]
 
 
 def max_error_curve(prepared: PreparedRun, actuator: Actuator, delays: Sequence[float]):

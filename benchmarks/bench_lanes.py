@@ -1,0 +1,260 @@
+"""Lane FMUs: microseconds per run-step against the native engine, and a batch of searches.
+
+Run::
+
+    python benchmarks/bench_lanes.py [--duration 10] [--lanes 1,8,64] [--records 8]
+
+Not a test: it asserts nothing about speed, it prints tables.
+
+What is timed
+-------------
+*run-step*: one lane (one system) advancing one communication step. For L
+lanes over n samples, ``LaneEngine(L).run_many(systems, ...)`` (the three lane
+FMUs reset and initialised, then n Gauss-Seidel steps of nine FMI calls
+each) costs T; the figure is T / (L n). The native engine runs the same L
+systems one after the other (``NativeEngine.run``). The first run of every
+configuration (FMU extraction, numba JIT inside the FMUs and of the native
+engine) is made and discarded before any timing.
+
+*numba inside* / *pure Python inside*: the lane FMUs compile their lane loops
+with numba when the host Python has it; the pure-Python figure comes from
+the same benchmark in a subprocess with ``RTHS_PURE_PYTHON=1`` (which also
+makes the native engine pure Python there: only its lane figure is shown).
+
+*master*: the lane master's own work per step (two compiled bookkeeping
+calls, the Python loop making nine calls): the same loop with every FMI
+function replaced by a Python function returning fmi2OK, divided by L n.
+
+*searches*: the critical-delay searches of ``--records`` far-field records
+(1 Hz, zeta = 0.05, Bouc-Wen stiffness-moderate at strength ratio 4, pure
+delay, target 10 %): one after the other on the native engine, then in
+lockstep through ``LaneEngine(records)`` (each round one lane run of every
+unfinished search). Their critical delays must be identical.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from rths.fmi.engine import FmuEngine
+from rths.fmi.lanes import LaneEngine
+from rths.physics import boucwen
+from rths.physics.actuators import Actuator
+from rths.simulation.engine import NativeEngine
+from rths.simulation.system import ResolvedSpecimen, Structure, System
+
+DT = 1.0 / 1024.0
+
+
+def motion(duration: float, seed: int) -> np.ndarray:
+    """Filtered white noise with a trapezoidal envelope [m/s2], PGA 3 m/s2."""
+    rng = np.random.default_rng(seed)
+    n = int(round(duration / DT)) + 1
+    noise = rng.standard_normal(n)
+    kernel = np.exp(-np.arange(200) * DT * 8.0) * np.cos(2 * np.pi * 2.0 * np.arange(200) * DT)
+    ag = np.convolve(noise, kernel)[:n]
+    t = np.arange(n) * DT
+    env = np.clip(np.minimum(t / 2.0, (t[-1] - t) / 2.0), 0.0, 1.0)
+    ag *= env
+    return 3.0 * ag / np.max(np.abs(ag))
+
+
+def systems(lanes: int, duration: float) -> list[System]:
+    """L Bouc-Wen systems with different motions and delays."""
+    out = []
+    f = 1.0
+    omega = 2 * np.pi * f
+    params = boucwen.PRESETS["stiffness-moderate"]
+    for lane in range(lanes):
+        specimen = ResolvedSpecimen("stiffness-moderate", params, omega**2, omega, 0.02, "model")
+        actuator = Actuator(delay=0.001 + 0.0001 * lane)
+        out.append(
+            System(Structure(f, 0.02, 1.0), specimen, actuator, "CR", DT, motion(duration, lane))
+        )
+    return out
+
+
+def best(fn, reps: int) -> float:
+    times = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def lane_figures(lane_counts, duration, reps, native=True) -> dict:
+    """us per run-step for each L: lanes, native, master's share."""
+    out = {}
+    for L in lane_counts:
+        syst = systems(L, duration)
+        n = len(syst[0].ground_acceleration)
+        engine = LaneEngine(L)
+        limits = [10.0] * L
+        engine.run_many(syst, limits=limits)  # extraction, JIT
+        t_lanes = best(lambda e=engine, y=syst, lim=limits: e.run_many(y, limits=lim), reps)
+        row = {"lanes_us": 1e6 * t_lanes / (L * n)}
+        if native:
+            nat = NativeEngine()
+            for s in syst:
+                nat.run(s, limit=10.0)
+            t_nat = best(lambda e=nat, y=syst: [e.run(s, limit=10.0) for s in y], reps)
+            row["native_us"] = 1e6 * t_nat / (L * n)
+            # the same answers (asserted here only as a sanity check of the benchmark)
+            same = all(
+                a.summary == nat.run(s, limit=10.0).summary
+                for a, s in zip(engine.run_many(syst, limits=limits), syst, strict=True)
+            )
+            row["identical"] = same
+        # the master alone: every FMI call a no-op returning fmi2OK
+        cosim = engine.system()
+        cosim.configure(syst)
+        saved = {}
+
+        def ok(*args):
+            return 0
+
+        for inst in cosim.instances:
+            saved[inst] = (inst.set_real, inst.do_step, inst.get_real)
+            inst.set_real = inst.do_step = inst.get_real = ok
+        try:
+            t_master = best(
+                lambda c=cosim, y=syst, lim=limits: c.run(
+                    [s.ground_acceleration for s in y], None, lim
+                ),
+                reps,
+            )
+        finally:
+            for inst, (s_, d_, g_) in saved.items():
+                inst.set_real, inst.do_step, inst.get_real = s_, d_, g_
+        row["master_us"] = 1e6 * t_master / (L * n)
+        out[L] = row
+    return out
+
+
+def single_fmu_figure(duration, reps) -> float:
+    """us per step of today's single-system FMUs (FmuEngine), for reference."""
+    (s,) = systems(1, duration)
+    n = len(s.ground_acceleration)
+    engine = FmuEngine()
+    engine.run(s, limit=10.0)
+    return 1e6 * best(lambda: engine.run(s, limit=10.0), reps) / n
+
+
+def searches(records: int) -> dict:
+    """A batch of critical-delay searches: native one by one vs lanes in lockstep."""
+    from rths.motions import list_motions, load_motion
+    from rths.simulation.criticaldelay import (
+        CriticalDelaySearch,
+        find_critical_delays,
+        find_critical_delays_lockstep,
+    )
+    from rths.simulation.run import Specimen, Structure, prepare
+
+    ids = [row["id"] for row in list_motions("farfield")][:records]
+    prepared = []
+    for mid in ids:
+        m = load_motion(mid).resampled(DT)
+        prepared.append(
+            prepare(
+                m.acceleration,
+                DT,
+                Structure(1.0, 0.05, 1.0),
+                Specimen("stiffness-moderate", strength_ratio=4.0),
+                "CR",
+                "native",
+            )
+        )
+    steps = sum(len(p.ag) for p in prepared)
+    act = Actuator()
+    find_critical_delays(prepared[0], act)  # JIT
+    t0 = time.perf_counter()
+    native = [find_critical_delays(p, act) for p in prepared]
+    t_native = time.perf_counter() - t0
+    engine = LaneEngine(records)
+    find_critical_delays_lockstep([CriticalDelaySearch(prepared[0], act)], engine)  # JIT
+    t0 = time.perf_counter()
+    lanes = find_critical_delays_lockstep([CriticalDelaySearch(p, act) for p in prepared], engine)
+    t_lanes = time.perf_counter() - t0
+    runs_native = sum(r[0][0].n_runs for r in native)
+    rounds = max(r[0][0].n_runs for r in lanes)
+    identical = all(
+        a[0][0].critical_delay_s == b[0][0].critical_delay_s and a[1] == b[1]
+        for a, b in zip(native, lanes, strict=True)
+    )
+    return {
+        "records": records,
+        "samples": steps,
+        "native_s": t_native,
+        "lanes_s": t_lanes,
+        "runs": runs_native,
+        "rounds": rounds,
+        "identical": identical,
+        "critical_delays_ms": [round(1e3 * r[0][0].critical_delay_s, 4) for r in native],
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--duration", type=float, default=10.0, help="motion length [s]")
+    ap.add_argument("--lanes", default="1,8,64", help="lane counts L")
+    ap.add_argument("--reps", type=int, default=2)
+    ap.add_argument("--records", type=int, default=8, help="far-field records searched")
+    ap.add_argument("--no-pure", action="store_true", help="skip the pure-Python subprocess")
+    ap.add_argument("--pure-json", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    lane_counts = [int(v) for v in args.lanes.split(",")]
+    if args.pure_json:  # the subprocess of the pure-Python figures
+        print(json.dumps(lane_figures(lane_counts, args.duration, 1, native=False)))
+        return
+    load = os.getloadavg()
+    print(
+        f"load average at start: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} ({os.cpu_count()} cores)"
+    )
+    figures = lane_figures(lane_counts, args.duration, args.reps)
+    pure = {}
+    if not args.no_pure:
+        env = dict(os.environ, RTHS_PURE_PYTHON="1")
+        cmd = [sys.executable, __file__, "--pure-json", "--lanes", args.lanes]
+        cmd += ["--duration", str(min(args.duration, 3.0))]
+        done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+        pure = {int(k): v for k, v in json.loads(done.stdout.strip().splitlines()[-1]).items()}
+    single = single_fmu_figure(min(args.duration, 5.0), args.reps)
+    print(f"\nus per run-step, {args.duration:g} s Bouc-Wen runs at 1024 Hz, Gauss-Seidel")
+    print(f"single-system FMUs (FmuEngine, today's): {single:.2f} us")
+    head = f"{'L':>4} {'native':>8} {'lanes':>8} {'ratio':>7} {'master':>8} {'share':>6} {'pure-Py':>8} {'same':>5}"
+    print(head)
+    for L, row in figures.items():
+        ratio = row["lanes_us"] / row["native_us"]
+        share = row["master_us"] / row["lanes_us"]
+        p = pure.get(L, {}).get("lanes_us", float("nan"))
+        print(
+            f"{L:>4} {row['native_us']:8.3f} {row['lanes_us']:8.3f} {ratio:6.1f}x "
+            f"{row['master_us']:8.3f} {100 * share:5.0f}% {p:8.2f} {str(row['identical']):>5}"
+        )
+    if args.records > 0:
+        s = searches(args.records)
+        print(
+            f"\ncritical-delay searches of {s['records']} far-field records "
+            f"({s['samples']} samples in all, target 10 %)"
+        )
+        print(f"{'':>8} {'runs':>6} {'seconds':>8}")
+        print(f"{'native':>8} {s['runs']:>6} {s['native_s']:8.2f}")
+        print(f"{'lanes':>8} {s['rounds']:>6} {s['lanes_s']:8.2f}   (rounds of L = {s['records']})")
+        print(
+            f"ratio lanes / native: {s['lanes_s'] / s['native_s']:.1f}x; identical: {s['identical']}"
+        )
+        print(f"critical delays [ms]: {s['critical_delays_ms']}")
+    load = os.getloadavg()
+    print(f"\nload average at end: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
+
+
+if __name__ == "__main__":
+    main()
