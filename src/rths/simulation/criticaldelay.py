@@ -101,8 +101,8 @@ def brent_root(xa: float, xb: float, xtol: float, rtol: float, maxiter: int):
         raise ValueError(f"rtol too small ({rtol:g} < {4.0 * sys.float_info.epsilon:g})")
     xpre, xcur = float(xa), float(xb)
     xblk = fblk = spre = scur = 0.0
-    fpre = float((yield xpre))
-    fcur = float((yield xcur))
+    fpre = _finite((yield xpre), xpre)
+    fcur = _finite((yield xcur), xcur)
     if fpre == 0.0:
         return xpre
     if fcur == 0.0:
@@ -143,8 +143,16 @@ def brent_root(xa: float, xb: float, xtol: float, rtol: float, maxiter: int):
             xcur += scur
         else:
             xcur += delta if sbis > 0 else -delta
-        fcur = float((yield xcur))
+        fcur = _finite((yield xcur), xcur)
     raise RuntimeError(f"Failed to converge after {maxiter} iterations, value is {xcur}")
+
+
+def _finite(value, x: float) -> float:
+    """f(x) as a float; NaN stops the solver (scipy's ``_wrap_nan_raise``)."""
+    value = float(value)
+    if value != value:
+        raise ValueError(f"The function value at x={x:f} is NaN; solver cannot continue.")
+    return value
 
 
 class CriticalDelaySearch:
