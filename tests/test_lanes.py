@@ -6,6 +6,7 @@ Brent port against scipy's brentq, and the lockstep driver over the lanes.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import subprocess
@@ -17,7 +18,9 @@ import pytest
 from conftest import synthetic_motion
 from scipy.optimize import brentq
 
+from rths.cli import main as cli_main
 from rths.errors import RthsInputError
+from rths.fmi import build
 from rths.fmi.lanes import LaneEngine
 from rths.fmi.lanes_build import build_lane_fmus, lane_fmu_name, require_lanes
 from rths.physics.actuators import Actuator
@@ -115,6 +118,20 @@ def test_lane_fmus_build_and_validate(lane_cache):
     assert block == list(range(block[0], block[0] + 6))
     assert {"displacement_2", "natural_frequency_0", "integrator_1"} <= refs.keys()
     assert "displacement" not in refs
+
+
+def test_cli_build_lanes(lane_cache, capsys):
+    assert cli_main(["fmus", "build", "--lanes", "2", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert sorted(os.path.basename(p) for p in out["fmus"].values()) == [
+        "Actuator-L2.fmu",
+        "Specimen-L2.fmu",
+        "Structure-L2.fmu",
+    ]
+    assert cli_main(["fmus", "build", "--lanes", "0"]) == 2
+    assert "--lanes must be a whole number >= 1, got 0" in capsys.readouterr().err
+    # L = 1 is today's single-system set
+    assert build.build_fmus(lanes=1) == build.build_fmus()
 
 
 @pytest.mark.parametrize("bad", [0, -1, 2.5, "x", None])

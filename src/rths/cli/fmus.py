@@ -42,6 +42,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--force", action="store_true", help="rebuild even if the FMUs exist")
     b.add_argument("--validate", action="store_true", help="check the FMUs with fmpy's validation")
     b.add_argument("--json", action="store_true", help="print the paths as JSON")
+    b.add_argument(
+        "--lanes",
+        type=int,
+        default=1,
+        metavar="L",
+        help="build the lane FMUs Structure-L<L>.fmu, ... (L independent systems per "
+        "instance; default 1: the single-system FMUs)",
+    )
     b.set_defaults(func=run_build)
 
     e = fsub.add_parser(
@@ -78,12 +86,19 @@ def _missing_action(parser: argparse.ArgumentParser) -> int:
 def run_build(args: argparse.Namespace) -> int:
     from ..fmi.build import build_fmus, cache_root, source_hash  # lazy: pythonfmu on use
 
+    lanes = args.lanes
+    if lanes != 1:
+        from ..fmi.lanes_build import lanes_source_hash
+
+        if lanes < 1:
+            raise RthsInputError(f"--lanes must be a whole number >= 1, got {lanes}")
+        source_hash = lanes_source_hash  # noqa: F811 - the lane FMUs' own digest
     if args.out is None:
-        paths = build_fmus(force=args.force)  # the cache names its own errors
+        paths = build_fmus(force=args.force, lanes=lanes)  # the cache names its own errors
     else:
         check_writable(args.out, "--out", directory=True)
         with writing(args.out, "--out"):
-            paths = build_fmus(args.out, force=args.force)
+            paths = build_fmus(args.out, force=args.force, lanes=lanes)
     problems = {}
     if args.validate:
         from fmpy.validation import validate_fmu  # lazy: fmpy (~50 ms)
