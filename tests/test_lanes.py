@@ -173,10 +173,14 @@ def test_different_steps_are_refused(lane_cache):
 
 
 # ----------------------------------------------------------------------------- lanes == native
-@pytest.mark.parametrize("lanes", [1, 4])
-def test_lanes_equal_native_bit_for_bit(lane_cache, lanes):
+@pytest.mark.parametrize("lanes, block", [(1, 4096), (4, 4096), (4, 97)])
+def test_lanes_equal_native_bit_for_bit(lane_cache, monkeypatch, lanes, block):
     """Presets, integrators, actuator models, compensators, record lengths: each lane is
-    the native engine's run exactly, whatever shares the FMU call with it."""
+    the native engine's run exactly, whatever shares the FMU call with it (also when
+    the motions are fed in short blocks)."""
+    from rths.fmi import lanes as lane_master
+
+    monkeypatch.setattr(lane_master._Blocks, "size", block)
     systems = mixed_systems(9)
     limits = [0.5, 1.0, math.inf, 0.5, 1.0, math.inf, 0.2, 1.0, 2.0]
     exacts = [

@@ -104,7 +104,7 @@ def _after_structure(buf, acc, lengths, i, lanes):
 
 
 @kernel
-def _after_specimen(buf, acc, exact, compare, limits, i, lanes):
+def _after_specimen(buf, acc, exact, row, compare, limits, i, lanes):
     """After the specimen's step: the stability check of step i, its values pending."""
     attention = 0
     for lane in range(lanes):
@@ -125,7 +125,7 @@ def _after_specimen(buf, acc, exact, compare, limits, i, lanes):
         acc[lane, _CR] = abs(r)
         acc[lane, _CZ] = abs(buf[2 * lanes + lane])
         if compare[lane] != 0.0:
-            xe = exact[i, lane]
+            xe = exact[row, lane]
             acc[lane, _CE] = abs(x - xe)
             acc[lane, _CEX] = xe * xe
     return attention
@@ -236,26 +236,23 @@ class LaneCosim:
             if len(ag) < 2:
                 raise RthsInputError("a run needs at least two samples")
         n_max = int(lengths.max())
-        # row i: a_g,i of every lane (0 past a lane's end: the ground at rest), one
-        # extra row for the last step's acceleration check
-        AG = np.zeros((n_max + 1, L))
-        EX = np.zeros((n_max + 1, L))
         compare = np.zeros(L)
         lim = np.full(L, math.inf)
+        exacts: list = [None] * m
         for lane, ag in enumerate(motions):
-            AG[: len(ag), lane] = ag
             xe = None if x_exacts is None else x_exacts[lane]
             if xe is not None and len(xe) == len(ag):
-                EX[: len(ag), lane] = xe
+                exacts[lane] = np.asarray(xe, dtype=np.float64)
                 compare[lane] = 1.0
             if limits is not None:
                 lim[lane] = float(limits[lane])
+        blocks = _Blocks([np.asarray(ag, dtype=np.float64) for ag in motions], exacts, L)
         acc = np.zeros((L, _COLUMNS))
         acc[:m, _STABLE] = 1.0
         acc[:m, _ACTIVE] = 1.0
         energy = np.zeros(L)
         with self.lock:
-            self._loop(AG, EX, compare, lim, lengths, acc, energy, n_max)
+            self._loop(blocks, compare, lim, lengths, acc, energy, n_max)
         out = []
         for lane in range(m):
             row = acc[lane]
@@ -275,7 +272,7 @@ class LaneCosim:
             )
         return out
 
-    def _loop(self, AG, EX, compare, lim, lengths, acc, energy, n_max) -> None:
+    def _loop(self, blocks, compare, lim, lengths, acc, energy, n_max) -> None:
         S, A, P = self.structure, self.actuator, self.specimen
         if any(inst.failed for inst in self.instances):
             raise CosimError("configure() the lanes again after a failure")
@@ -303,9 +300,13 @@ class LaneCosim:
         if (s := gP(cP, vPout, nPout, p1)) > 1:
             raise P.fail("fmi2GetReal", s, 0.0)
         ag_slot = buf[:L]
+        AG, EX, base = blocks.fill(0)
         ag_slot[:] = AG[0]
+        size = blocks.size
         for i in range(1, n_max + 1):
             t = (i - 1) * h
+            if i - base >= size:
+                AG, EX, base = blocks.fill(i)
             if (s := sS(cS, vSin, nSin, p0)) > 1:
                 raise S.fail("fmi2SetReal", s, t)
             if (s := dS(cS, t, h, 1)) > 1:
@@ -328,11 +329,11 @@ class LaneCosim:
                 raise P.fail("fmi2DoStep", s, t)
             if (s := gP(cP, vPout, nPout, p1)) > 1:
                 raise P.fail("fmi2GetReal", s, t)
-            if after_specimen(buf, acc, EX, compare, lim, i, L):
+            if after_specimen(buf, acc, EX, i - base, compare, lim, i, L):
                 self._attend(acc, energy, lengths, i)
                 if not acc[:, _ACTIVE].any():
                     break
-            ag_slot[:] = AG[i]
+            ag_slot[:] = AG[i - base]
 
     def _attend(self, acc, energy, lengths, i) -> None:
         """The rare per-lane events the compiled bookkeeping flagged."""
@@ -358,6 +359,33 @@ class LaneCosim:
                         continue
             # finished now: its specimen's energy at this point is the run's
             (energy[lane],) = self.specimen.get(f"energy_state_{lane}")
+
+
+class _Blocks:
+    """The lanes' motions and reference displacements, a block of steps at a time.
+
+    Row k of a block is step ``start + k`` of every lane (0 past a lane's end:
+    the ground at rest), so memory stays at ``2 size L`` values whatever the
+    record lengths.
+    """
+
+    size = 4096
+
+    def __init__(self, motions, exacts, lanes):
+        self.motions = motions
+        self.exacts = exacts
+        self.ag = np.zeros((self.size, lanes))
+        self.ex = np.zeros((self.size, lanes))
+
+    def fill(self, start: int):
+        stop = start + self.size
+        for target, series in ((self.ag, self.motions), (self.ex, self.exacts)):
+            target[:] = 0.0
+            for lane, values in enumerate(series):
+                if values is not None and start < len(values):
+                    part = values[start:stop]
+                    target[: len(part), lane] = part
+        return self.ag, self.ex, start
 
 
 # ----------------------------------------------------------------------------- engine
@@ -422,23 +450,24 @@ class LaneEngine:
             Per system, the divergence limit |x| [m] (default inf).
         """
         systems = list(systems)
-        out: list[RawRun] = []
+        for s in systems:
+            if s.ground_acceleration is None:
+                raise RthsInputError("the system has no ground motion to run")
+        out: list[RawRun | None] = [None] * len(systems)
         L = self.lanes
         cosim = self.system()
-        for start in range(0, len(systems), L):
-            chunk = systems[start : start + L]
-            motions = []
-            for s in chunk:
-                if s.ground_acceleration is None:
-                    raise RthsInputError("the system has no ground motion to run")
-                motions.append(s.ground_acceleration)
-            xe = None if x_exacts is None else list(x_exacts[start : start + L])
-            lim = None if limits is None else list(limits[start : start + L])
+        # chunks of similar record lengths: a chunk runs as long as its longest lane
+        order = sorted(range(len(systems)), key=lambda k: -len(systems[k].ground_acceleration))
+        for start in range(0, len(order), L):
+            chunk = order[start : start + L]
+            motions = [systems[k].ground_acceleration for k in chunk]
+            xe = None if x_exacts is None else [x_exacts[k] for k in chunk]
+            lim = None if limits is None else [limits[k] for k in chunk]
             with cosim.lock:
-                cosim.configure(chunk)
+                cosim.configure([systems[k] for k in chunk])
                 runs = cosim.run(motions, xe, lim)
-            for r in runs:
-                out.append(RawRun({name: r[name] for name in SUMMARY_FIELDS}, None))
+            for k, r in zip(chunk, runs, strict=True):
+                out[k] = RawRun({name: r[name] for name in SUMMARY_FIELDS}, None)
         return out
 
 
