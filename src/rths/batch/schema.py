@@ -8,7 +8,7 @@ import pyarrow as pa
 
 from .study import probe_column, probe_ductility_column
 
-__all__ = ["results_schema"]
+__all__ = ["LATER_COLUMNS", "results_schema"]
 
 # --------------------------------------------------------------------------
 # Results schema
@@ -49,17 +49,34 @@ _COLUMNS_BEFORE_PROBES: list[tuple[str, pa.DataType, str]] = [
     ("dt", pa.float64(), "integration step [s]"),
     ("max_delay_s", pa.float64(), "search bound [s]"),
     ("target_pct", pa.float64(), "MAX-error target [%]"),
-    ("critical_delay_s", pa.float64(), "critical delay [s] (censored: the bound)"),
+    (
+        "critical_delay_s",
+        pa.float64(),
+        "critical delay [s] (censored: the bound; 0: a servo-hydraulic actuator's "
+        "run without extra delay already exceeds the target)",
+    ),
     ("censored", pa.bool_(), "error never reached the target up to the bound"),
     ("ductility", pa.float64(), "ductility demand of the exact run [-]"),
     ("ductility_at_critical", pa.float64(), "ductility demand at the critical delay [-]"),
     ("max_error_at_critical_pct", pa.float64(), "MAX error at the critical delay [%]"),
     ("exact_peak_displacement", pa.float64(), "peak displacement of the exact run [m]"),
     ("n_runs", pa.int64(), "delayed runs of the search"),
+    (
+        "j1_delay_s",
+        pa.float64(),
+        "J1 delay [s] of a servo-hydraulic task at extra delay 0: cross-correlation of "
+        "command and measured displacement (null for other actuators; if it cannot be "
+        "measured, error says why)",
+    ),
 ]
+#: Columns added after results were first written. A task file of an older rths
+#: that lacks only these is still used (read with them null), unless one of its
+#: rows would have had a value: ``j1_delay_s`` of a servo-hydraulic task
+#: (:meth:`rths.batch.store._TaskStore.status`).
+LATER_COLUMNS = ("j1_delay_s",)
 _COLUMNS_AFTER_PROBES: list[tuple[str, pa.DataType, str]] = [
     ("status", pa.string(), "ok or error"),
-    ("error", pa.string(), "error message (null when ok)"),
+    ("error", pa.string(), "error message (ok rows: null, or a note on a column left null)"),
     ("engine", pa.string(), "native or fmu"),
     ("rths_version", pa.string(), "rths version that computed the row"),
     ("elapsed_s", pa.float64(), "wall time of the task [s]"),

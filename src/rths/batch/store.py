@@ -27,7 +27,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..errors import RthsInputError, check_writable, output_error
-from .schema import results_schema
+from .schema import LATER_COLUMNS, results_schema
 from .study import Study, Task
 
 __all__ = [
@@ -128,7 +128,8 @@ class _TaskStore:
             try:
                 f = pq.ParquetFile(self.path(tid))
                 if not f.schema_arrow.equals(self.schema, check_metadata=False):
-                    continue
+                    if not self._older_but_usable(f):
+                        continue
                 status = f.read(columns=["status"]).column("status").to_pylist()
             except Exception:  # unreadable: recompute
                 continue
@@ -136,8 +137,32 @@ class _TaskStore:
                 out[tid] = "ok" if all(s == "ok" for s in status) else "error"
         return out
 
+    def _older_but_usable(self, f: pq.ParquetFile) -> bool:
+        """A file without some :data:`LATER_COLUMNS`, none of which its rows need.
+
+        Its rows are then the rows this rths would write, the new columns null:
+        ``j1_delay_s`` is null for every actuator but the servo-hydraulic one,
+        whose tasks are run again.
+        """
+        have = f.schema_arrow
+        missing = [n for n in self.schema.names if n not in have.names]
+        if not missing or any(n not in LATER_COLUMNS for n in missing):
+            return False
+        expected = pa.schema([fld for fld in self.schema if fld.name not in missing])
+        if not have.equals(expected, check_metadata=False):
+            return False
+        if "j1_delay_s" in missing:
+            models = f.read(columns=["actuator_model"]).column("actuator_model").to_pylist()
+            if "servo-hydraulic" in models:
+                return False
+        return True
+
     def read(self, task_id: str) -> pa.Table:
-        return pq.read_table(self.path(task_id)).cast(self.schema)
+        table = pq.read_table(self.path(task_id))
+        for i, fld in enumerate(self.schema):
+            if fld.name not in table.column_names:  # an older file (_older_but_usable)
+                table = table.add_column(i, fld.name, pa.nulls(table.num_rows, fld.type))
+        return table.cast(self.schema)
 
 
 def task_status(out: str | Path, study: Study, engine: str | None = None) -> dict[str, str]:

@@ -762,9 +762,14 @@ class _Checker:
         ]
         return self.unique(key, out)
 
-    def delays(self, key: str, value: Any, example: str) -> tuple[float, ...]:
+    def delays(
+        self, key: str, value: Any, example: str, *, allow_zero: bool = False
+    ) -> tuple[float, ...]:
         items = self.array(key, value, example)
-        return self.unique(key, [self.delay(f"{key}[{i}]", v) for i, v in enumerate(items)])
+        return self.unique(
+            key,
+            [self.delay(f"{key}[{i}]", v, allow_zero=allow_zero) for i, v in enumerate(items)],
+        )
 
 
 def _show(value: Any) -> str:
@@ -1082,7 +1087,11 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
     )
     probes: tuple[float, ...] = ()
     if "probe_delays" in doc:
-        probes = check.delays("probe_delays", get("probe_delays"), '["5ms", "10ms"]')
+        # 0 ms probes the actuator without extra delay: for a servo-hydraulic
+        # actuator, the plant's own MAX error
+        probes = check.delays(
+            "probe_delays", get("probe_delays"), '["5ms", "10ms"]', allow_zero=True
+        )
         columns = [probe_column(d) for d in probes]
         if len(set(columns)) != len(columns):
             raise check.fail("probe_delays", "two delays give the same column name (same ms value)")

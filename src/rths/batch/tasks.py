@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 import threading
 import time
 from dataclasses import replace
@@ -23,15 +24,20 @@ from ..errors import RthsInputError
 from ..fmi import build as fmu_build
 from ..motions import G, Motion, load_motion
 from ..physics.actuators import Actuator
-from ..simulation.criticaldelay import find_critical_delays
+from ..simulation.criticaldelay import CriticalDelayResult, find_critical_delays
 from ..simulation.engines import get_engine
-from ..simulation.run import Specimen, Structure, prepare
+from ..simulation.run import PreparedRun, RunSummary, Specimen, Structure, prepare
+from ..stats.measured import xcorr_delay
 from .study import Task, probe_column, probe_ductility_column
 
-__all__ = ["MOTION_CACHE_SIZE", "error_rows", "preflight", "run_task"]
+__all__ = ["J1_MAX_DELAY_S", "MOTION_CACHE_SIZE", "error_rows", "j1_delay", "preflight", "run_task"]
 
 #: Motions kept per worker process (a resampled far-field record is ~0.5 MB).
 MOTION_CACHE_SIZE = 128
+
+#: Largest lag [s] of the cross-correlation that measures a servo-hydraulic
+#: task's J1 delay (the plant's own lag is ~20-25 ms).
+J1_MAX_DELAY_S = 0.1
 
 
 # --------------------------------------------------------------------------
@@ -96,6 +102,7 @@ def _task_row_base(task: Task) -> dict[str, Any]:
         "integrator": task.integrator,
         "dt": task.dt,
         "max_delay_s": task.search.max_delay,
+        "j1_delay_s": None,
         "engine": task.engine,
         "rths_version": __version__,
     }
@@ -138,11 +145,21 @@ def run_task(task: Task) -> list[dict[str, Any]]:
         prepared = task.prepare(_engine(task.engine, task.fmus), motion)
         actuator = task.actuator.actuator()
         search = task.search
+        note = None
         results, _ = find_critical_delays(
             prepared, actuator, search.targets_pct, search.max_delay, **search.options()
         )
+        at_zero = None
+        if task.actuator.model == "servo-hydraulic":
+            # J1 of the benchmark: the plant's own delay, from one recorded run
+            # at extra delay 0 (its history is dropped at once)
+            base["j1_delay_s"], note, at_zero = j1_delay(prepared, actuator)
+            results = [_at_zero_extra_delay(r, at_zero) for r in results]
         for d in search.probe_delays:
-            summary, _ = prepared.run(replace(actuator, delay=d))
+            if d == 0.0 and at_zero is not None:
+                summary = at_zero  # the J1 run is this probe's run
+            else:
+                summary, _ = prepared.run(replace(actuator, delay=d))
             probes[probe_column(d)] = float(summary.max_error_pct)
             if summary.ductility is not None:
                 probes[probe_ductility_column(d)] = float(summary.ductility)
@@ -162,13 +179,82 @@ def run_task(task: Task) -> list[dict[str, Any]]:
                 "n_runs": r.n_runs,
                 **probes,
                 "status": "ok",
-                "error": None,
+                "error": note,
                 "elapsed_s": elapsed,
             }
             for r in results
         ]
     except Exception as exc:  # a task's failure is data, not a reason to stop the study
         return error_rows(task, f"{type(exc).__name__}: {exc}", time.perf_counter() - t0, base)
+
+
+def _at_zero_extra_delay(r: CriticalDelayResult, at_zero: RunSummary) -> CriticalDelayResult:
+    """``r``, or a critical delay of 0 when the run without extra delay already fails.
+
+    The search takes the MAX error at delay 0 to be 0, as it is for the pure
+    delay. The servo-hydraulic plant lags by itself: where its run at extra
+    delay 0 already exceeds the target (or diverges) the search would refine a
+    root just above 0 s (~1e-7 s). The critical *extra* delay is then 0 and the
+    row says so (``critical_delay_s`` 0: a fit leaves it out as
+    ``no_critical_delay``).
+    """
+    err = at_zero.max_error_pct
+    if at_zero.stable and math.isfinite(err) and err <= r.target_pct:
+        return r
+    return replace(
+        r,
+        critical_delay_s=0.0,
+        censored=False,
+        ductility_at_critical=at_zero.ductility,
+        max_error_at_critical_pct=float(err),
+    )
+
+
+def j1_delay(
+    prepared: PreparedRun, actuator: Actuator, max_delay_s: float = J1_MAX_DELAY_S
+) -> tuple[float | None, str | None, RunSummary]:
+    """The J1 delay of ``actuator`` at extra delay 0: command to measured displacement.
+
+    One recorded run with ``actuator`` (its ``delay`` set to 0); J1 is the lag
+    at the peak of the cross-correlation of the command (the structure's
+    displacement) and the measured displacement,
+    :func:`rths.stats.measured.xcorr_delay`, over lags up to ``max_delay_s``.
+    With a compensator it is the residual delay of plant and compensator
+    (negative: over-compensated).
+
+    Parameters
+    ----------
+    prepared : PreparedRun
+    actuator : Actuator
+    max_delay_s : float
+        Largest lag searched [s].
+
+    Returns
+    -------
+    j1_s : float or None
+        J1 [s]; None when it cannot be measured (the run diverged, the record
+        is too short for the lag range).
+    note : str or None
+        Why ``j1_s`` is None (for the row's ``error`` column), else None.
+    summary : RunSummary
+        The run's summary (the probe at 0 ms).
+    """
+    summary, raw = prepared.run(replace(actuator, delay=0.0), record=True)
+    if not summary.stable:
+        del raw
+        return (
+            None,
+            f"j1_delay_s not measured: the run at extra delay 0 diverged at "
+            f"t = {summary.steps * prepared.dt:.3f} s",
+            summary,
+        )
+    h = prepared.history_table(raw)
+    del raw
+    try:
+        j1 = xcorr_delay(h["displacement"], h["measured_displacement"], prepared.dt, max_delay_s)
+    except RthsInputError as exc:
+        return None, f"j1_delay_s not measured: {exc}", summary
+    return j1, None, summary
 
 
 def _empty_probes(task: Task) -> dict[str, None]:

@@ -12,7 +12,8 @@ there is none) and writes into ``DIR/report/``:
   work) and ``tables/<name>.tex`` (a booktabs ``table`` environment).
 
 Tables (:func:`fit_table`, :func:`exceedance_table`, :func:`regression_table`,
-:func:`table4`) hold raw numbers in a DataFrame (the CSV) and a list of
+:func:`table4`, and for a study with servo-hydraulic rows
+:func:`rths.report.servohydraulic.servo_hydraulic_table`) hold raw numbers in a DataFrame (the CSV) and a list of
 :class:`Column` formatters that render the same numbers for people. Delays are
 in s in the fits and in ms in every table and figure (column names say so).
 
@@ -50,6 +51,7 @@ from ..stats import reliability
 from ..stats.fits import FitsDocument, GroupEntry
 from . import distributions, labels
 from .examples import _example_run_figures
+from .servohydraulic import servo_hydraulic_table
 from .table4 import probe_columns, table4, table4_table
 from .tables import (
     _MS,
@@ -343,6 +345,10 @@ def build_report(
         tables.append(table4_table(table4(raw, doc, list(probes))))
     if t4_reason:
         rep.notes.append(f"no per-scale table (Table 4): the results have {t4_reason}")
+    # the pure-delay law at the plant's J1: only for studies with servo-hydraulic rows
+    sh = servo_hydraulic_table(raw, target)
+    if sh is not None:
+        tables.append(sh)
     rep.tables = {t.name: t for t in tables}
 
     # ---- figures (only drawn for the formats that show them: drawing dominates the run time)
