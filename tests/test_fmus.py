@@ -250,6 +250,7 @@ def test_cli_build(fmu_paths, capsys):
     expected = {m: str(p) for m, p in fmu_paths.items()}
     if fmus.find_c_compiler() is not None:  # the C plant, beside the others
         expected["ServoHydraulic"] = str(fmus.servohydraulic_fmu())
+        expected["ServoHydraulic3"] = str(fmus.servohydraulic_fmu(fmi_version=3))
     assert out["fmus"] == expected
     assert out["problems"] == {m: [] for m in expected}
 

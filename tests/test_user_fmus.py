@@ -197,8 +197,9 @@ def fmus(tmp_path_factory) -> dict[str, Path]:
         d / "kn_force.fmu",
         lambda t: edit_variable(t, "restoring_force", 'unit="N"', 'unit="kN"'),
     )
-    out["fmi3"] = edit_fmu(
-        act, d / "fmi3.fmu", lambda t: t.replace('fmiVersion="2.0"', 'fmiVersion="3.0"')
+    # FMI 3.0 co-simulation FMUs are run (tests/test_fmi3.py); FMI 1.0 is not
+    out["fmi1"] = edit_fmu(
+        act, d / "fmi1.fmu", lambda t: t.replace('fmiVersion="2.0"', 'fmiVersion="1.0"')
     )
     out["me_only"] = edit_fmu(
         act,
@@ -364,7 +365,7 @@ def _refused(capsys, argv, *parts):
         ("no_output", [], ["no_output.fmu", "measured_displacement", "missing"]),
         ("integer_command", [], ["integer_command.fmu", "command", "type Integer", "Real"]),
         ("mm_command", [], ["mm_command.fmu", "command", "'mm'", "0.001 m"]),
-        ("fmi3", [], ["fmi3.fmu", "FMI 3.0 is not supported yet"]),
+        ("fmi1", [], ["fmi1.fmu", "FMI '1.0' is not supported", "FMI 2.0 or 3.0 co-simulation"]),
         ("me_only", [], ["me_only.fmu", "not a co-simulation FMU"]),
         (
             "actuator",

@@ -84,6 +84,7 @@ def run_build(args: argparse.Namespace) -> int:
     from ..fmi.build import (  # lazy: pythonfmu on use
         NO_COMPILER,
         SERVOHYDRAULIC,
+        SERVOHYDRAULIC3,
         build_fmus,
         cache_root,
         servohydraulic_fmu,
@@ -100,6 +101,8 @@ def run_build(args: argparse.Namespace) -> int:
     c_failed = False
     try:
         paths = {**paths, SERVOHYDRAULIC: servohydraulic_fmu(args.out, force=args.force)}
+        # the same plant as an FMI 3.0 co-simulation FMU
+        paths[SERVOHYDRAULIC3] = servohydraulic_fmu(args.out, force=args.force, fmi_version=3)
     except RthsInputError as exc:
         print(f"rths fmus build: {exc}", file=sys.stderr)
         c_failed = str(exc) != NO_COMPILER

@@ -13,6 +13,10 @@ FMUs
     ``rths/fmi/servohydraulic/``, compiled against fmpy's FMI 2.0 headers by
     the C compiler found: ``$CC``, ``cc``, ``gcc`` or ``clang``), built beside
     the others on demand by :func:`servohydraulic_fmu` (and by ``rths fmus build``).
+``ServoHydraulic3.fmu``
+    the same plant as an FMI 3.0 co-simulation FMU (``servohydraulic3.c``,
+    ``modelDescription3.xml``; fmpy's FMI 3.0 headers), built beside it by
+    ``servohydraulic_fmu(fmi_version=3)`` (and by ``rths fmus build``).
 
 Every FMU bundles its own copy of the kernels as a uniquely named package
 (``rths_structure_physics``, ...) laid out like rths itself (``errors.py``,
@@ -108,7 +112,13 @@ _MOTION_CSV = "ground_motion.csv"
 SERVOHYDRAULIC = "ServoHydraulic"
 _C_DIR = Path(__file__).resolve().parent / "servohydraulic"
 _C_SOURCE = "servohydraulic.c"
-_C_FILES = (_C_SOURCE, "modelDescription.xml")
+_C_FILES = (_C_SOURCE, "modelDescription.xml", "servohydraulic3.c", "modelDescription3.xml")
+#: The FMI 3.0 plant: model identifier, (source, model description) by FMI version.
+SERVOHYDRAULIC3 = "ServoHydraulic3"
+_C_BUILDS = {
+    2: (SERVOHYDRAULIC, _C_SOURCE, "modelDescription.xml"),
+    3: (SERVOHYDRAULIC3, "servohydraulic3.c", "modelDescription3.xml"),
+}
 #: -ffp-contract=off: no fused multiply-add, so that the C plant repeats the
 #: Python kernel's floating-point operations exactly.
 C_FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-ffp-contract=off")
@@ -315,12 +325,14 @@ def fmi2_headers() -> Path:
     return Path(fmpy.__file__).resolve().parent / "c-code"
 
 
-def build_servohydraulic_fmu(out: str | os.PathLike) -> Path:
+def build_servohydraulic_fmu(out: str | os.PathLike, fmi_version: int = 2) -> Path:
     """Compile the C servo-hydraulic plant into the FMU file ``out``.
 
     The FMU holds ``modelDescription.xml``, ``binaries/<platform>/ServoHydraulic.<ext>``
     and ``sources/servohydraulic.c`` (so that others can rebuild it). Written
-    aside and renamed: never a partial file.
+    aside and renamed: never a partial file. ``fmi_version=3``: the FMI 3.0
+    FMU, ``binaries/<platform tuple>/ServoHydraulic3.<ext>`` and both sources
+    (``servohydraulic3.c`` includes ``servohydraulic.c``).
 
     Raises
     ------
@@ -329,20 +341,24 @@ def build_servohydraulic_fmu(out: str | os.PathLike) -> Path:
     """
     import fmpy  # lazy
 
+    if fmi_version not in _C_BUILDS:
+        raise RthsInputError(f"the C plant is built for FMI 2 or 3, not {fmi_version!r}")
+    identifier, source, description = _C_BUILDS[fmi_version]
     compiler = find_c_compiler()
     if compiler is None:
         raise RthsInputError(NO_COMPILER)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    binary = f"binaries/{fmpy.platform}/{SERVOHYDRAULIC}{fmpy.sharedLibraryExtension}"
+    platform = fmpy.platform if fmi_version == 2 else fmpy.platform_tuple
+    binary = f"binaries/{platform}/{identifier}{fmpy.sharedLibraryExtension}"
     with tempfile.TemporaryDirectory(prefix="rths-servohydraulic-") as tmp:
-        library = Path(tmp) / f"{SERVOHYDRAULIC}{fmpy.sharedLibraryExtension}"
+        library = Path(tmp) / f"{identifier}{fmpy.sharedLibraryExtension}"
         command = [
             *compiler,
             *C_FLAGS,
             "-I",
             str(fmi2_headers()),
-            str(_C_DIR / _C_SOURCE),
+            str(_C_DIR / source),
             "-o",
             str(library),
             "-lm",
@@ -351,19 +367,22 @@ def build_servohydraulic_fmu(out: str | os.PathLike) -> Path:
         if done.returncode != 0:
             first = (done.stderr or done.stdout).strip().splitlines()
             raise RthsInputError(
-                f"compiling ServoHydraulic.fmu with {compiler[0]} failed: "
+                f"compiling {identifier}.fmu with {compiler[0]} failed: "
                 + (first[0] if first else f"exit code {done.returncode}")
             )
         partial = out.with_name(f".{out.name}.{os.getpid()}.tmp")
         with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as fmu:
-            fmu.write(_C_DIR / "modelDescription.xml", "modelDescription.xml")
-            fmu.write(_C_DIR / _C_SOURCE, f"sources/{_C_SOURCE}")
+            fmu.write(_C_DIR / description, "modelDescription.xml")
+            for name in sorted({_C_SOURCE, source}):
+                fmu.write(_C_DIR / name, f"sources/{name}")
             fmu.write(library, binary)
         os.replace(partial, out)
     return out
 
 
-def servohydraulic_fmu(dest: str | os.PathLike | None = None, force: bool = False) -> Path:
+def servohydraulic_fmu(
+    dest: str | os.PathLike | None = None, force: bool = False, fmi_version: int = 2
+) -> Path:
     """Path of ServoHydraulic.fmu, beside the cached FMU set (built on first use).
 
     Parameters
@@ -372,6 +391,8 @@ def servohydraulic_fmu(dest: str | os.PathLike | None = None, force: bool = Fals
         Directory to build into instead of the cache (``cache_root() / source_hash()``).
     force : bool
         Rebuild even if it exists.
+    fmi_version : {2, 3}
+        3: ServoHydraulic3.fmu, the same plant as an FMI 3.0 co-simulation FMU.
 
     Raises
     ------
@@ -382,13 +403,15 @@ def servohydraulic_fmu(dest: str | os.PathLike | None = None, force: bool = Fals
         target = cache_root() / source_hash()
     else:
         target = Path(dest)
-    path = target / f"{SERVOHYDRAULIC}.fmu"
+    if fmi_version not in _C_BUILDS:
+        raise RthsInputError(f"the C plant is built for FMI 2 or 3, not {fmi_version!r}")
+    path = target / f"{_C_BUILDS[fmi_version][0]}.fmu"
     if path.is_file() and not force:
         return path
     if dest is None:
         with writing(cache_root(), "RTHS_FMU_CACHE"):
-            return build_servohydraulic_fmu(path)
-    return build_servohydraulic_fmu(path)
+            return build_servohydraulic_fmu(path, fmi_version)
+    return build_servohydraulic_fmu(path, fmi_version)
 
 
 def motion_csv(time: np.ndarray, acceleration: np.ndarray, description: str = "") -> str:
@@ -441,6 +464,7 @@ __all__ = [
     "BUILD_FORMAT",
     "NO_COMPILER",
     "SERVOHYDRAULIC",
+    "SERVOHYDRAULIC3",
     "SUBSTRUCTURES",
     "build_fmus",
     "build_groundmotion_fmu",

@@ -1,4 +1,4 @@
-"""One FMU instance over fmpy's low-level FMI 2.0 API.
+"""One FMU instance over fmpy's low-level FMI 2.0 (or FMI 3.0 co-simulation) API.
 
 Each FMU file is extracted once per process (:func:`extract_fmu`) and
 instantiated once (:class:`FmuInstance`); every instance logs into its own
@@ -14,6 +14,15 @@ invalid parameters, rejected by an FMU at initialisation, raise
 :class:`CosimInputError` (also a :class:`rths.errors.RthsInputError`). An
 instance that failed is replaced before the next run, never reused (after
 fmi2Error/fmi2Fatal it is abandoned, not freed: see :meth:`FmuInstance.free`).
+
+FMI 3.0
+-------
+An FMI 3.0 co-simulation FMU is driven through fmpy's :class:`FMU3Slave`
+(no event mode, no early return). Its instance offers the FMI 2.0 call
+signatures the master's loop uses (``set_real``, ``get_real``, ``do_step``)
+as small Python functions over ``fmi3SetFloat64``, ``fmi3GetFloat64`` and
+``fmi3DoStep``; a step that sets ``terminateSimulation`` or ``earlyReturn``
+fails like an error status. Errors name the FMI 3.0 function.
 """
 
 from __future__ import annotations
@@ -34,6 +43,15 @@ from pathlib import Path
 from ..errors import RthsInputError
 
 _STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
+#: What an FMI 3.0 instance's ``do_step`` returns when fmi3DoStep set
+#: terminateSimulation or earlyReturn with an ok status (no FMI status value).
+STEP_ENDED = 16
+#: The loop's FMI 2.0 function names, as an FMI 3.0 instance's errors name them.
+_FMI3_NAMES = (
+    ("fmi2SetReal", "fmi3SetFloat64"),
+    ("fmi2GetReal", "fmi3GetFloat64"),
+    ("fmi2DoStep", "fmi3DoStep"),
+)
 
 
 class CosimError(RuntimeError):
@@ -113,20 +131,40 @@ def _c_functions():
     )
 
 
+def _log_message3(env, status, category, message):
+    # FMI 3.0: the message is text, not a format string
+    sink = _SINKS.get(env or 0)
+    if sink is not None:
+        sink.append((int(status), message.decode("utf-8", "replace") if message else ""))
+
+
+@lru_cache(maxsize=1)
+def _c_functions3():
+    """The FMI 3.0 callbacks every FMI 3.0 instance points to (created once, kept alive)."""
+    from fmpy.fmi3 import fmi3IntermediateUpdateCallback, fmi3LogMessageCallback
+
+    return fmi3LogMessageCallback(_log_message3), fmi3IntermediateUpdateCallback()
+
+
+def _new_sink() -> tuple[int, collections.deque]:
+    env = next(_ENV_IDS)
+    sink = collections.deque(maxlen=64)
+    _SINKS[env] = sink
+    return env, sink
+
+
 def _make_callbacks():
     """fmi2CallbackFunctions of one instance, and the sink its log messages go to."""
     from fmpy.fmi2 import fmi2CallbackFunctions  # lazy: as above
 
     logger, alloc, free, step_finished = _c_functions()
-    env = next(_ENV_IDS)
+    env, sink = _new_sink()
     callbacks = fmi2CallbackFunctions()
     callbacks.logger = logger
     callbacks.allocateMemory = alloc
     callbacks.freeMemory = free
     callbacks.stepFinished = step_finished
     callbacks.componentEnvironment = env
-    sink = collections.deque(maxlen=64)
-    _SINKS[env] = sink
     return callbacks, sink
 
 
@@ -253,8 +291,58 @@ def _clean_message(text: str) -> tuple[str, str | None]:
     return text, None
 
 
+#: FMI 3.0 functions rths calls; the others need not be in the binary.
+_FMI3_REQUIRED = (
+    "fmi3InstantiateCoSimulation",
+    "fmi3FreeInstance",
+    "fmi3EnterInitializationMode",
+    "fmi3ExitInitializationMode",
+    "fmi3Reset",
+    "fmi3SetFloat64",
+    "fmi3GetFloat64",
+    "fmi3SetString",
+    "fmi3DoStep",
+)
+
+
+def _fmu3_slave(**kwargs):
+    """fmpy's :class:`FMU3Slave`, tolerant of a binary without the functions rths
+    never calls (fmpy loads every FMI 3.0 function, model exchange ones included)."""
+    from fmpy.fmi3 import FMU3Slave
+
+    class Slave(FMU3Slave):
+        def _loadFunctions(self):
+            dll = self.dll
+
+            class Loaded:  # getattr on the library, None for a missing symbol
+                def __getattr__(self, name):
+                    try:
+                        return getattr(dll, name)
+                    except AttributeError:
+                        return _missing(name)
+
+            self.dll = Loaded()
+            try:
+                super()._loadFunctions()
+            finally:
+                self.dll = dll
+            for name in _FMI3_REQUIRED:
+                if getattr(self._functions.get(name), "missing", False):
+                    raise CosimError(f"the FMU's binary has no {name}")
+
+    return Slave(**kwargs)
+
+
+def _missing(name: str):
+    def call(*args):
+        raise CosimError(f"the FMU's binary has no {name}")
+
+    call.missing = True
+    return call
+
+
 class FmuInstance:
-    """One FMU instance driven through fmpy's :class:`FMU2Slave`.
+    """One FMU instance driven through fmpy's :class:`FMU2Slave` (or :class:`FMU3Slave`).
 
     Parameters
     ----------
@@ -274,6 +362,8 @@ class FmuInstance:
         fmpy's model variables by name.
     failed : bool
         Set when an FMI call failed; the instance must then be replaced.
+    fmi3 : bool
+        An FMI 3.0 co-simulation FMU.
     """
 
     def __init__(self, path: str | os.PathLike, instance_name: str, label: str | None = None):
@@ -292,37 +382,110 @@ class FmuInstance:
         self.label = label or f"{self.model} FMU"
         self.model_description = md
         self.variables = {v.name: v for v in md.modelVariables}
-        self.fmu = FMU2Slave(
+        self.fmi3 = str(md.fmiVersion).startswith("3")
+        kwargs = dict(
             guid=md.guid,
             unzipDirectory=unzipdir,
             modelIdentifier=md.coSimulation.modelIdentifier,
             instanceName=instance_name,
         )
+        try:
+            self.fmu = _fmu3_slave(**kwargs) if self.fmi3 else FMU2Slave(**kwargs)
+        except CosimError as exc:
+            raise CosimError(f"{self.label}: {exc}", fmu=self.model) from None
         # a PyDLL handle on the same library: calls keep the GIL (pythonfmu takes it
         # anyway) instead of releasing and re-acquiring it around every FMI call
         lib = ctypes.PyDLL(self.fmu.dll._name)
-        self.set_real = lib.fmi2SetReal
-        self.get_real = lib.fmi2GetReal
-        self.do_step = lib.fmi2DoStep
-        self.do_step.argtypes = [ctypes.c_void_p, _F64, _F64, ctypes.c_int]
-        for f in (self.set_real, self.get_real, self.do_step):
-            f.restype = ctypes.c_int
-        self.callbacks, self.log = _make_callbacks()
+        if self.fmi3:
+            self.env, self.log = _new_sink()
+            self.callbacks = None
+            self._fmi3_functions(lib)
+        else:
+            self.set_real = lib.fmi2SetReal
+            self.get_real = lib.fmi2GetReal
+            self.do_step = lib.fmi2DoStep
+            self.do_step.argtypes = [ctypes.c_void_p, _F64, _F64, ctypes.c_int]
+            for f in (self.set_real, self.get_real, self.do_step):
+                f.restype = ctypes.c_int
+            self.callbacks, self.log = _make_callbacks()
         self.component = None
         self.failed = False
         self.corrupt = False
         self.fresh = False
         self.instantiate()
 
+    def _fmi3_functions(self, lib) -> None:
+        """``set_real``, ``get_real``, ``do_step`` with the FMI 2.0 signatures the
+        master's loop calls, over the FMI 3.0 functions (scalar Float64 only)."""
+        _B = ctypes.c_bool
+        set64, get64, step = lib.fmi3SetFloat64, lib.fmi3GetFloat64, lib.fmi3DoStep
+        set64.restype = get64.restype = step.restype = ctypes.c_int
+        step.argtypes = [ctypes.c_void_p, _F64, _F64, _B] + [ctypes.POINTER(_B)] * 3
+        step.argtypes += [ctypes.POINTER(_F64)]
+        event, terminate, early, last = _B(), _B(), _B(), _F64()
+        pe, pt, pr, pl = (ctypes.pointer(x) for x in (event, terminate, early, last))
+        log = self.log
+
+        def set_real(c, vrs, nvr, values):
+            return set64(c, vrs, nvr, values, nvr)
+
+        def get_real(c, vrs, nvr, values):
+            return get64(c, vrs, nvr, values, nvr)
+
+        def do_step(c, t, h, flag):
+            # noSetFMUStatePriorToCurrentPoint = True: rths never goes back
+            status = step(c, t, h, True, pe, pt, pr, pl)
+            if status <= 1 and (terminate.value or early.value):
+                what = "terminateSimulation" if terminate.value else "earlyReturn"
+                log.append((3, f"fmi3DoStep set {what} (rths steps to the end of the record)"))
+                return STEP_ENDED
+            return status
+
+        self.set_real, self.get_real, self.do_step = set_real, get_real, do_step
+
     # -- life cycle
     def instantiate(self) -> None:
         """Create the FMU instance (logging on: the FMUs log only problems)."""
         self.log.clear()
+        if self.fmi3:
+            self._instantiate3()
+            return
         try:
             self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
         except Exception as exc:
             raise self._error("fmi2Instantiate", None, None, str(exc)) from None
         self.component = ctypes.c_void_p(self.fmu.component)
+        self.failed = False
+        self.corrupt = False
+        self.fresh = True
+
+    def _instantiate3(self) -> None:
+        """fmi3InstantiateCoSimulation: no event mode, no early return, this instance's sink."""
+        from fmpy.fmi3 import fmi3ValueReference
+
+        logger, intermediate = _c_functions3()
+        resources = os.path.join(self.fmu.unzipDirectory, "resources") + os.path.sep
+        try:
+            component = self.fmu.fmi3InstantiateCoSimulation(
+                self.instance_name.encode("utf-8"),
+                self.fmu.guid.encode("utf-8"),
+                resources.encode("utf-8"),
+                False,  # visible
+                True,  # loggingOn: the FMUs log only problems
+                False,  # eventModeUsed
+                False,  # earlyReturnAllowed
+                (fmi3ValueReference * 0)(),
+                0,
+                ctypes.c_void_p(self.env),
+                logger,
+                intermediate,
+            )
+        except Exception as exc:
+            raise self._error("fmi3InstantiateCoSimulation", None, None, str(exc)) from None
+        if not component:
+            raise self._error("fmi3InstantiateCoSimulation", None, None, "it returned NULL")
+        self.fmu.component = component
+        self.component = ctypes.c_void_p(component)
         self.failed = False
         self.corrupt = False
         self.fresh = True
@@ -339,6 +502,8 @@ class FmuInstance:
         if self.component is not None:
             if self.corrupt:
                 _ABANDONED.append((self.fmu.component, self.callbacks))
+            elif self.fmi3:
+                self.fmu.fmi3FreeInstance(self.fmu.component)
             else:
                 self.fmu.fmi2FreeInstance(self.fmu.component)
             self.component = None
@@ -377,6 +542,9 @@ class FmuInstance:
             else:
                 real_vrs.append(var.valueReference)
                 reals.append(float(value))
+        if self.fmi3:
+            self._initialize3(real_vrs, reals, string_vrs, strings, start_time)
+            return
         function = "fmi2Reset"
         try:
             if not self.fresh:
@@ -398,8 +566,29 @@ class FmuInstance:
             status = getattr(exc, "status", None)
             raise self._error(function, status, start_time, str(exc)) from None
 
+    def _initialize3(self, real_vrs, reals, string_vrs, strings, start_time: float) -> None:
+        """FMI 3.0: reset, enter initialisation at ``start_time``, set the parameters, exit."""
+        function = "fmi3Reset"
+        try:
+            if not self.fresh:
+                self.fmu.reset()
+            self.fresh = False
+            function = "fmi3EnterInitializationMode"
+            self.fmu.enterInitializationMode(startTime=start_time)
+            function = "fmi3SetFloat64"
+            if real_vrs:
+                self.fmu.setFloat64(real_vrs, reals)
+            function = "fmi3SetString"
+            if string_vrs:
+                self.fmu.setString(string_vrs, strings)
+            function = "fmi3ExitInitializationMode"
+            self.fmu.exitInitializationMode()
+        except Exception as exc:
+            status = getattr(exc, "status", None)
+            raise self._error(function, status, start_time, str(exc)) from None
+
     def get(self, *names: str) -> list[float]:
-        """Read Real variables (outside the hot loop)."""
+        """Read Real (FMI 3.0: Float64) variables (outside the hot loop)."""
         vrs, n = self.refs(*names)
         values = (_F64 * len(names))()
         status = self.get_real(self.component, vrs, n, values)
@@ -414,7 +603,12 @@ class FmuInstance:
         """The exception for a failed call; marks the instance failed (and corrupt
         after fmi2Error/fmi2Fatal, see :meth:`free`)."""
         self.failed = True
-        if status is None or status >= 3:
+        if self.fmi3:
+            # FMI 3.0 (no pythonfmu): an instance after an error is freed, after fatal not
+            self.corrupt = status == 4
+            for old, new in _FMI3_NAMES:
+                function = function.replace(old, new)
+        elif status is None or status >= 3:
             self.corrupt = True
         messages, input_error = [], False
         own = re.compile(
@@ -429,7 +623,8 @@ class FmuInstance:
         self.log.clear()
         label = _STATUS[status] if status is not None and 0 <= status < len(_STATUS) else "failure"
         where = f" at t = {time:.10g} s" if time is not None else ""
-        head = f"{self.label} (instance '{self.instance_name}'): {function} returned {label}{where}"
+        verb = "ended the run" if status == STEP_ENDED else f"returned {label}"
+        head = f"{self.label} (instance '{self.instance_name}'): {function} {verb}{where}"
         if input_error:
             # the FMU's message already names it, the instance and the parameter
             text = "; ".join(messages)

@@ -1,7 +1,7 @@
 """A user's own FMU in place of one of rths's: :class:`UserFmu`, its parsing and its checks.
 
 Any of the three substructures (``structure``, ``actuator``, ``specimen``)
-can be an FMI 2.0 co-simulation FMU the user brings. rths talks to it with the
+can be an FMI 2.0 or FMI 3.0 co-simulation FMU the user brings. rths talks to it with the
 variable names of docs/fmi.md (:data:`VARIABLES`); a *map* renames them to
 the FMU's (``command=u,measured_displacement=y``), unmapped names must exist
 as they are.
@@ -32,7 +32,16 @@ Fixed step rule: rths steps every FMU at the constant dt. That is accepted
 when the FMU can handle variable communication steps, or has a ``step_size``
 parameter (rths sets it to dt), or declares no ``DefaultExperiment``
 ``stepSize``, or dt is a whole multiple N >= 1 of that ``stepSize``
-(|dt - N h| <= 1e-6 h); otherwise it is refused.
+(|dt - N h| <= 1e-6 h); otherwise it is refused. An FMI 3.0 FMU's
+``fixedInternalStepSize``, where declared, takes the place of ``stepSize``.
+
+FMI 3.0
+-------
+Co-simulation only (model exchange or scheduled execution alone is refused).
+Where rths needs a Real, an FMI 3.0 FMU must have a scalar ``Float64``
+(``Float32``, integers or an array variable, one with ``<Dimension>``, are
+refused); strings are ``String``; causalities and units (``UnitDefinitions``)
+are checked as for FMI 2.0.
 """
 
 from __future__ import annotations
@@ -411,12 +420,10 @@ class UserFmu:
         except (OSError, KeyError, zipfile.BadZipFile, ElementTree.ParseError) as exc:
             raise RthsInputError(f"{self.label}: not a readable FMU ({exc})") from None
         version = root.get("fmiVersion", "")
-        if version.startswith("3"):
+        if not version.startswith(("2", "3")):
             raise self.fail(
-                None, "FMI 3.0 is not supported yet (rths runs FMI 2.0 co-simulation FMUs)"
+                None, f"FMI {version!r} is not supported (FMI 2.0 or 3.0 co-simulation only)"
             )
-        if not version.startswith("2"):
-            raise self.fail(None, f"FMI {version!r} is not supported (FMI 2.0 co-simulation only)")
         try:
             return read_model_description(str(self.path), validate=False)
         except Exception as exc:  # a zip that is no FMU, an unreadable XML
@@ -425,6 +432,15 @@ class UserFmu:
     @cached_property
     def variables(self) -> dict[str, Any]:
         return {v.name: v for v in self.model_description.modelVariables}
+
+    @property
+    def fmi3(self) -> bool:
+        """Is it an FMI 3.0 FMU?"""
+        return str(self.model_description.fmiVersion).startswith("3")
+
+    def _type(self, rths_type: str) -> str:
+        """The FMU's type name of an rths type: FMI 3.0 calls a Real ``Float64``."""
+        return "Float64" if self.fmi3 and rths_type == "Real" else rths_type
 
     def has(self, rths_name: str) -> bool:
         """Does the FMU have rths's variable ``rths_name`` (after the map)?"""
@@ -455,14 +471,20 @@ class UserFmu:
             return self
         md = self.model_description
         version = str(md.fmiVersion)
-        if version.startswith("3"):
+        if not version.startswith(("2", "3")):
             raise self.fail(
-                None, "FMI 3.0 is not supported yet (rths runs FMI 2.0 co-simulation FMUs)"
+                None, f"FMI {version} is not supported (FMI 2.0 or 3.0 co-simulation only)"
             )
-        if not version.startswith("2"):
-            raise self.fail(None, f"FMI {version} is not supported (FMI 2.0 co-simulation only)")
         if md.coSimulation is None:
-            raise self.fail(None, "not a co-simulation FMU (model exchange only)")
+            kinds = []
+            if md.modelExchange is not None:
+                kinds.append("model exchange")
+            if getattr(md, "scheduledExecution", None) is not None:
+                kinds.append("scheduled execution")
+            only = " and ".join(kinds) or "no interface"
+            raise self.fail(
+                None, f"not a co-simulation FMU ({only} only; rths runs co-simulation FMUs)"
+            )
         mapped = dict(self.map)
         specs = VARIABLES[self.role]
         for name, spec in specs.items():
@@ -475,8 +497,11 @@ class UserFmu:
                 continue
             if v.causality != spec.causality:
                 raise self.fail(name, f"causality {v.causality}, rths needs {spec.causality}")
-            if v.type != spec.type:
-                raise self.fail(name, f"type {v.type}, rths needs {spec.type}")
+            want = self._type(spec.type)
+            if v.type != want:
+                raise self.fail(name, f"type {v.type}, rths needs {want}")
+            if getattr(v, "dimensions", None):
+                raise self.fail(name, f"an array variable (Dimension), rths needs a scalar {want}")
             if spec.unit is not None:
                 self._check_unit(name, v, spec.unit)
         for pname, value in self.parameters + (self.exact_parameters or ()):
@@ -490,11 +515,16 @@ class UserFmu:
                     f"{self.label}: --{self.role}-fmu-param {pname}: not a parameter "
                     f"(causality {v.causality})"
                 )
-            want = "String" if isinstance(value, str) else "Real"
+            want = self._type("String" if isinstance(value, str) else "Real")
             if v.type != want:
                 raise RthsInputError(
                     f"{self.label}: --{self.role}-fmu-param {pname}: the FMU's type is {v.type}, "
                     f"the value {value!r} is {'a string' if want == 'String' else 'a number'}"
+                )
+            if getattr(v, "dimensions", None):
+                raise RthsInputError(
+                    f"{self.label}: --{self.role}-fmu-param {pname}: an array variable "
+                    "(Dimension), rths sets scalars only"
                 )
         if dt is not None:
             self._check_step(float(dt))
@@ -543,14 +573,18 @@ class UserFmu:
             return  # rths sets it to dt
         exp = self.model_description.defaultExperiment
         h = None if exp is None or exp.stepSize is None else float(exp.stepSize)
+        source = "DefaultExperiment stepSize"
+        internal = getattr(cs, "fixedInternalStepSize", None)  # FMI 3.0
+        if internal is not None and float(internal) > 0:
+            h, source = float(internal), "fixedInternalStepSize"
         if h is None or not h > 0:
             return  # no step declared: a constant dt is what FMI 2.0 asks
         n = round(dt / h)
         if n < 1 or abs(dt - n * h) > 1e-6 * h:
             raise self.fail(
                 None,
-                f"cannot take communication steps of dt = {dt:g} s: its DefaultExperiment "
-                f"stepSize is {h:g} s, dt is not a whole multiple of it, it cannot handle "
+                f"cannot take communication steps of dt = {dt:g} s: its {source} "
+                f"is {h:g} s, dt is not a whole multiple of it, it cannot handle "
                 "variable communication steps and has no step_size parameter to set "
                 f"(use --dt {max(n, 1) * h:g})",
             )
