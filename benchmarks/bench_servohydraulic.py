@@ -22,7 +22,9 @@ What is timed
 * A whole co-simulation run (rths's master, Gauss-Seidel, 10 s of the motion,
   stiffness-significant specimen) with the Python Actuator.fmu
   (``servo-hydraulic``) and with ServoHydraulic.fmu as the actuator, in µs
-  per step.
+  per step; the C plant also with the Python loop (``compiled=False``), and
+  as the FMI 3.0 ServoHydraulic3.fmu (which the compiled loop does not call:
+  its runs take the Python loop).
 """
 
 from __future__ import annotations
@@ -146,26 +148,30 @@ def cosim(ag: np.ndarray, reps: int) -> None:
     system = prepared.system.with_actuator(Actuator(0.0, "servo-hydraulic"))
     parameters = fmu_parameters(system)
     fmus = build.ensure_fmus()
-    cases = [("Actuator.fmu (pythonfmu)", fmus["Actuator"], parameters)]
+    cases = [("Actuator.fmu (pythonfmu)", fmus["Actuator"], parameters, None)]
     try:
         c_parameters = {**parameters, "actuator": dict(parameters["actuator"])}
         for name in ("model", "compensation", "compensation_delay"):
             del c_parameters["actuator"][name]
-        cases.append(("ServoHydraulic.fmu (C)", build.servohydraulic_fmu(), c_parameters))
+        plant = build.servohydraulic_fmu()
+        cases.append(("ServoHydraulic.fmu (C)", plant, c_parameters, None))
+        cases.append(("  the same, Python loop", plant, c_parameters, False))
+        plant3 = build.servohydraulic_fmu(fmi_version=3)
+        cases.append(("ServoHydraulic3.fmu (FMI 3)", plant3, c_parameters, None))
     except RthsInputError as exc:
         print(f"C FMU skipped: {exc}")
     print(f"\nco-simulation run (Gauss-Seidel, {ag.size} steps), actuator:")
-    print(f"{'FMU':<26} {'best µs/step':>12} {'median':>8}")
-    for label, path, params in cases:
+    print(f"{'FMU':<28} {'best µs/step':>12} {'median':>8}")
+    for label, path, params, compiled in cases:
         cs = CosimSystem({**fmus, "Actuator": path})
         times = []
         for _ in range(reps):
             cs.configure(params)
             t0 = time.perf_counter()
-            cs.run(system.ground_acceleration)
+            cs.run(system.ground_acceleration, compiled=compiled)
             times.append(time.perf_counter() - t0)
         print(
-            f"{label:<26} {min(times) / ag.size * 1e6:12.2f} "
+            f"{label:<28} {min(times) / ag.size * 1e6:12.2f} "
             f"{statistics.median(times) / ag.size * 1e6:8.2f}"
         )
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import ctypes
 import json
 import re
+import subprocess
+import sys
 import zipfile
 from pathlib import Path
 
@@ -282,3 +284,43 @@ def test_an_unknown_fmi_version_is_refused(plants, tmp_path):
     path = edit_fmu(plants[1], tmp_path / "v4.fmu", lambda t: t.replace('"3.0"', '"4.0"', 1))
     with pytest.raises(RthsInputError, match=r"v4\.fmu: FMI '4\.0' is not supported"):
         UserFmu("actuator", path).check(DT)
+
+
+def _plant_exporting(plants, tmp_path: Path, names) -> Path:
+    """ServoHydraulic3.fmu rebuilt with only the FMI 3.0 functions ``names`` exported."""
+    import fmpy
+
+    script = tmp_path / "exports.map"
+    script.write_text("{ global: " + "; ".join(names) + "; local: *; };\n", encoding="utf-8")
+    library = tmp_path / "ServoHydraulic3.so"
+    source = Path(build.__file__).parent / "servohydraulic" / "servohydraulic3.c"
+    command = [*build.find_c_compiler(), *build.C_FLAGS, "-I", str(build.fmi2_headers())]
+    command += [str(source), "-o", str(library), f"-Wl,--version-script={script}", "-lm"]
+    subprocess.run(command, check=True, capture_output=True)
+    out = tmp_path / f"only{len(names)}.fmu"
+    with zipfile.ZipFile(plants[1]) as zi, zipfile.ZipFile(out, "w") as zo:
+        for item in zi.infolist():
+            data = zi.read(item.filename)
+            if item.filename.startswith("binaries/"):
+                data = library.read_bytes()
+            zo.writestr(item, data)
+    assert fmpy.platform_tuple in str(zipfile.ZipFile(out).namelist())
+    return out
+
+
+def test_a_binary_with_only_the_functions_rths_calls_runs(plants, tmp_path):
+    """fmpy alone would ask for every FMI 3.0 function; rths needs only those it calls."""
+    from rths.fmi.instance import _FMI3_REQUIRED
+
+    if sys.platform != "linux":
+        pytest.skip("a GNU ld version script")
+    lean = _plant_exporting(plants, tmp_path, _FMI3_REQUIRED)
+    runs = []
+    for plant in (plants[1], lean):
+        prepared, actuator = _system(plant, 0.004)
+        runs.append(prepared.run(actuator, record=True))
+    np.testing.assert_array_equal(runs[1][1].history, runs[0][1].history)
+    # without a function rths calls: refused when the FMU is loaded, naming it
+    short = _plant_exporting(plants, tmp_path, [n for n in _FMI3_REQUIRED if n != "fmi3DoStep"])
+    with pytest.raises(CosimError, match=r"only8\.fmu: the FMU's binary has no fmi3DoStep"):
+        FmuInstance(short, "actuator", "actuator FMU only8.fmu")
