@@ -22,9 +22,9 @@ What is timed
 * A whole co-simulation run (rths's master, Gauss-Seidel, 10 s of the motion,
   stiffness-significant specimen) with the Python Actuator.fmu
   (``servo-hydraulic``) and with ServoHydraulic.fmu as the actuator, in µs
-  per step; the C plant also with the Python loop (``compiled=False``), and
-  as the FMI 3.0 ServoHydraulic3.fmu (which the compiled loop does not call:
-  its runs take the Python loop).
+  per step; the C plant also as the FMI 3.0 ServoHydraulic3.fmu (through the
+  numba cfunc shims of ``rths.fmi.compiled.fmi3_shims``), each C plant with
+  the compiled loop (default) and the Python loop (``compiled=False``).
 """
 
 from __future__ import annotations
@@ -158,6 +158,7 @@ def cosim(ag: np.ndarray, reps: int) -> None:
         cases.append(("  the same, Python loop", plant, c_parameters, False))
         plant3 = build.servohydraulic_fmu(fmi_version=3)
         cases.append(("ServoHydraulic3.fmu (FMI 3)", plant3, c_parameters, None))
+        cases.append(("  the same, Python loop", plant3, c_parameters, False))
     except RthsInputError as exc:
         print(f"C FMU skipped: {exc}")
     print(f"\nco-simulation run (Gauss-Seidel, {ag.size} steps), actuator:")

@@ -17,8 +17,9 @@ from conftest import synthetic_motion
 from rths.cli import main
 from rths.errors import RthsInputError
 from rths.fmi import build
-from rths.fmi.engine import FmuEngine, get_system
+from rths.fmi.engine import FmuEngine, fmu_parameters
 from rths.fmi.instance import CosimError, FmuInstance
+from rths.fmi.master import CosimSystem
 from rths.fmi.userfmu import UserFmu
 from rths.physics.actuators import Actuator
 from rths.simulation.run import Specimen, Structure, prepare
@@ -116,12 +117,43 @@ def test_fmi3_plant_through_the_master_equals_the_fmi2_plant_bit_for_bit(plants)
     assert a.max_error_pct > 1.0 and a9.max_error_pct > a.max_error_pct
 
 
-def test_fmi3_instances_step_with_the_python_loop(plants):
-    """The compiled loop calls FMI 2.0 functions by address: an FMI 3.0 system runs `_loop`."""
-    own = build.ensure_fmus()
-    cosim = get_system(own, user={"actuator": UserFmu("actuator", plants[1])})
-    assert cosim.actuator.fmi3 and not cosim.structure.fmi3
-    assert cosim._loop_plan() is None
+def _cosim_runs(plant: Path, compiled: bool | None):
+    """A Gauss-Seidel run of the C plant as the actuator, straight through CosimSystem."""
+    prepared, actuator = _system(plant, 0.0)
+    system = prepared.system.with_actuator(Actuator(0.003, "servo-hydraulic"))
+    parameters = fmu_parameters(system)
+    for name in ("model", "compensation", "compensation_delay"):  # not the C plant's
+        del parameters["actuator"][name]
+    cosim = CosimSystem({**build.ensure_fmus(), "Actuator": plant})
+    cosim.configure(parameters)
+    out = cosim.run(system.ground_acceleration, record=True, compiled=compiled)
+    plan = cosim._loop_plan()
+    for inst in cosim.instances:
+        inst.free()
+    return out, plan
+
+
+def test_fmi3_runs_in_the_compiled_and_the_python_loop_alike(plants, monkeypatch):
+    """The FMI 3.0 shims are C functions (numba cfuncs): the compiled loop calls them."""
+    from rths.fmi import compiled
+
+    if compiled.fmi3_shims() is None:
+        pytest.skip("no numba")
+    ref, _ = _cosim_runs(plants[0], False)
+    fast, plan = _cosim_runs(plants[1], True)
+    slow, _ = _cosim_runs(plants[1], False)
+    assert plan is not None  # the compiled loop ran
+    for name in ("displacement", "measured_displacement", "restoring_force"):
+        np.testing.assert_array_equal(fast.history[name], ref.history[name])
+        np.testing.assert_array_equal(slow.history[name], ref.history[name])
+    # without numba (RTHS_PURE_PYTHON): Python wrappers, the Python loop, the same run
+    from rths.physics import _kernel
+
+    monkeypatch.setattr(_kernel, "PURE_PYTHON", True)
+    pure, plan = _cosim_runs(plants[1], None)
+    assert plan is None
+    np.testing.assert_array_equal(pure.history["restoring_force"], ref.history["restoring_force"])
+    assert pure.peak_measured_displacement == ref.peak_measured_displacement
 
 
 def test_simulate_cli_fmi3_plant_equals_fmi2_plant(plants, capsys):

@@ -19,10 +19,12 @@ FMI 3.0
 -------
 An FMI 3.0 co-simulation FMU is driven through fmpy's :class:`FMU3Slave`
 (no event mode, no early return). Its instance offers the FMI 2.0 call
-signatures the master's loop uses (``set_real``, ``get_real``, ``do_step``)
-as small Python functions over ``fmi3SetFloat64``, ``fmi3GetFloat64`` and
-``fmi3DoStep``; a step that sets ``terminateSimulation`` or ``earlyReturn``
-fails like an error status. Errors name the FMI 3.0 function.
+signatures the master's loops use (``set_real``, ``get_real``, ``do_step``)
+over ``fmi3SetFloat64``, ``fmi3GetFloat64`` and ``fmi3DoStep``: numba
+cfuncs (:func:`rths.fmi.compiled.fmi3_shims`, so the compiled loop runs it
+too), or small Python functions without numba. A step that sets
+``terminateSimulation`` or ``earlyReturn`` returns :data:`STEP_ENDED` (+1)
+and fails like an error status. Errors name the FMI 3.0 function.
 """
 
 from __future__ import annotations
@@ -44,8 +46,10 @@ from ..errors import RthsInputError
 
 _STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 #: What an FMI 3.0 instance's ``do_step`` returns when fmi3DoStep set
-#: terminateSimulation or earlyReturn with an ok status (no FMI status value).
+#: terminateSimulation (STEP_ENDED) or earlyReturn (STEP_ENDED + 1) with an ok
+#: status (no FMI status value).
 STEP_ENDED = 16
+_ENDED_BY = {STEP_ENDED: "terminateSimulation", STEP_ENDED + 1: "earlyReturn"}
 #: The loop's FMI 2.0 function names, as an FMI 3.0 instance's errors name them.
 _FMI3_NAMES = (
     ("fmi2SetReal", "fmi3SetFloat64"),
@@ -417,6 +421,19 @@ class FmuInstance:
     def _fmi3_functions(self, lib) -> None:
         """``set_real``, ``get_real``, ``do_step`` with the FMI 2.0 signatures the
         master's loop calls, over the FMI 3.0 functions (scalar Float64 only)."""
+        from . import compiled
+
+        self._shim = None
+        shims = compiled.fmi3_shims()
+        if shims is not None:
+            # the loops pass the shim block as the component (see rths.fmi.compiled)
+            import numpy as np
+
+            self._shim = np.zeros(compiled.SHIM_SLOTS, np.int64)
+            for k, name in enumerate(("fmi3SetFloat64", "fmi3GetFloat64", "fmi3DoStep"), 1):
+                self._shim[k] = compiled.function_address(lib, name)
+            self.set_real, self.get_real, self.do_step = shims[:3]
+            return
         _B = ctypes.c_bool
         set64, get64, step = lib.fmi3SetFloat64, lib.fmi3GetFloat64, lib.fmi3DoStep
         set64.restype = get64.restype = step.restype = ctypes.c_int
@@ -424,7 +441,6 @@ class FmuInstance:
         step.argtypes += [ctypes.POINTER(_F64)]
         event, terminate, early, last = _B(), _B(), _B(), _F64()
         pe, pt, pr, pl = (ctypes.pointer(x) for x in (event, terminate, early, last))
-        log = self.log
 
         def set_real(c, vrs, nvr, values):
             return set64(c, vrs, nvr, values, nvr)
@@ -436,9 +452,7 @@ class FmuInstance:
             # noSetFMUStatePriorToCurrentPoint = True: rths never goes back
             status = step(c, t, h, True, pe, pt, pr, pl)
             if status <= 1 and (terminate.value or early.value):
-                what = "terminateSimulation" if terminate.value else "earlyReturn"
-                log.append((3, f"fmi3DoStep set {what} (rths steps to the end of the record)"))
-                return STEP_ENDED
+                return STEP_ENDED if terminate.value else STEP_ENDED + 1
             return status
 
         self.set_real, self.get_real, self.do_step = set_real, get_real, do_step
@@ -485,7 +499,11 @@ class FmuInstance:
         if not component:
             raise self._error("fmi3InstantiateCoSimulation", None, None, "it returned NULL")
         self.fmu.component = component
-        self.component = ctypes.c_void_p(component)
+        if self._shim is not None:
+            self._shim[0] = component
+            self.component = ctypes.c_void_p(self._shim.ctypes.data)
+        else:
+            self.component = ctypes.c_void_p(component)
         self.failed = False
         self.corrupt = False
         self.fresh = True
@@ -504,6 +522,8 @@ class FmuInstance:
                 _ABANDONED.append((self.fmu.component, self.callbacks))
             elif self.fmi3:
                 self.fmu.fmi3FreeInstance(self.fmu.component)
+                if self._shim is not None:
+                    self._shim[0] = 0
             else:
                 self.fmu.fmi2FreeInstance(self.fmu.component)
             self.component = None
@@ -611,6 +631,10 @@ class FmuInstance:
         elif status is None or status >= 3:
             self.corrupt = True
         messages, input_error = [], False
+        if status in _ENDED_BY:
+            self.log.append(
+                (3, f"fmi3DoStep set {_ENDED_BY[status]} (rths steps to the end of the record)")
+            )
         own = re.compile(
             rf"^{re.escape(self.model)} '{re.escape(self.instance_name)}' at t = [^:]*: "
         )
@@ -623,7 +647,7 @@ class FmuInstance:
         self.log.clear()
         label = _STATUS[status] if status is not None and 0 <= status < len(_STATUS) else "failure"
         where = f" at t = {time:.10g} s" if time is not None else ""
-        verb = "ended the run" if status == STEP_ENDED else f"returned {label}"
+        verb = "ended the run" if status in _ENDED_BY else f"returned {label}"
         head = f"{self.label} (instance '{self.instance_name}'): {function} {verb}{where}"
         if input_error:
             # the FMU's message already names it, the instance and the parameter
