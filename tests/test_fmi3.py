@@ -356,3 +356,34 @@ def test_a_binary_with_only_the_functions_rths_calls_runs(plants, tmp_path):
     short = _plant_exporting(plants, tmp_path, [n for n in _FMI3_REQUIRED if n != "fmi3DoStep"])
     with pytest.raises(CosimError, match=r"only8\.fmu: the FMU's binary has no fmi3DoStep"):
         FmuInstance(short, "actuator", "actuator FMU only8.fmu")
+
+
+STUDY = """
+name = "fmi3"
+motions = ["farfield/2/a"]
+scales = [0.001, 1.0]
+frequencies = [2.0]
+presets = ["linear"]
+max_delay = "10ms"
+search_grid = ["5ms", "10ms"]
+rtol = 0.05
+
+[fmus.actuator]
+file = "ServoHydraulic3.fmu"
+parameters = { stroke = 0.05 }
+"""
+
+
+def test_a_study_flags_the_task_an_fmi3_fmu_ended_and_goes_on(plants, tmp_path):
+    import pandas as pd
+
+    (tmp_path / "study.toml").write_text(STUDY, encoding="utf-8")
+    (tmp_path / "ServoHydraulic3.fmu").write_bytes(plants[1].read_bytes())
+    out = tmp_path / "out"
+    argv = ["study", str(tmp_path / "study.toml"), "--out", str(out), "--workers", "1"]
+    assert main(argv + ["--no-progress"]) == 1
+    df = pd.read_parquet(out / "results.parquet").sort_values("scale")
+    assert list(df["status"]) == ["ok", "error"]  # 0.001 x the record stays within the stroke
+    message = df["error"].iloc[1]
+    assert "ServoHydraulic3.fmu" in message and "fmi3DoStep ended the run at t = " in message
+    assert "exceeds the stroke 0.05 m" in message and "terminateSimulation" in message
