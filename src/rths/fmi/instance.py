@@ -318,7 +318,7 @@ def _fmu3_slave(**kwargs):
         def _loadFunctions(self):
             dll = self.dll
 
-            class Loaded:  # getattr on the library, None for a missing symbol
+            class Loaded:  # the library, with a stub that raises for a missing symbol
                 def __getattr__(self, name):
                     try:
                         return getattr(dll, name)

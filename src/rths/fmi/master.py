@@ -1,7 +1,8 @@
 """Co-simulation master of the RTHS loop (fmpy, FMI 2.0): where the FMUs are stepped.
 
 The master drives Structure.fmu, Actuator.fmu and Specimen.fmu (and
-optionally a GroundMotion.fmu) through fmpy's low-level :class:`FMU2Slave`:
+optionally a GroundMotion.fmu) through fmpy's low-level :class:`FMU2Slave`
+(:class:`FMU3Slave` for a user's FMI 3.0 FMU, see :mod:`rths.fmi.instance`):
 each FMU is extracted once per process and instantiated once; between runs
 it is reset (``fmi2Reset``), its parameters are set again and it goes through
 initialisation. The hot loop calls the FMI functions directly, with value
