@@ -141,7 +141,11 @@ def test_lanes_must_be_whole(bad):
 
 
 def test_vectorised_accessors_keep_the_rules(lane_cache):
-    """The slow path: a permuted read, a parameter after initialisation, setting an output."""
+    """The slow path: a permuted read, a fixed parameter after initialisation, setting an output.
+
+    ``step_size_<l>`` is fixed; the other parameters are tunable (applied at the
+    lane's next restart).
+    """
     from rths.fmi.instance import FmuInstance
 
     paths = build_lane_fmus(2)
@@ -153,7 +157,9 @@ def test_vectorised_accessors_keep_the_rules(lane_cache):
     fmu.setReal([v["command_1"], v["command_0"]], [2.0, 1.0])
     assert fmu.getReal([v["command_0"], v["command_1"]]) == [1.0, 2.0]
     with pytest.raises(Exception):  # noqa: B017 - fmpy raises its own exception type
-        fmu.setReal([v["delay_0"]], [0.1])
+        fmu.setReal([v["step_size_0"]], [0.1])
+    fmu.setReal([v["delay_0"]], [0.1])  # tunable
+    assert fmu.getReal([v["delay_0"]]) == [0.1]
     inst.failed = inst.corrupt = True  # pythonfmu reported fmi2Fatal: abandon it
     inst.free()
     inst = FmuInstance(paths["Actuator"], "actuator2")
@@ -229,6 +235,97 @@ def test_more_systems_than_lanes_run_in_chunks(lane_cache):
     assert [r.summary for r in got] == native_runs(systems, limits)
 
 
+def _pool_jobs(systems, limits, exacts, order):
+    """A lane pool's next_job over ``systems`` in ``order``; results by index."""
+    from rths.fmi.lanes import LaneJob
+
+    out = {}
+    queue = iter(order)
+
+    def next_job():
+        k = next(queue, None)
+        if k is None:
+            return None
+        return LaneJob(
+            systems[k], exacts[k], limits[k], lambda summary, k=k: out.__setitem__(k, summary)
+        )
+
+    return next_job, out
+
+
+def restart_systems():
+    """Runs whose lanes restart with longer delays (a wider ring), after unstable runs
+    (a dead lane revived) and with every kind of actuator, integrator and preset."""
+    ag = synthetic_motion(duration=2.0, dt=DT, seed=11, pga_g=0.6)
+    mixed = mixed_systems(6, seed=21)
+    return [
+        system(ag, 1.2, "stiffness-moderate", Actuator(0.001)),  # long, in flight throughout
+        system(ag[:1000], 4.0, "linear", Actuator(0.03)),  # unstable past the limit
+        # overflows to a non-finite force: the FMU lane dies, and is revived by a restart
+        system(
+            synthetic_motion(duration=8.0, dt=DT, seed=5, pga_g=0.5),
+            150.0,
+            "linear",
+            Actuator(0.02),
+        ),
+        mixed[0],
+        system(ag[:700], 1.0, "strength-significant", Actuator(0.045)),  # a longer ring
+        mixed[1],
+        system(ag[:400], 1.5, "linear", Actuator(0.08, "first-order-lag", "polynomial-2")),
+        mixed[2],
+        mixed[3],
+        mixed[4],
+        mixed[5],
+    ]
+
+
+@pytest.mark.parametrize("lanes, block", [(2, 4096), (3, 97)])
+def test_lane_pool_restarts_equal_native_bit_for_bit(lane_cache, monkeypatch, lanes, block):
+    """Per-lane restart: a lane whose run ended restarts at once with the next system
+    (its own clock, state, ring and parameters) while the others go on; every run
+    equals the native engine's, bit for bit."""
+    from rths.fmi import lanes as lane_master
+
+    monkeypatch.setattr(lane_master._Blocks, "size", block)
+    systems = restart_systems()
+    n = len(systems)
+    limits = [1.0, 0.05, math.inf, 1.0, 0.5, math.inf, 0.3, 1.0, 1.0, 2.0, 1.0]
+    exacts = [
+        NativeEngine().run(s.with_actuator(Actuator()), record=True).history[0] for s in systems
+    ]
+    cosim = lane_master.get_lane_system(lanes)
+    next_job, out = _pool_jobs(systems, limits, exacts, range(n))
+    cosim.run_jobs(next_job)
+    want = native_runs(systems, limits, exacts)
+    assert [out[k] for k in range(n)] == want
+    assert not want[1]["stable"] and not want[2]["stable"]
+    # the lanes ran one after another: the pool restarted lanes n - lanes times
+    assert sorted(out) == list(range(n))
+
+
+def test_lane_pool_picks_up_work_queued_by_finished_runs(lane_cache):
+    """A job's done() may queue the next run (an ask/tell search): idle lanes take it."""
+    from rths.fmi.lanes import LaneJob, get_lane_system
+
+    systems = mixed_systems(5, seed=30)
+    pending = [0]  # one run queued at a time, the next one when it finishes
+    out = {}
+
+    def done(k, summary):
+        out[k] = summary
+        if k + 1 < len(systems):
+            pending.append(k + 1)
+
+    def next_job():
+        if not pending:
+            return None
+        k = pending.pop()
+        return LaneJob(systems[k], None, 1.0, lambda s, k=k: done(k, s))
+
+    get_lane_system(4).run_jobs(next_job)
+    assert [out[k] for k in range(5)] == native_runs(systems, [1.0] * 5)
+
+
 def test_lanes_pure_python_inside_equal_native(lane_cache, tmp_path):
     """Without numba (RTHS_PURE_PYTHON=1) the lane loops are plain Python: same numbers."""
     script = tmp_path / "pure.py"
@@ -241,13 +338,18 @@ def test_lanes_pure_python_inside_equal_native(lane_cache, tmp_path):
         "lim = [1.0, math.inf, 0.3, 1.0, 1.0]\n"
         "got = [r.summary for r in LaneEngine(5).run_many(systems, limits=lim)]\n"
         "print('same' if got == t.native_runs(systems, lim) else 'different')\n"
+        "# per-lane restarts in plain Python: 11 runs through 3 lanes\n"
+        "systems = t.restart_systems()\n"
+        "lim = [1.0, 0.05, math.inf, 1.0, 0.5, math.inf, 0.3, 1.0, 1.0, 2.0, 1.0]\n"
+        "got = [r.summary for r in LaneEngine(3).run_many(systems, limits=lim)]\n"
+        "print('same' if got == t.native_runs(systems, lim) else 'different')\n"
     )
     env = dict(os.environ, RTHS_PURE_PYTHON="1")
     done = subprocess.run(
         [sys.executable, str(script)], env=env, capture_output=True, text=True, timeout=600
     )
     assert done.returncode == 0, done.stderr[-2000:]
-    assert done.stdout.strip().splitlines()[-1] == "same"
+    assert done.stdout.strip().splitlines()[-2:] == ["same", "same"]
 
 
 # ----------------------------------------------------------------------------- Brent

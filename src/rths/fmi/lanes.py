@@ -33,8 +33,10 @@ import ctypes
 import math
 import os
 import threading
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from functools import partial
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -77,7 +79,7 @@ def _commit(acc, lane):
 
 
 @kernel
-def _after_structure(buf, acc, lengths, i, lanes):
+def _after_structure(buf, acc, lengths, starts, i, lanes):
     """After the structure's step t_{i-1} -> t_i: commit step i-1, finish lanes at their end.
 
     Returns the number of lanes flagged for the Python side (a NaN
@@ -94,7 +96,7 @@ def _after_structure(buf, acc, lengths, i, lanes):
             attention += 1
             continue
         _commit(acc, lane)
-        if i == lengths[lane]:
+        if i - starts[lane] == lengths[lane]:
             # the last step's acceleration (at t_{n-1}) was finite: done, stable
             acc[lane, _ACTIVE] = 0.0
             acc[lane, _STEPS] = lengths[lane]
@@ -104,7 +106,7 @@ def _after_structure(buf, acc, lengths, i, lanes):
 
 
 @kernel
-def _after_specimen(buf, acc, exact, row, compare, limits, i, lanes):
+def _after_specimen(buf, acc, exact, row, compare, limits, starts, i, lanes):
     """After the specimen's step: the stability check of step i, its values pending."""
     attention = 0
     for lane in range(lanes):
@@ -115,7 +117,7 @@ def _after_specimen(buf, acc, exact, row, compare, limits, i, lanes):
         r = buf[lanes + lane]
         if not (abs(x) <= limits[lane] and abs(r) < math.inf):
             acc[lane, _STABLE] = 0.0
-            acc[lane, _STEPS] = i + 1
+            acc[lane, _STEPS] = i - starts[lane] + 1
             acc[lane, _ACTIVE] = 0.0
             acc[lane, _FLAG] = _FINISHED
             attention += 1
@@ -165,6 +167,14 @@ class LaneCosim:
         self.buffer = np.zeros(5 * L)
         base = self.buffer.ctypes.data
         self._ptr = [ctypes.cast(base + 8 * k * L, ctypes.POINTER(_F64)) for k in range(5)]
+        # per-lane restarts: the restart_<l> block of every FMU, the values to set
+        self._vr_restart = [inst.refs(*names("restart")) for inst in (s, a, p)]
+        self._flags = np.zeros(L)
+        self._p_flags = self._flags.ctypes.data_as(ctypes.POINTER(_F64))
+        self._params: list[dict] = [{} for _ in range(L)]
+        self._state = None
+        self._done: list = [None] * L
+        self._finished: list[int] = []
 
     @property
     def instances(self) -> list[FmuInstance]:
@@ -202,6 +212,8 @@ class LaneCosim:
                 # a lane FMU's parameter of lane l is the single FMU's name + _l
                 parameters.update({f"{k}_{lane}": v for k, v in p[role].items()})
             inst.initialize(parameters)
+        self._params = per_lane[:L]
+        self._state = None
 
     def run(
         self,
@@ -232,58 +244,150 @@ class LaneCosim:
             (``hysteretic_state_l``, ``energy_state_l``), so no unit round trip
             changes a bit.
         """
-        L = self.lanes
         m = len(motions)
-        if not 1 <= m <= L:
-            raise RthsInputError(f"{m} motions for {L} lanes")
-        lengths = np.zeros(L)
-        for lane, ag in enumerate(motions):
-            lengths[lane] = len(ag)
-            if len(ag) < 2:
-                raise RthsInputError("a run needs at least two samples")
-        n_max = int(lengths.max())
-        compare = np.zeros(L)
-        lim = np.full(L, math.inf)
-        exacts: list = [None] * m
+        if not 1 <= m <= self.lanes:
+            raise RthsInputError(f"{m} motions for {self.lanes} lanes")
+        out: list[dict | None] = [None] * m
+        self._state = None
         for lane, ag in enumerate(motions):
             xe = None if x_exacts is None else x_exacts[lane]
-            if xe is not None and len(xe) == len(ag):
-                exacts[lane] = np.asarray(xe, dtype=np.float64)
-                compare[lane] = 1.0
-            if limits is not None:
-                lim[lane] = float(limits[lane])
-        blocks = _Blocks([np.asarray(ag, dtype=np.float64) for ag in motions], exacts, L)
-        acc = np.zeros((L, _COLUMNS))
-        acc[:m, _STABLE] = 1.0
-        acc[:m, _ACTIVE] = 1.0
-        energy = np.zeros(L)
+            lim = math.inf if limits is None else float(limits[lane])
+            self._assign(lane, ag, xe, lim, partial(out.__setitem__, lane), 0)
         with self.lock:
-            self._loop(blocks, compare, lim, lengths, acc, energy, n_max)
-        out = []
-        for lane in range(m):
-            row = acc[lane]
-            out.append(
-                {
-                    "steps": int(row[_STEPS]),
-                    "stable": bool(row[_STABLE]),
-                    "peak_displacement": float(row[_PEAK_X]),
-                    "peak_measured_displacement": float(row[_PEAK_XM]),
-                    "peak_restoring_force": float(row[_PEAK_R]),
-                    "peak_hysteretic": float(row[_PEAK_Z]),
-                    "max_abs_error": float(row[_MAX_ERR]),
-                    "sum_sq_error": float(row[_SUM_E2]),
-                    "sum_sq_exact": float(row[_SUM_X2]),
-                    "energy_state": float(energy[lane]),
-                }
-            )
+            self._loop(lambda: None)
         return out
 
-    def _loop(self, blocks, compare, lim, lengths, acc, energy, n_max) -> None:
+    def run_jobs(self, next_job: Callable[[], LaneJob | None]) -> None:
+        """Keep every lane busy with the jobs ``next_job()`` gives (a lane pool).
+
+        Each lane runs its job with a clock of its own: when its run ends (its
+        record ended, or it became unstable), its ``job.done(summary)`` is
+        called and the lane restarts at once with the next job
+        (``restart_<l>`` of the lane FMUs), while the other lanes go on. A job
+        whose ``done`` submits further work (the next delay of a search) is
+        picked up by the next ``next_job()``. The loop ends when no lane runs
+        and ``next_job()`` gives None.
+
+        Parameters
+        ----------
+        next_job : callable
+            Returns the next :class:`LaneJob`, or None when there is none now.
+            Every job's system must have the first job's dt.
+        """
+        with self.lock:
+            first = []
+            while len(first) < self.lanes and (job := next_job()) is not None:
+                first.append(job)
+            if not first:
+                return
+            self.configure([job.system for job in first])
+            for lane, job in enumerate(first):
+                self._assign(
+                    lane, job.system.ground_acceleration, job.x_exact, job.limit, job.done, 0
+                )
+            self._loop(next_job)
+
+    # -- per-lane runs
+    def _assign(self, lane, ag, x_exact, limit, done, start) -> None:
+        """Lane ``lane`` runs ``ag`` from global step ``start`` on (its local step 0)."""
+        if self._state is None:
+            self._new_state()
+        lengths, starts, compare, lim, acc, energy, blocks = self._state
+        if ag is None or len(ag) < 2:
+            raise RthsInputError("a run needs at least two samples")
+        ag = np.asarray(ag, dtype=np.float64)
+        xe = None
+        if x_exact is not None and len(x_exact) == len(ag):
+            xe = np.asarray(x_exact, dtype=np.float64)
+        lengths[lane] = len(ag)
+        starts[lane] = start
+        compare[lane] = 0.0 if xe is None else 1.0
+        lim[lane] = float(limit)
+        acc[lane] = 0.0
+        acc[lane, _STABLE] = 1.0
+        acc[lane, _ACTIVE] = 1.0
+        energy[lane] = 0.0
+        blocks.set_lane(lane, ag, xe, start)
+        self._done[lane] = done
+
+    def _new_state(self) -> None:
+        L = self.lanes
+        self._state = (
+            np.zeros(L),  # lengths (local steps)
+            np.zeros(L),  # starts: the global step of each lane's local step 0
+            np.zeros(L),  # compare
+            np.full(L, math.inf),  # limits
+            np.zeros((L, _COLUMNS)),
+            np.zeros(L),  # energy
+        )
+        self._state += (_Blocks(L, self._state[1]),)
+        self._done = [None] * L
+
+    def _summary(self, lane) -> dict:
+        _, _, _, _, acc, energy, _ = self._state
+        row = acc[lane]
+        return {
+            "steps": int(row[_STEPS]),
+            "stable": bool(row[_STABLE]),
+            "peak_displacement": float(row[_PEAK_X]),
+            "peak_measured_displacement": float(row[_PEAK_XM]),
+            "peak_restoring_force": float(row[_PEAK_R]),
+            "peak_hysteretic": float(row[_PEAK_Z]),
+            "max_abs_error": float(row[_MAX_ERR]),
+            "sum_sq_error": float(row[_SUM_E2]),
+            "sum_sq_exact": float(row[_SUM_X2]),
+            "energy_state": float(energy[lane]),
+        }
+
+    def _set_lane_parameters(self, lane: int, system: System) -> None:
+        """Lane ``lane``'s parameters for ``system`` (only those that changed)."""
+        if system.actuator.model == "servo-hydraulic":
+            raise RthsInputError(
+                "the servo-hydraulic actuator has no lane FMU (its plant needs the "
+                "specimen's force): run it on the fmu engine without lanes"
+            )
+        new = fmu_parameters(system)
+        if new["structure"]["step_size"] != self.dt:
+            raise RthsInputError(
+                f"lanes run with one time step; a lane has {self.dt} s, the next run "
+                f"{new['structure']['step_size']} s"
+            )
+        old = self._params[lane]
+        for inst, role in (
+            (self.structure, "structure"),
+            (self.actuator, "actuator"),
+            (self.specimen, "specimen"),
+        ):
+            reals, real_vrs, strings, string_vrs = [], [], [], []
+            for k, v in new[role].items():
+                if old[role].get(k) == v:
+                    continue
+                var = inst.variables[f"{k}_{lane}"]
+                if var.type == "String":
+                    string_vrs.append(var.valueReference)
+                    strings.append(str(v))
+                else:
+                    real_vrs.append(var.valueReference)
+                    reals.append(float(v))
+            try:
+                if real_vrs:
+                    inst.fmu.setReal(real_vrs, reals)
+                if string_vrs:
+                    inst.fmu.setString(string_vrs, strings)
+            except Exception as exc:
+                inst.failed = True
+                raise CosimError(
+                    f"{inst.model} FMU refused lane {lane}'s parameters: {exc}"
+                ) from None
+        self._params[lane] = new
+
+    def _loop(self, next_job) -> None:
         S, A, P = self.structure, self.actuator, self.specimen
         if any(inst.failed for inst in self.instances):
             raise CosimError("configure() the lanes again after a failure")
         L = self.lanes
         buf = self.buffer
+        lengths, starts, compare, lim, acc, energy, blocks = self._state
         p0, p1, _, p3, p4 = self._ptr
         cS, cA, cP = S.component, A.component, P.component
         sS, dS, gS = S.set_real, S.do_step, S.get_real
@@ -295,8 +399,12 @@ class LaneCosim:
         vAout, nAout = self._vr_a_out
         vPin, nPin = self._vr_p_in
         vPout, nPout = self._vr_p_out
+        restarts = [(inst, *self._vr_restart[k]) for k, inst in enumerate(self.instances)]
+        flags, p_flags = self._flags, self._p_flags
         h = self.dt
         after_structure, after_specimen = _after_structure, _after_specimen
+        finished = self._finished
+        finished.clear()
 
         # t_0: the outputs after initialisation
         if (s := gS(cS, vSx, nSx, p3)) > 1:
@@ -309,7 +417,10 @@ class LaneCosim:
         AG, EX, base = blocks.fill(0)
         ag_slot[:] = AG[0]
         size = blocks.size
-        for i in range(1, n_max + 1):
+        restarting = False
+        i = 0
+        while True:
+            i += 1
             t = (i - 1) * h
             if i - base >= size:
                 AG, EX, base = blocks.fill(i)
@@ -319,10 +430,8 @@ class LaneCosim:
                 raise S.fail("fmi2DoStep", s, t)
             if (s := gS(cS, vSx, nSx, p3)) > 1:
                 raise S.fail("fmi2GetReal", s, t)
-            if after_structure(buf, acc, lengths, i, L):
-                self._attend(acc, energy, lengths, i)
-                if not acc[:, _ACTIVE].any():
-                    break
+            if after_structure(buf, acc, lengths, starts, i, L):
+                self._attend(acc, energy, lengths, starts, i)
             if (s := sA(cA, vAin, nAin, p3)) > 1:
                 raise A.fail("fmi2SetReal", s, t)
             if (s := dA(cA, t, h, 1)) > 1:
@@ -335,63 +444,150 @@ class LaneCosim:
                 raise P.fail("fmi2DoStep", s, t)
             if (s := gP(cP, vPout, nPout, p1)) > 1:
                 raise P.fail("fmi2GetReal", s, t)
-            if after_specimen(buf, acc, EX, i - base, compare, lim, i, L):
-                self._attend(acc, energy, lengths, i)
-                if not acc[:, _ACTIVE].any():
+            if restarting:
+                # every FMU restarted its lanes at this step: back to 0
+                flags[:] = 0.0
+                for inst, vr, n in restarts:
+                    if (s := inst.set_real(inst.component, vr, n, p_flags)) > 1:
+                        raise inst.fail("fmi2SetReal", s, t)
+                restarting = False
+            if after_specimen(buf, acc, EX, i - base, compare, lim, starts, i, L):
+                self._attend(acc, energy, lengths, starts, i)
+            if finished:
+                restarting = self._next_runs(next_job, i, base)
+                if restarting:
+                    for inst, vr, n in restarts:
+                        if (s := inst.set_real(inst.component, vr, n, p_flags)) > 1:
+                            raise inst.fail("fmi2SetReal", s, t)
+                elif not acc[:, _ACTIVE].any():
                     break
             ag_slot[:] = AG[i - base]
 
-    def _attend(self, acc, energy, lengths, i) -> None:
+    def _next_runs(self, next_job, i, base) -> bool:
+        """Hand the runs finished at global step ``i`` back; restart their lanes with new jobs.
+
+        Returns True when a lane restarts at the next step (``restart_<l>`` set).
+        """
+        lengths, starts, compare, lim, acc, energy, blocks = self._state
+        L = self.lanes
+        buf = self.buffer
+        flags = self._flags
+        finished = self._finished
+        restarting = False
+        free = []
+        while finished:
+            lane = finished.pop(0)
+            done, self._done[lane] = self._done[lane], None
+            done(self._summary(lane))
+            blocks.set_lane(lane, None, None, i)  # idle until a job comes: the ground at rest
+            free.append(lane)
+        # also lanes left idle before (a job's done() may have queued new work)
+        free += [lane for lane in range(L) if self._done[lane] is None and lane not in free]
+        for lane in free:
+            job = next_job()
+            if job is None:
+                break
+            self._set_lane_parameters(lane, job.system)
+            self._assign(lane, job.system.ground_acceleration, job.x_exact, job.limit, job.done, i)
+            # the restarted specimen is at rest: r_0 = z_0 = 0 feed the structure's
+            # first step of the lane's new run
+            buf[L + lane] = 0.0
+            buf[2 * L + lane] = 0.0
+            flags[lane] = 1.0
+            restarting = True
+        return restarting
+
+    def _attend(self, acc, energy, lengths, starts, i) -> None:
         """The rare per-lane events the compiled bookkeeping flagged."""
         for lane in np.flatnonzero(acc[:, _FLAG]):
             flag = acc[lane, _FLAG]
             acc[lane, _FLAG] = 0.0
+            local = i - int(starts[lane])
             if flag == _NAN_X:
                 (a,) = self.structure.get(f"acceleration_{lane}")
                 if not math.isfinite(a):
                     # the structure diverged completing t_{i-1}: the native engine's
                     # instability at step i-1, whose peaks are left out
                     acc[lane, _STABLE] = 0.0
-                    acc[lane, _STEPS] = i
+                    acc[lane, _STEPS] = local
                     acc[lane, _ACTIVE] = 0.0
                 else:
                     # a finite state predicted a NaN x: step i-1 counts, and the
                     # specimen-side check then stops the lane at step i
                     _commit(acc, lane)
-                    if i == lengths[lane]:
+                    if local == lengths[lane]:
                         acc[lane, _STEPS] = lengths[lane]
                         acc[lane, _ACTIVE] = 0.0
                     else:
                         continue
             # finished now: its specimen's energy at this point is the run's
             (energy[lane],) = self.specimen.get(f"energy_state_{lane}")
+            self._finished.append(int(lane))
+
+
+class LaneJob(NamedTuple):
+    """One run for a lane pool (:meth:`LaneCosim.run_jobs`).
+
+    Attributes
+    ----------
+    system : System
+        With its ground motion.
+    x_exact : numpy.ndarray or None
+        Reference displacement [m] for the error sums.
+    limit : float
+        |x| [m] beyond which the run is unstable and stopped.
+    done : callable
+        Called with the run's summary (the native engine's fields) when it ends.
+    """
+
+    system: System
+    x_exact: np.ndarray | None
+    limit: float
+    done: Callable[[dict], None]
 
 
 class _Blocks:
     """The lanes' motions and reference displacements, a block of steps at a time.
 
-    Row k of a block is step ``start + k`` of every lane (0 past a lane's end:
-    the ground at rest), so memory stays at ``2 size L`` values whatever the
-    record lengths.
+    Row k of a block is global step ``start + k``; lane l's column holds its
+    own run's local step ``start + k - starts[l]`` (0 outside its run: the
+    ground at rest), so memory stays at ``2 size L`` values whatever the
+    record lengths and however many runs pass through a lane.
     """
 
     size = 4096
 
-    def __init__(self, motions, exacts, lanes):
-        self.motions = motions
-        self.exacts = exacts
+    def __init__(self, lanes, starts):
+        self.motions = [None] * lanes
+        self.exacts = [None] * lanes
         self.ag = np.zeros((self.size, lanes))
         self.ex = np.zeros((self.size, lanes))
+        self.start = 0
+        self.starts = starts  # the lane master's array, shared
 
     def fill(self, start: int):
-        stop = start + self.size
-        for target, series in ((self.ag, self.motions), (self.ex, self.exacts)):
-            target[:] = 0.0
-            for lane, values in enumerate(series):
-                if values is not None and start < len(values):
-                    part = values[start:stop]
-                    target[: len(part), lane] = part
+        self.start = start
+        for lane in range(len(self.motions)):
+            self._column(lane)
         return self.ag, self.ex, start
+
+    def set_lane(self, lane: int, motion, exact, start: int) -> None:
+        """Lane ``lane`` runs ``motion`` with its local step 0 at global step ``start``."""
+        self.motions[lane] = motion
+        self.exacts[lane] = exact
+        self.starts[lane] = start
+        self._column(lane)
+
+    def _column(self, lane):
+        offset = self.start - int(self.starts[lane])  # local step of row 0
+        for target, values in ((self.ag, self.motions[lane]), (self.ex, self.exacts[lane])):
+            target[:, lane] = 0.0
+            if values is None:
+                continue
+            lo = max(offset, 0)
+            hi = min(offset + self.size, len(values))
+            if lo < hi:
+                target[lo - offset : hi - offset, lane] = values[lo:hi]
 
 
 # ----------------------------------------------------------------------------- engine
@@ -460,21 +656,27 @@ class LaneEngine:
             if s.ground_acceleration is None:
                 raise RthsInputError("the system has no ground motion to run")
         out: list[RawRun | None] = [None] * len(systems)
-        L = self.lanes
-        cosim = self.system()
-        # chunks of similar record lengths: a chunk runs as long as its longest lane
+        # a lane pool: every lane restarts with the next system as soon as its run
+        # ends; the longest records first, so the last ones to finish are short
         order = sorted(range(len(systems)), key=lambda k: -len(systems[k].ground_acceleration))
-        for start in range(0, len(order), L):
-            chunk = order[start : start + L]
-            motions = [systems[k].ground_acceleration for k in chunk]
-            xe = None if x_exacts is None else [x_exacts[k] for k in chunk]
-            lim = None if limits is None else [limits[k] for k in chunk]
-            with cosim.lock:
-                cosim.configure([systems[k] for k in chunk])
-                runs = cosim.run(motions, xe, lim)
-            for k, r in zip(chunk, runs, strict=True):
-                out[k] = RawRun({name: r[name] for name in SUMMARY_FIELDS}, None)
+        queue = iter(order)
+
+        def keep(k, summary):
+            out[k] = RawRun({name: summary[name] for name in SUMMARY_FIELDS}, None)
+
+        def next_job():
+            k = next(queue, None)
+            if k is None:
+                return None
+            return LaneJob(
+                systems[k],
+                None if x_exacts is None else x_exacts[k],
+                math.inf if limits is None else float(limits[k]),
+                partial(keep, k),
+            )
+
+        self.system().run_jobs(next_job)
         return out
 
 
-__all__ = ["LaneCosim", "LaneEngine", "get_lane_system"]
+__all__ = ["LaneCosim", "LaneEngine", "LaneJob", "get_lane_system"]

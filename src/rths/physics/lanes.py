@@ -62,14 +62,18 @@ def structure_lane(Sl, row, r, ag, started, n):
 
 @kernel
 def structure_lanes(S, st, dead, real, started, ag_off, r_off, x_off, lanes, n):
-    """:func:`structure_lane` for every live lane; the displacements go into ``real``."""
+    """:func:`structure_lane` for every live lane; the displacements go into ``real``.
+
+    ``started[l]`` is 0 before lane l's first step of its run (then set to 1).
+    """
     for l in range(lanes):
         if dead[l] != 0.0:
             continue
-        x = structure_lane(S[l], st[l], real[r_off + l], real[ag_off + l], started, n)
+        x = structure_lane(S[l], st[l], real[r_off + l], real[ag_off + l], started[l] != 0.0, n)
         if x != x:
             dead[l] = 1.0
         real[x_off + l] = x
+        started[l] = 1.0
 
 
 @kernel

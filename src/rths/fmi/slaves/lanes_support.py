@@ -34,7 +34,7 @@ from .physics import _kernel
 #: RTHS_PURE_PYTHON not set).
 COMPILED = not _kernel.PURE_PYTHON
 
-_STORED, _INPUT, _PARAMETER, _COMPUTED, _STRING = range(5)
+_STORED, _INPUT, _PARAMETER, _COMPUTED, _STRING, _TUNABLE, _TUNABLE_STRING = range(7)
 
 
 def lanes_of(module_name: str) -> int:
@@ -79,6 +79,9 @@ class LaneSlave(fs.RthsSlave):
         self._vr_list = None
         self._input_end = None
         self._stored_end = None
+        # the restart_<l> block (value references [lo, hi)) and whether a set touched it
+        self._restart_lo = self._restart_hi = -1
+        self._restart_pending = False
 
     # -- registration (in __init__ of a slave, lane after lane)
     def _add(self, var, kind, start, unit, depends, initial, lane):
@@ -87,19 +90,20 @@ class LaneSlave(fs.RthsSlave):
         setter = None if kind in (_STORED, _COMPUTED) else self._setter(var.name, kind)
         var.setter = setter
         info = fs._Variable(var.name, unit, depends, initial)
-        fs._register(self, var, info, getter, setter, kind == _STRING)
+        is_string = kind in (_STRING, _TUNABLE_STRING)
+        fs._register(self, var, info, getter, setter, is_string)
         vr = var.value_reference
         assert vr == len(self._kinds)
         self._kinds.append(kind)
-        self._start.append(start if kind != _STRING else 0.0)
-        if kind == _STRING:
+        self._start.append(start if not is_string else 0.0)
+        if is_string:
             self._strings[vr] = start
         return vr
 
     def _getter(self, name, kind, lane):
         slave = self
 
-        if kind == _STRING:
+        if kind in (_STRING, _TUNABLE_STRING):
 
             def get():
                 return slave._strings[slave._lane0_vr(name, lane)]
@@ -120,16 +124,18 @@ class LaneSlave(fs.RthsSlave):
         lane = int(name.rsplit("_", 1)[1])
 
         def set_(value):
-            if kind != _INPUT and slave._fmi_initialized:
+            if kind in (_PARAMETER, _STRING) and slave._fmi_initialized:
                 raise RthsInputError(
                     f"{slave._fmi_model} '{slave.instance_name}': parameter {name} is fixed "
                     "and cannot change after initialisation (reset the FMU first)"
                 )
             vr = slave._lane0[base] + lane
-            if kind == _STRING:
+            if kind == _STRING or kind == _TUNABLE_STRING:
                 slave._strings[vr] = str(value)
             else:
                 slave._store[vr] = float(value)
+            if slave._restart_lo <= vr < slave._restart_hi:
+                slave._restart_pending = True
 
         return set_
 
@@ -150,15 +156,16 @@ class LaneSlave(fs.RthsSlave):
                 first = vr
         self._lane0[name] = first
 
-    def lane_parameter(self, name, start, unit, description):
-        """A Real parameter per lane (``variability="fixed"``)."""
+    def lane_parameter(self, name, start, unit, description, tunable=True):
+        """A Real parameter per lane: ``tunable`` (applied at the lane's next restart,
+        see :meth:`lane_restart_input`) or ``fixed``."""
         self._lanes(
             name,
-            _PARAMETER,
+            _TUNABLE if tunable else _PARAMETER,
             lambda n: Real(
                 n,
                 causality=Fmi2Causality.parameter,
-                variability=Fmi2Variability.fixed,
+                variability=Fmi2Variability.tunable if tunable else Fmi2Variability.fixed,
                 description=description,
             ),
             float(start),
@@ -167,14 +174,14 @@ class LaneSlave(fs.RthsSlave):
         )
 
     def lane_string_parameter(self, name, start, description):
-        """A String parameter per lane (``variability="fixed"``)."""
+        """A String parameter per lane, tunable (applied at the lane's next restart)."""
         self._lanes(
             name,
-            _STRING,
+            _TUNABLE_STRING,
             lambda n: String(
                 n,
                 causality=Fmi2Causality.parameter,
-                variability=Fmi2Variability.fixed,
+                variability=Fmi2Variability.tunable,
                 description=description,
             ),
             str(start),
@@ -197,6 +204,26 @@ class LaneSlave(fs.RthsSlave):
             unit,
             depends=None,
         )
+
+    def lane_restart_input(self):
+        """The per-lane restart inputs ``restart_<l>`` (call once, after the other inputs).
+
+        At a ``doStep`` where ``restart_<l>`` is not 0, lane l is first
+        re-initialised from its current parameters (its state, step count and
+        failure cleared, as after ``fmi2ExitInitializationMode``) and then
+        stepped: a run of its own, with its own clock, while the other lanes go
+        on. It stays 0-triggered: a master sets it back to 0 after that step.
+        """
+        self.lane_input("restart", 0.0, "1", "Not 0: lane restarts at the next doStep")
+        self._restart_lo = self._lane0["restart"]
+        self._restart_hi = self._restart_lo + self.lanes
+
+    def take_restarts(self):
+        """The lanes whose ``restart_<l>`` is not 0 (called at the start of a step)."""
+        lo = self._restart_lo
+        lanes = [lane for lane in range(self.lanes) if self._store[lo + lane] != 0.0]
+        self._restart_pending = bool(lanes)
+        return lanes
 
     def lane_output(self, name, unit, description, getter=None, depends=(), initial="exact"):
         """A continuous Real output per lane: stored (``getter`` None) or computed by
@@ -229,7 +256,7 @@ class LaneSlave(fs.RthsSlave):
         # for each value reference: the end of the run of same-class variables it
         # starts, so that a range [lo, hi) is one class iff hi <= end[lo]
         self._input_end = self._runs(lambda k: k == _INPUT)
-        self._stored_end = self._runs(lambda k: k in (_STORED, _INPUT, _PARAMETER))
+        self._stored_end = self._runs(lambda k: k in (_STORED, _INPUT, _PARAMETER, _TUNABLE))
 
     def _runs(self, accept):
         kinds = self._kinds
@@ -265,6 +292,8 @@ class LaneSlave(fs.RthsSlave):
             if 0 <= lo < len(self._kinds) and hi <= self._input_end[lo]:
                 if vrs == self._vr_list[lo:hi]:
                     self._store[lo:hi] = values
+                    if lo < self._restart_hi and hi > self._restart_lo:
+                        self._restart_pending = True
                     return
         fs.set_real(self, vrs, values)
 

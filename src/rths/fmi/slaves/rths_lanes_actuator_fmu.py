@@ -54,9 +54,14 @@ class Actuator(_ls.LaneSlave):
             "compensation_delay", -1.0, "s", "Delay the compensator assumes; < 0: equal to delay"
         )
         self.lane_parameter(
-            "step_size", _integrators.DEFAULT_DT, "s", "Fixed step (the same in every lane)"
+            "step_size",
+            _integrators.DEFAULT_DT,
+            "s",
+            "Fixed step (the same in every lane)",
+            tunable=False,
         )
         self.lane_input("command", 0.0, "m", "Command displacement x_c at the end of the step")
+        self.lane_restart_input()
         self.lane_output(
             "measured_displacement",
             "m",
@@ -65,26 +70,25 @@ class Actuator(_ls.LaneSlave):
         self.finish_variables()
         self._A = None
 
+    def _pack(self, lane):
+        tau_c = self.lane("compensation_delay", lane)
+        model = _actuators.Actuator(
+            delay=float(self.lane("delay", lane)),
+            model=self.string("model", lane),
+            compensation=self.string("compensation", lane),
+            compensation_delay=None if tau_c < 0.0 else float(tau_c),
+        )
+        if model.model == "servo-hydraulic":
+            # the plant needs the specimen's force, which lanes do not carry
+            raise ValueError("the servo-hydraulic actuator model has no lane FMU")
+        return _actuators.pack(model, float(self.lane("step_size", lane)))
+
     def initialise(self):
         dt = self.same_step("step_size")
-        packed, lengths = [], []
-        for lane in range(LANES):
-            tau_c = self.lane("compensation_delay", lane)
-            model = _actuators.Actuator(
-                delay=float(self.lane("delay", lane)),
-                model=self.string("model", lane),
-                compensation=self.string("compensation", lane),
-                compensation_delay=None if tau_c < 0.0 else float(tau_c),
-            )
-            if model.model == "servo-hydraulic":
-                # the plant needs the specimen's force, which lanes do not carry
-                raise ValueError("the servo-hydraulic actuator model has no lane FMU")
-            A = _actuators.pack(model, float(self.lane("step_size", lane)))
-            packed.append(A)
-            lengths.append(_actuators.history_length(A))
+        packed = [self._pack(lane) for lane in range(LANES)]
         # one ring length for every lane: a longer ring keeps more of the history and
         # reads the same samples
-        length = max(lengths)
+        length = max(_actuators.history_length(A) for A in packed)
         self._A = _ls.new_table(packed) if _ls.COMPILED else packed
         self._sent = _ls.new_table([[0.0] * length for _ in range(LANES)])
         self._raw = _ls.new_table([[0.0] * _actuators.RAW_LENGTH for _ in range(LANES)])
@@ -92,16 +96,56 @@ class Actuator(_ls.LaneSlave):
         # each lane's actuator state (first-order lag in slot 0), kept by the caller
         self._lags = _ls.new_table([_actuators.initial_state(A) for A in packed])
         self._dead = _ls.new_array([0.0] * LANES)
-        m = self.offset("measured_displacement")
-        # t_0: every structure is at rest, its history starts with the command 0
         for lane in range(LANES):
-            self._store[m + lane] = _lane(
-                self._A[lane], self._sent[lane], self._raw[lane], self._counts, self._lags,
-                lane, 0.0, 1,
-            )  # fmt: skip
+            self._first(lane)
         return dt
 
+    def _first(self, lane):
+        """t_0 of lane ``lane``: its structure is at rest, its history starts with command 0."""
+        self._store[self.offset("measured_displacement") + lane] = _lane(
+            self._A[lane], self._sent[lane], self._raw[lane], self._counts, self._lags,
+            lane, 0.0, 1,
+        )  # fmt: skip
+
+    def _widen(self, length):
+        """Rings of ``length`` samples for every lane, each lane's recent history kept.
+
+        The ring slot of a lane's command k is k mod the ring length: the
+        commands a lane may still read (its last ``old`` ones) move to their
+        slots in the longer ring, which then reads the same samples.
+        """
+        old = len(self._sent[0])
+        rows = []
+        for lane in range(LANES):
+            count = int(self._counts[lane])
+            row = [0.0] * length
+            for k in range(max(0, count - old), count):
+                row[k % length] = float(self._sent[lane][k % old])
+            rows.append(row)
+        self._sent = _ls.new_table(rows)
+
+    def restart(self, lane):
+        """Lane ``lane`` at rest with its current parameters: a new run of its own."""
+        A = self._pack(lane)
+        if _actuators.history_length(A) > len(self._sent[0]):
+            self._widen(_actuators.history_length(A))
+        self._A[lane] = A
+        sent, raw = self._sent[lane], self._raw[lane]
+        for k in range(len(sent)):
+            sent[k] = 0.0
+        for k in range(len(raw)):
+            raw[k] = 0.0
+        self._counts[lane] = 0.0
+        state = _actuators.initial_state(A)
+        for k in range(len(state)):
+            self._lags[lane][k] = state[k]
+        self._dead[lane] = 0.0
+        self._first(lane)
+
     def step(self, current_time, n):
+        if self._restart_pending:
+            for lane in self.take_restarts():
+                self.restart(lane)
         store = self._store
         c, m = self.offset("command"), self.offset("measured_displacement")
         if _ls.COMPILED:

@@ -56,6 +56,7 @@ class Specimen(_ls.LaneSlave):
         self.lane_string_parameter("energy_normalisation", "model", "model or dimensionless")
         self.lane_parameter("substep", math.nan, "1", "Longest RK sub-step; NaN: z_u / 100")
         self.lane_input("displacement", 0.0, "m", "Displacement x_m imposed on the specimen")
+        self.lane_restart_input()
         # consecutive blocks: one fmi2GetReal reads r and z of every lane
         self.lane_output("restoring_force", "N", "Restoring force r")
         # the model-unit states, so that a master reproduces the native engine's
@@ -82,35 +83,32 @@ class Specimen(_ls.LaneSlave):
         self.finish_variables()
         self._P = None
 
+    def _pack(self, lane):
+        overrides = {}
+        for name in _boucwen.PARAMETER_NAMES:
+            value = float(self.lane(name, lane))
+            if value == value:
+                overrides[name] = value
+        parameters = _boucwen.preset_parameters(self.string("preset", lane), overrides)
+        k = float(self.lane("stiffness", lane))
+        omega = float(self.lane("omega", lane))
+        if omega != omega:
+            mass = float(self.lane("mass", lane))
+            if not (mass > 0.0 and math.isfinite(mass)):
+                raise _errors.RthsInputError(f"mass_{lane} must be finite and > 0, got {mass!r}")
+            omega = math.sqrt(k / mass) if k > 0.0 else k
+        substep = float(self.lane("substep", lane))
+        return _boucwen.pack(
+            parameters,
+            k,
+            omega,
+            float(self.lane("yield_displacement", lane)),
+            self.string("energy_normalisation", lane),
+            None if substep != substep else substep,
+        )
+
     def initialise(self):
-        packed = []
-        for lane in range(LANES):
-            overrides = {}
-            for name in _boucwen.PARAMETER_NAMES:
-                value = float(self.lane(name, lane))
-                if value == value:
-                    overrides[name] = value
-            parameters = _boucwen.preset_parameters(self.string("preset", lane), overrides)
-            k = float(self.lane("stiffness", lane))
-            omega = float(self.lane("omega", lane))
-            if omega != omega:
-                mass = float(self.lane("mass", lane))
-                if not (mass > 0.0 and math.isfinite(mass)):
-                    raise _errors.RthsInputError(
-                        f"mass_{lane} must be finite and > 0, got {mass!r}"
-                    )
-                omega = math.sqrt(k / mass) if k > 0.0 else k
-            substep = float(self.lane("substep", lane))
-            packed.append(
-                _boucwen.pack(
-                    parameters,
-                    k,
-                    omega,
-                    float(self.lane("yield_displacement", lane)),
-                    self.string("energy_normalisation", lane),
-                    None if substep != substep else substep,
-                )
-            )
+        packed = [self._pack(lane) for lane in range(LANES)]
         self._P = _ls.new_table(packed) if _ls.COMPILED else packed
         self._zs = _ls.new_array([0.0] * LANES)
         self._eps = _ls.new_array([0.0] * LANES)
@@ -121,7 +119,17 @@ class Specimen(_ls.LaneSlave):
         self._store[z : z + LANES] = [0.0] * LANES
         return None  # rate-independent: any communication step
 
+    def restart(self, lane):
+        """Lane ``lane`` at rest with its current parameters: a new run of its own."""
+        self._P[lane] = self._pack(lane)
+        self._zs[lane] = self._eps[lane] = self._xms[lane] = self._dead[lane] = 0.0
+        self._store[self.offset("restoring_force") + lane] = 0.0
+        self._store[self.offset("hysteretic_state") + lane] = 0.0
+
     def step(self, current_time, n):
+        if self._restart_pending:
+            for lane in self.take_restarts():
+                self.restart(lane)
         store = self._store
         d, r, z = (self.offset(k) for k in ("displacement", "restoring_force", "hysteretic_state"))
         P, zs, eps, xms, dead = self._P, self._zs, self._eps, self._xms, self._dead

@@ -61,6 +61,7 @@ class Structure(_ls.LaneSlave):
             _integrators.DEFAULT_DT,
             "s",
             "Fixed integration step (the same in every lane)",
+            tunable=False,
         )
         # consecutive blocks: one fmi2SetReal sets both inputs of every lane
         self.lane_input(
@@ -72,6 +73,7 @@ class Structure(_ls.LaneSlave):
             "N",
             "Restoring force r of the specimen at the start of the step",
         )
+        self.lane_restart_input()
         inputs = ("ground_acceleration", "restoring_force")
         self.lane_output(
             "displacement", "m", "Displacement x at the end of the step (NaN: the lane diverged)"
@@ -95,30 +97,43 @@ class Structure(_ls.LaneSlave):
         self._S = None
         self._st = None
         self._dead = None
-        self._started = False
+        self._started = None
+
+    def _pack(self, lane):
+        return _integrators.pack(
+            self.string("integrator", lane),
+            self.lane("step_size", lane),
+            self.lane("natural_frequency", lane),
+            self.lane("damping_ratio", lane),
+            self.lane("mass", lane),
+        )
 
     def initialise(self):
         dt = self.same_step("step_size")
-        rows = []
-        for lane in range(LANES):
-            rows.append(
-                _integrators.pack(
-                    self.string("integrator", lane),
-                    self.lane("step_size", lane),
-                    self.lane("natural_frequency", lane),
-                    self.lane("damping_ratio", lane),
-                    self.lane("mass", lane),
-                )
-            )
+        rows = [self._pack(lane) for lane in range(LANES)]
         self._S = _ls.new_table(rows) if _ls.COMPILED else [tuple(r) for r in rows]
         self._st = _ls.new_table([[0.0] * 5 for _ in range(LANES)])
         self._dead = _ls.new_array([0.0] * LANES)
-        self._started = False
+        # per lane: 0 before its run's first step (a restart sets it back)
+        self._started = _ls.new_array([0.0] * LANES)
         x0 = self.offset("displacement")
         self._store[x0 : x0 + LANES] = [0.0] * LANES
         return dt
 
+    def restart(self, lane):
+        """Lane ``lane`` at rest with its current parameters: a new run of its own."""
+        row = self._pack(lane)
+        self._S[lane] = row if _ls.COMPILED else tuple(row)
+        for k in range(5):
+            self._st[lane][k] = 0.0
+        self._dead[lane] = 0.0
+        self._started[lane] = 0.0
+        self._store[self.offset("displacement") + lane] = 0.0
+
     def step(self, current_time, n):
+        if self._restart_pending:
+            for lane in self.take_restarts():
+                self.restart(lane)
         store = self._store
         ag, r, x = (
             self.offset(k) for k in ("ground_acceleration", "restoring_force", "displacement")
@@ -126,20 +141,21 @@ class Structure(_ls.LaneSlave):
         if _ls.COMPILED:
             _all_lanes(self._S, self._st, self._dead, store, self._started, ag, r, x, LANES, n)
         else:
-            S, st, dead = self._S, self._st, self._dead
+            S, st, dead, started = self._S, self._st, self._dead, self._started
             for lane in range(LANES):
                 if dead[lane] != 0.0:
                     continue
                 try:
                     value = _lane(
-                        S[lane], st[lane], store[r + lane], store[ag + lane], self._started, n
-                    )
+                        S[lane], st[lane], store[r + lane], store[ag + lane],
+                        started[lane] != 0.0, n,
+                    )  # fmt: skip
                 except (ArithmeticError, ValueError):
                     value = math.nan
                 if value != value:
                     dead[lane] = 1.0
                 store[x + lane] = value
-        self._started = True
+                started[lane] = 1.0
         return True
 
     def _corrected(self, lane):
@@ -150,7 +166,7 @@ class Structure(_ls.LaneSlave):
             mass = self.lane("mass", lane)
             return 0.0, 0.0, (-ag - r / mass if mass > 0.0 else math.nan)
         S = tuple(float(v) for v in self._S[lane])
-        if not self._started:
+        if self._started[lane] == 0.0:
             return _start(S, 0.0, 0.0, r, ag)
         state = tuple(float(v) for v in self._st[lane])
         return _correct(S, state, float(r), float(ag))
