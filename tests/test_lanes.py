@@ -12,6 +12,7 @@ import os
 import subprocess
 import sys
 from dataclasses import replace
+from functools import partial
 
 import numpy as np
 import pytest
@@ -523,3 +524,34 @@ def test_lockstep_searches_through_lanes_equal_sequential(lane_cache, prepared_r
     assert lockstep == sequential
     rounds = max(r[0][0].n_runs for r in lockstep)
     assert rounds < sum(r[0][0].n_runs for r in sequential)
+
+
+@pytest.mark.parametrize("block", [4096, 97])
+def test_lane_pool_records_the_exact_displacement(lane_cache, monkeypatch, block):
+    """A job with ``record`` hands back x_0 … x_{n-1}: the native history[0], bit for bit,
+    also when its lane restarted in the middle of a block, next to jobs without."""
+    from rths.fmi import lanes as lane_master
+
+    monkeypatch.setattr(lane_master._Blocks, "size", block)
+    systems = [s.with_actuator(Actuator()) for s in mixed_systems(5, seed=40)]
+    out = {}
+    jobs = iter(range(5))
+
+    def next_job():
+        k = next(jobs, None)
+        if k is None:
+            return None
+        if k % 2:
+            return lane_master.LaneJob(systems[k], None, 1e3, partial(out.__setitem__, k))
+        done = lambda summary, x, k=k: out.__setitem__(k, (summary, x))  # noqa: E731
+        return lane_master.LaneJob(systems[k], None, 1e3, done, record=True)
+
+    lane_master.get_lane_system(2).run_jobs(next_job)
+    for k in range(5):
+        want = NativeEngine().run(systems[k], record=k % 2 == 0, limit=1e3)
+        if k % 2:
+            assert out[k] == want.summary
+            continue
+        summary, x = out[k]
+        assert summary == want.summary
+        assert np.array_equal(x, want.history[0])

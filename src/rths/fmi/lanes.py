@@ -33,7 +33,7 @@ import ctypes
 import math
 import os
 import threading
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from functools import partial
 from pathlib import Path
 from typing import NamedTuple
@@ -79,8 +79,11 @@ def _commit(acc, lane):
 
 
 @kernel
-def _after_structure(buf, acc, lengths, starts, i, lanes):
+def _after_structure(buf, acc, lengths, starts, rec, row, i, lanes):
     """After the structure's step t_{i-1} -> t_i: commit step i-1, finish lanes at their end.
+
+    Every active lane's x goes into row ``row`` of ``rec`` (the block's recorded
+    displacements, kept for the lanes whose job records).
 
     Returns the number of lanes flagged for the Python side (a NaN
     displacement: a diverged structure; a lane finished: read its energy).
@@ -91,6 +94,7 @@ def _after_structure(buf, acc, lengths, starts, i, lanes):
         if acc[lane, _ACTIVE] == 0.0:
             continue
         x = buf[x0 + lane]
+        rec[row, lane] = x
         if x != x:
             acc[lane, _FLAG] = _NAN_X
             attention += 1
@@ -250,11 +254,16 @@ class LaneCosim:
         out: list[dict | None] = [None] * m
         self._state = None
         for lane, ag in enumerate(motions):
-            xe = None if x_exacts is None else x_exacts[lane]
-            lim = math.inf if limits is None else float(limits[lane])
-            self._assign(lane, ag, xe, lim, partial(out.__setitem__, lane), 0)
+            job = LaneJob(
+                None,
+                None if x_exacts is None else x_exacts[lane],
+                math.inf if limits is None else float(limits[lane]),
+                partial(out.__setitem__, lane),
+            )
+            self._assign(lane, job, 0, ag)
         with self.lock:
-            self._loop(lambda: None)
+            for _ in self._loop(lambda: None, []):
+                pass
         return out
 
     def run_jobs(self, next_job: Callable[[], LaneJob | None]) -> None:
@@ -274,25 +283,37 @@ class LaneCosim:
             Returns the next :class:`LaneJob`, or None when there is none now.
             Every job's system must have the first job's dt.
         """
+        for _ in self.iter_jobs(next_job, []):
+            pass
+
+    def iter_jobs(self, next_job: Callable[[], LaneJob | None], outbox: list) -> Iterator:
+        """:meth:`run_jobs` as a generator: yields what the jobs' ``done`` put in ``outbox``.
+
+        After every step at which runs ended, the items their ``done``
+        appended to ``outbox`` are yielded one by one (e.g. a task whose last
+        run ended, to be committed at once), while the lanes wait.
+        """
         with self.lock:
             first = []
             while len(first) < self.lanes and (job := next_job()) is not None:
                 first.append(job)
-            if not first:
-                return
-            self.configure([job.system for job in first])
-            for lane, job in enumerate(first):
-                self._assign(
-                    lane, job.system.ground_acceleration, job.x_exact, job.limit, job.done, 0
-                )
-            self._loop(next_job)
+            if first:
+                self.configure([job.system for job in first])
+                for lane, job in enumerate(first):
+                    self._assign(lane, job, 0)
+                yield from self._loop(next_job, outbox)
+            while outbox:
+                yield outbox.pop(0)
 
     # -- per-lane runs
-    def _assign(self, lane, ag, x_exact, limit, done, start) -> None:
-        """Lane ``lane`` runs ``ag`` from global step ``start`` on (its local step 0)."""
+    def _assign(self, lane, job, start, ag=None) -> None:
+        """Lane ``lane`` runs ``job`` from global step ``start`` on (its local step 0)."""
         if self._state is None:
             self._new_state()
         lengths, starts, compare, lim, acc, energy, blocks = self._state
+        if ag is None:
+            ag = job.system.ground_acceleration
+        x_exact, limit = job.x_exact, job.limit
         if ag is None or len(ag) < 2:
             raise RthsInputError("a run needs at least two samples")
         ag = np.asarray(ag, dtype=np.float64)
@@ -307,8 +328,8 @@ class LaneCosim:
         acc[lane, _STABLE] = 1.0
         acc[lane, _ACTIVE] = 1.0
         energy[lane] = 0.0
-        blocks.set_lane(lane, ag, xe, start)
-        self._done[lane] = done
+        blocks.set_lane(lane, ag, xe, start, job.record)
+        self._done[lane] = job.done
 
     def _new_state(self) -> None:
         L = self.lanes
@@ -381,7 +402,7 @@ class LaneCosim:
                 ) from None
         self._params[lane] = new
 
-    def _loop(self, next_job) -> None:
+    def _loop(self, next_job, outbox):
         S, A, P = self.structure, self.actuator, self.specimen
         if any(inst.failed for inst in self.instances):
             raise CosimError("configure() the lanes again after a failure")
@@ -415,6 +436,7 @@ class LaneCosim:
             raise P.fail("fmi2GetReal", s, 0.0)
         ag_slot = buf[:L]
         AG, EX, base = blocks.fill(0)
+        REC = blocks.rec
         ag_slot[:] = AG[0]
         size = blocks.size
         restarting = False
@@ -430,7 +452,7 @@ class LaneCosim:
                 raise S.fail("fmi2DoStep", s, t)
             if (s := gS(cS, vSx, nSx, p3)) > 1:
                 raise S.fail("fmi2GetReal", s, t)
-            if after_structure(buf, acc, lengths, starts, i, L):
+            if after_structure(buf, acc, lengths, starts, REC, i - base, i, L):
                 self._attend(acc, energy, lengths, starts, i)
             if (s := sA(cA, vAin, nAin, p3)) > 1:
                 raise A.fail("fmi2SetReal", s, t)
@@ -459,7 +481,9 @@ class LaneCosim:
                     for inst, vr, n in restarts:
                         if (s := inst.set_real(inst.component, vr, n, p_flags)) > 1:
                             raise inst.fail("fmi2SetReal", s, t)
-                elif not acc[:, _ACTIVE].any():
+                while outbox:
+                    yield outbox.pop(0)
+                if not restarting and not acc[:, _ACTIVE].any():
                     break
             ag_slot[:] = AG[i - base]
 
@@ -478,8 +502,13 @@ class LaneCosim:
         while finished:
             lane = finished.pop(0)
             done, self._done[lane] = self._done[lane], None
-            done(self._summary(lane))
+            summary = self._summary(lane)
+            history = blocks.history(lane, i, summary["steps"])
             blocks.set_lane(lane, None, None, i)  # idle until a job comes: the ground at rest
+            if history is None:
+                done(summary)
+            else:
+                done(summary, history)
             free.append(lane)
         # also lanes left idle before (a job's done() may have queued new work)
         free += [lane for lane in range(L) if self._done[lane] is None and lane not in free]
@@ -488,7 +517,7 @@ class LaneCosim:
             if job is None:
                 break
             self._set_lane_parameters(lane, job.system)
-            self._assign(lane, job.system.ground_acceleration, job.x_exact, job.limit, job.done, i)
+            self._assign(lane, job, i)
             # the restarted specimen is at rest: r_0 = z_0 = 0 feed the structure's
             # first step of the lane's new run
             buf[L + lane] = 0.0
@@ -537,13 +566,18 @@ class LaneJob(NamedTuple):
     limit : float
         |x| [m] beyond which the run is unstable and stopped.
     done : callable
-        Called with the run's summary (the native engine's fields) when it ends.
+        Called with the run's summary (the native engine's fields) when it ends;
+        with ``record``, as ``done(summary, x)`` with x [m] the displacement
+        history x_0 … x_{steps-1} (the native engine's ``history[0]``).
+    record : bool
+        Keep the displacement history (the exact run of a search needs it).
     """
 
     system: System
     x_exact: np.ndarray | None
     limit: float
-    done: Callable[[dict], None]
+    done: Callable[..., None]
+    record: bool = False
 
 
 class _Blocks:
@@ -560,23 +594,45 @@ class _Blocks:
     def __init__(self, lanes, starts):
         self.motions = [None] * lanes
         self.exacts = [None] * lanes
+        self.records = [None] * lanes  # per lane: its displacement history, if kept
         self.ag = np.zeros((self.size, lanes))
         self.ex = np.zeros((self.size, lanes))
+        self.rec = np.zeros((self.size, lanes))
         self.start = 0
         self.starts = starts  # the lane master's array, shared
 
     def fill(self, start: int):
+        for lane, history in enumerate(self.records):
+            if history is not None:
+                self._keep(lane, history, self.size)
         self.start = start
         for lane in range(len(self.motions)):
             self._column(lane)
         return self.ag, self.ex, start
 
-    def set_lane(self, lane: int, motion, exact, start: int) -> None:
+    def set_lane(self, lane: int, motion, exact, start: int, record: bool = False) -> None:
         """Lane ``lane`` runs ``motion`` with its local step 0 at global step ``start``."""
         self.motions[lane] = motion
         self.exacts[lane] = exact
         self.starts[lane] = start
+        self.records[lane] = np.zeros(len(motion)) if record else None  # x_0 = 0: at rest
         self._column(lane)
+
+    def _keep(self, lane, history, rows):
+        """Rows [0, rows) of the block's recorded x into lane ``lane``'s history."""
+        offset = self.start - int(self.starts[lane])
+        lo = max(offset, 1)  # local step 0 is the rest state, not recorded
+        hi = min(offset + rows, len(history))
+        if lo < hi:
+            history[lo:hi] = self.rec[lo - offset : hi - offset, lane]
+
+    def history(self, lane: int, i: int, steps: int):
+        """Lane ``lane``'s recorded x_0 … x_{steps-1} at global step ``i``, or None."""
+        history = self.records[lane]
+        if history is None:
+            return None
+        self._keep(lane, history, i - self.start + 1)
+        return history[:steps]
 
     def _column(self, lane):
         offset = self.start - int(self.starts[lane])  # local step of row 0
