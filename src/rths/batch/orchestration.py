@@ -87,6 +87,7 @@ from .cluster import (
     _dask_client,
     check_scheduler_address,
 )
+from .lanes import lane_capable, lane_preflight, resolve_lanes, run_tasks_lanes
 from .local import _pool, _serial
 from .schema import results_schema
 from .store import (
@@ -180,6 +181,7 @@ def run_study(
     limit: int | None = None,
     progress: bool = True,
     connect_timeout_s: float | None = None,
+    lanes: int | None = None,
 ) -> StudyReport:
     """Run (or resume) a study into the directory ``out``.
 
@@ -204,6 +206,12 @@ def run_study(
     connect_timeout_s : float, optional
         How long to wait for the ``scheduler`` to answer [s] (default
         :data:`DASK_CONNECT_TIMEOUT_S`).
+    lanes : int, optional
+        Systems per lane FMU call on the ``fmu`` engine (overrides the study's
+        ``lanes``; :func:`rths.batch.lanes.resolve_lanes`). With L > 1 and no
+        ``scheduler``, the tasks run through one lane pool in this process
+        (:mod:`rths.batch.lanes`; ``workers`` does not apply); 1 runs them one
+        by one on the single-system FMUs. Dask workers run tasks one by one.
 
     Returns
     -------
@@ -224,6 +232,7 @@ def run_study(
     started = _now()
     tasks = study.tasks(engine)
     engine = tasks[0].engine if tasks else (engine or study.engine)
+    n_lanes = resolve_lanes(study.lanes, lanes, engine)
     if scheduler is None:
         workers = _check_workers(workers)
     else:
@@ -257,6 +266,8 @@ def run_study(
         if todo:
             # before the study copy, the manifest or any task file is written
             preflight(engine)
+            if n_lanes > 1 and scheduler is None and any(lane_capable(t) for t in todo):
+                lane_preflight(n_lanes)
             if scheduler is not None:
                 client = _dask_client(scheduler, connect_timeout_s)
                 cleanup.callback(_close_client, client)  # also if nothing ever runs
@@ -269,6 +280,7 @@ def run_study(
             "ended_utc": None,
             "engine": engine,
             "workers": None if scheduler else workers,
+            "lanes": n_lanes,
             "scheduler": scheduler,
             "limit": limit,
             "tasks_run": 0,
@@ -304,6 +316,8 @@ def run_study(
         bar = _progress_bar(len(tasks), report.skipped, progress)
         if client is not None:
             results = _dask(todo, client)
+        elif n_lanes > 1:
+            results = run_tasks_lanes(todo, n_lanes)
         elif workers == 1 or len(todo) <= 1:
             results = _serial(todo, engine)
         else:

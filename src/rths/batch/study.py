@@ -137,6 +137,7 @@ _TOP_KEYS = {
     "search_grid": "list of times",
     "rtol": "number",
     "fmus": "tables [fmus.actuator], [fmus.structure], [fmus.specimen] of user FMUs",
+    "lanes": "whole number >= 1",
 }
 _FMU_KEYS = ("file", "map", "parameters", "exact_parameters")
 _ACTUATOR_KEYS = ("model", "compensation", "compensation_delay", *PLANT_PARAMETERS)
@@ -536,6 +537,9 @@ class Study:
     params: tuple[tuple[str, float], ...] = ()
     mass: float = _DEFAULT_MASS
     fmus: tuple[UserFmu, ...] = ()
+    #: systems per lane FMU call on the fmu engine (None: the default,
+    #: :func:`rths.batch.lanes.resolve_lanes`); 1 = the single-system FMUs
+    lanes: int | None = None
     _tasks: list[Task] = field(default_factory=list, repr=False, compare=False)
 
     @property
@@ -1051,6 +1055,14 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
     engine = check.string("engine", get("engine"), ENGINES) if "engine" in doc else default_engine
     if fmus and engine != "fmu":
         raise check.fail("engine", 'user FMUs ([fmus]) run on the FMU engine: engine = "fmu"')
+    lanes = None
+    if "lanes" in doc:
+        value = get("lanes")
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise check.fail("lanes", f"must be a whole number >= 1, got {_show(value)}")
+        if value > 1 and engine != "fmu":
+            raise check.fail("lanes", 'lanes run the FMU engine: engine = "fmu" (or lanes = 1)')
+        lanes = value
     integrator = (
         check.string("integrator", get("integrator"), list(INTEGRATORS))
         if "integrator" in doc
@@ -1123,6 +1135,7 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
         params=params,
         mass=mass,
         fmus=fmus,
+        lanes=lanes,
     )
 
 

@@ -40,6 +40,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--workers", type=int, default=None, metavar="N", help="worker processes per study"
     )
     p.add_argument(
+        "--lanes",
+        type=int,
+        default=None,
+        metavar="L",
+        help="with --engine fmu: systems per lane FMU call, the studies' runs kept in a lane "
+        "pool in one process (default 64; 1: the single-system FMUs, task by task)",
+    )
+    p.add_argument(
         "--studies",
         metavar="DIR",
         default=None,
@@ -69,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
             quick=args.quick,
             engine=args.engine,
             workers=args.workers,
+            lanes=args.lanes,
             studies=args.studies,
             only=only,
             progress=not args.no_progress,

@@ -52,6 +52,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="native (compiled, fast) or fmu (the FMI co-simulation) (default: the study "
         "file's engine, else native)",
     )
+    p.add_argument(
+        "--lanes",
+        metavar="L",
+        type=int,
+        help="with the fmu engine: systems per lane FMU call; the tasks' runs are kept in a "
+        "lane pool in this process (default: the study file's lanes, else 64; 1: the "
+        "single-system FMUs, task by task on --workers)",
+    )
     where = p.add_mutually_exclusive_group()
     where.add_argument(
         "--workers",
@@ -176,6 +184,7 @@ def run(args: argparse.Namespace) -> int:
                 limit=args.limit,
                 progress=not args.no_progress,
                 connect_timeout_s=args.scheduler_timeout,
+                lanes=args.lanes,
             )
     except KeyboardInterrupt:
         print(

@@ -203,6 +203,7 @@ def reproduce(
     quick: bool = False,
     engine: str = "native",
     workers: int | None = None,
+    lanes: int | None = None,
     studies: str | Path | None = None,
     only: Sequence[str] | None = None,
     report_formats: str = "md,html,latex,csv",
@@ -221,6 +222,10 @@ def reproduce(
         Engine of the studies and of Fig. 1 (the convention sweep is native).
     workers : int, optional
         Local worker processes per study (default ``os.cpu_count()``).
+    lanes : int, optional
+        Systems per lane FMU call for the studies on the ``fmu`` engine
+        (default :data:`rths.batch.lanes.DEFAULT_FMU_LANES`; 1: the single-system
+        FMUs; :func:`rths.batch.orchestration.run_study`).
     studies : str or Path, optional
         Directory of the ``paper-*.toml`` files (default :func:`studies_dir`).
     only : sequence of str, optional
@@ -267,7 +272,7 @@ def reproduce(
         t0 = time.perf_counter()
         study = load_experiment_study(exp, quick, sdir)
         sd = root / study.name
-        rep = run_study(study, sd, engine=engine, workers=workers, progress=progress)
+        rep = run_study(study, sd, engine=engine, workers=workers, progress=progress, lanes=lanes)
         if rep.status != "complete" or rep.errors:
             raise RthsInputError(
                 f"study {study.name} did not complete ({rep.status}, {rep.errors} errors): "
