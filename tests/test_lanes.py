@@ -33,6 +33,7 @@ from rths.simulation.criticaldelay import (
     brent_root,
     find_critical_delays,
     find_critical_delays_lockstep,
+    find_critical_delays_pool,
 )
 from rths.simulation.engine import NativeEngine
 from rths.simulation.run import Specimen, Structure, prepare
@@ -524,6 +525,23 @@ def test_lockstep_searches_through_lanes_equal_sequential(lane_cache, prepared_r
     assert lockstep == sequential
     rounds = max(r[0][0].n_runs for r in lockstep)
     assert rounds < sum(r[0][0].n_runs for r in sequential)
+
+
+@pytest.mark.parametrize("lanes", [2, 3])
+def test_pooled_searches_equal_sequential(lane_cache, prepared_runs, lanes):
+    """Searches through a lane pool (fewer lanes than searches, each lane restarting
+    with whichever search needs a run) = the searches one by one, bit for bit."""
+    actuators = [
+        Actuator(),
+        Actuator(compensation="polynomial-2"),
+        Actuator(),
+        Actuator(model="first-order-lag"),
+    ]
+    targets = [10.0, 30.0]
+    pairs = list(zip(prepared_runs, actuators, strict=True))
+    sequential = [find_critical_delays(p, a, targets) for p, a in pairs]
+    searches = (CriticalDelaySearch(p, a, targets) for p, a in pairs)  # taken lazily
+    assert find_critical_delays_pool(searches, LaneEngine(lanes)) == sequential
 
 
 @pytest.mark.parametrize("block", [4096, 97])

@@ -690,6 +690,13 @@ class LaneEngine:
         """The cached lane instances this engine runs."""
         return get_lane_system(self.lanes, self.fmus)
 
+    #: what :meth:`run_jobs` runs (``job(system, x_exact, limit, done)``)
+    job = LaneJob
+
+    def run_jobs(self, next_job: Callable[[], LaneJob | None]) -> None:
+        """A lane pool over these lanes (:meth:`LaneCosim.run_jobs`)."""
+        self.system().run_jobs(next_job)
+
     def run_many(
         self,
         systems: Sequence[System],

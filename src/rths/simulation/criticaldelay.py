@@ -32,6 +32,7 @@ from dataclasses import asdict, dataclass, replace
 
 from ..errors import RthsInputError, require_delay, require_nonnegative, require_positive
 from ..physics.actuators import Actuator
+from .engine import RawRun
 from .run import PreparedRun, RunSummary
 
 #: Default bracketing grid [s]: dense where critical delays of 1-5 Hz
@@ -377,6 +378,64 @@ def find_critical_delays_lockstep(
         for (s, _), raw in zip(asking, raws, strict=True):
             s.tell(s.prepared._summarise(raw))
     return [s.result() for s in searches]
+
+
+def find_critical_delays_pool(
+    searches, engine
+) -> list[tuple[list[CriticalDelayResult], list[tuple[float, float]]]]:
+    """Run many searches through a lane pool: every lane busy until the last search ends.
+
+    Unlike :func:`find_critical_delays_lockstep`, no search waits for a round:
+    a lane whose run ended restarts at once with the next run of its search
+    (or of the next search), so the lanes stay busy whatever the record lengths
+    and however many runs each search needs.
+
+    Parameters
+    ----------
+    searches : iterable of CriticalDelaySearch
+        Their prepared runs all with the same dt; taken one at a time as lanes
+        free up (a generator keeps memory flat).
+    engine
+        A lane pool: ``engine.run_jobs(next_job)`` and ``engine.job(system,
+        x_exact, limit, done)`` (:class:`rths.fmi.lanes.LaneEngine`).
+
+    Returns
+    -------
+    list
+        Per search, in the order given, ``(results, probes)``, identical to
+        :func:`find_critical_delays` of the same configuration.
+    """
+    source = iter(enumerate(searches))
+    ready = []  # (index, search) with a delay to run
+    out: dict[int, tuple] = {}
+
+    def submit(k, s):
+        if s.done:
+            out[k] = s.result()
+        else:
+            ready.append((k, s))
+
+    def done(k, s, raw_summary):
+        s.tell(s.prepared._summarise(RawRun(raw_summary, None)))
+        submit(k, s)
+
+    def next_job():
+        while not ready:
+            item = next(source, None)
+            if item is None:
+                return None
+            submit(*item)
+        k, s = ready.pop()
+        system = s.prepared.system.with_actuator(s.actuator_at(s.ask()).validate())
+        return engine.job(
+            system,
+            s.prepared.exact_displacement,
+            s.prepared.limit,
+            lambda summary, k=k, s=s: done(k, s, summary),
+        )
+
+    engine.run_jobs(next_job)
+    return [out[k] for k in sorted(out)]
 
 
 def max_error_curve(prepared: PreparedRun, actuator: Actuator, delays: Sequence[float]):
