@@ -29,7 +29,21 @@ function replaced by a Python function returning fmi2OK, divided by L n.
 (1 Hz, zeta = 0.05, Bouc-Wen stiffness-moderate at strength ratio 4, pure
 delay, target 10 %): one after the other on the native engine, then in
 lockstep through ``LaneEngine(records)`` (each round one lane run of every
-unfinished search). Their critical delays must be identical.
+unfinished search), then through a lane pool of 64 lanes
+(:func:`~rths.simulation.criticaldelay.find_critical_delays_pool`: a lane
+whose run ended restarts at once with the next run of any search). Their
+critical delays must be identical.
+
+*study*: a study of ``--study`` far-field motions x 1 configuration (1 Hz,
+zeta = 0.05, stiffness-moderate at strength ratio 4, pure delay, targets 10 %,
+probes at 5 and 10 ms) through ``run_study``: native engine with one worker,
+then ``engine = "fmu"`` with ``lanes = 64`` (the lane pool, one process;
+exact runs through the lanes too). Rows must be identical.
+
+*C FMUs*: the single-system C FMUs of ``c_fmus.py`` (the equations of
+``c/rths_loop.c``) through the compiled master: whole run (configure + run)
+against the native engine, and the master alone (no-op FMI functions), from
+``bench_compiled_master.py``'s functions.
 """
 
 from __future__ import annotations
@@ -155,6 +169,7 @@ def searches(records: int) -> dict:
         CriticalDelaySearch,
         find_critical_delays,
         find_critical_delays_lockstep,
+        find_critical_delays_pool,
     )
     from rths.simulation.run import Specimen, Structure, prepare
 
@@ -183,22 +198,106 @@ def searches(records: int) -> dict:
     t0 = time.perf_counter()
     lanes = find_critical_delays_lockstep([CriticalDelaySearch(p, act) for p in prepared], engine)
     t_lanes = time.perf_counter() - t0
+    pool_engine = LaneEngine(64)
+    find_critical_delays_pool([CriticalDelaySearch(prepared[0], act)], pool_engine)  # JIT
+    t0 = time.perf_counter()
+    pooled = find_critical_delays_pool((CriticalDelaySearch(p, act) for p in prepared), pool_engine)
+    t_pool = time.perf_counter() - t0
     runs_native = sum(r[0][0].n_runs for r in native)
     rounds = max(r[0][0].n_runs for r in lanes)
-    identical = all(
-        a[0][0].critical_delay_s == b[0][0].critical_delay_s and a[1] == b[1]
-        for a, b in zip(native, lanes, strict=True)
+    identical = (
+        all(
+            a[0][0].critical_delay_s == b[0][0].critical_delay_s and a[1] == b[1]
+            for a, b in zip(native, lanes, strict=True)
+        )
+        and pooled == native
     )
     return {
         "records": records,
         "samples": steps,
         "native_s": t_native,
         "lanes_s": t_lanes,
+        "pool_s": t_pool,
         "runs": runs_native,
         "rounds": rounds,
         "identical": identical,
         "critical_delays_ms": [round(1e3 * r[0][0].critical_delay_s, 4) for r in native],
     }
+
+
+def study_figure(n_motions: int) -> dict:
+    """A study of the first ``n_motions`` far-field motions: native vs fmu through lanes."""
+    import tempfile
+    from pathlib import Path
+
+    import pandas as pd
+
+    from rths.batch.orchestration import run_study
+    from rths.batch.study import load_study
+    from rths.motions import list_motions
+
+    ids = [row["id"] for row in list_motions("farfield")][:n_motions]
+    with tempfile.TemporaryDirectory(prefix="rths-bench-study-") as tmp:
+        path = Path(tmp) / "bench.toml"
+        path.write_text(
+            f"motions = {json.dumps(ids)}\n"
+            "frequencies = [1.0]\ndamping = [0.05]\npresets = ['stiffness-moderate']\n"
+            "strength_ratios = [4.0]\ntargets = [10.0]\nprobe_delays = ['5ms', '10ms']\n"
+        )
+        study = load_study(path)
+        out = {}
+        for label, kw in (
+            ("native", {"engine": "native", "workers": 1}),
+            ("fmu", {"engine": "fmu", "lanes": 64}),
+        ):
+            d = Path(tmp) / label
+            t0 = time.perf_counter()
+            rep = run_study(study, d, progress=False, **kw)
+            out[label] = time.perf_counter() - t0
+            assert rep.status == "complete" and not rep.errors, rep.error_samples
+            out[label + "_rows"] = pd.read_parquet(d / "results.parquet").drop(
+                columns=["elapsed_s", "engine"]
+            )
+    same = out["native_rows"].equals(out["fmu_rows"])
+    return {"motions": len(ids), "native_s": out["native"], "fmu_s": out["fmu"], "identical": same}
+
+
+def c_fmu_figures(duration: float, reps: int) -> list[dict]:
+    """The single-system C FMUs through the compiled master, against native."""
+    import tempfile
+
+    import bench_compiled_master as bcm
+    import c_fmus
+
+    from rths.fmi import compiled
+    from rths.fmi.master import CosimSystem
+
+    if not compiled.AVAILABLE or c_fmus.compiler() is None:
+        return []
+    ag = bcm.motion(duration)
+    n = ag.size
+    native = NativeEngine()
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="rths-bench-c-") as tmp:
+        cosim = CosimSystem(c_fmus.build_c_fmus(tmp))
+        noop = c_fmus.build_noop_library(tmp)
+        for preset in ("linear", "stiffness-significant"):
+            system = bcm.make_system(ag, preset, 0.008)
+            exact = native.run(system.with_actuator(Actuator()), record=True).history[0]
+            params = c_fmus.c_parameters(system)
+            native.run(system, x_exact=exact)
+            t_n = bcm.best_of(lambda s=system, e=exact: native.run(s, x_exact=e), reps)
+            t_c = bcm.whole_seconds(cosim, params, ag, exact, reps)
+            _, t_master = bcm.master_alone(cosim, params, ag, exact, noop, reps)
+            rows.append(
+                {
+                    "case": f"{preset} tau=8 ms",
+                    "native_us": 1e6 * t_n / n,
+                    "c_us": 1e6 * t_c / n,
+                    "master_us": 1e6 * t_master / n,
+                }
+            )
+    return rows
 
 
 def main() -> None:
@@ -208,6 +307,10 @@ def main() -> None:
     ap.add_argument("--reps", type=int, default=2)
     ap.add_argument("--records", type=int, default=8, help="far-field records searched")
     ap.add_argument("--no-pure", action="store_true", help="skip the pure-Python subprocess")
+    ap.add_argument(
+        "--study", type=int, default=44, help="far-field motions of the study (0: skip)"
+    )
+    ap.add_argument("--no-c", action="store_true", help="skip the C FMUs")
     ap.add_argument("--pure-json", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     lane_counts = [int(v) for v in args.lanes.split(",")]
@@ -247,11 +350,40 @@ def main() -> None:
         )
         print(f"{'':>8} {'runs':>6} {'seconds':>8}")
         print(f"{'native':>8} {s['runs']:>6} {s['native_s']:8.2f}")
-        print(f"{'lanes':>8} {s['rounds']:>6} {s['lanes_s']:8.2f}   (rounds of L = {s['records']})")
         print(
-            f"ratio lanes / native: {s['lanes_s'] / s['native_s']:.1f}x; identical: {s['identical']}"
+            f"{'lockstep':>8} {s['rounds']:>6} {s['lanes_s']:8.2f}   (rounds of L = {s['records']})"
+        )
+        print(f"{'pool':>8} {s['runs']:>6} {s['pool_s']:8.2f}   (lane pool, L = 64)")
+        print(
+            f"ratio lockstep / native: {s['lanes_s'] / s['native_s']:.1f}x; "
+            f"pool / native: {s['pool_s'] / s['native_s']:.1f}x; identical: {s['identical']}"
         )
         print(f"critical delays [ms]: {s['critical_delays_ms']}")
+    if not args.no_c:
+        rows = c_fmu_figures(min(args.duration, 30.0), args.reps)
+        if rows:
+            print("\nsingle-system C FMUs (c_fmus.py), compiled master, us per run-step:")
+            print(f"{'case':<28}{'native':>8}{'C FMUs':>8}{'ratio':>7}{'master':>8}{'share':>6}")
+            for r in rows:
+                print(
+                    f"{r['case']:<28}{r['native_us']:8.3f}{r['c_us']:8.3f}"
+                    f"{r['c_us'] / r['native_us']:6.2f}x{r['master_us']:8.3f}"
+                    f"{100 * r['master_us'] / r['c_us']:5.0f}%"
+                )
+        else:
+            print("\nC FMUs skipped (no numba or no C compiler)")
+    if args.study > 0:
+        st = study_figure(args.study)
+        print(
+            f"\nstudy of {st['motions']} far-field motions x 1 configuration (run_study, "
+            "one process each):"
+        )
+        print(f"  native, 1 worker        {st['native_s']:8.2f} s")
+        print(f"  fmu, lanes = 64 (pool)  {st['fmu_s']:8.2f} s")
+        print(
+            f"  ratio fmu / native: {st['fmu_s'] / st['native_s']:.1f}x; rows identical: "
+            f"{st['identical']}"
+        )
     load = os.getloadavg()
     print(f"\nload average at end: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
 

@@ -252,13 +252,14 @@ def run_tasks_lanes(
     from ..fmi.lanes import get_lane_system  # lazy: fmpy only with FMUs
 
     capable = [t for t in tasks if lane_capable(t)]
-    if capable:
-        cosim = get_lane_system(lanes)
-        by_dt: dict[float, list[Task]] = {}
-        for t in capable:
-            by_dt.setdefault(t.dt, []).append(t)
-        for group in by_dt.values():
-            yield from _pass(cosim, group, lanes)
+    by_dt: dict[float, list[Task]] = {}
+    for t in capable:
+        by_dt.setdefault(t.dt, []).append(t)
+    for group in by_dt.values():
+        # a task has one run in flight at a time: more lanes than tasks would idle
+        # (and every lane costs its share of each FMI call)
+        n = min(lanes, len(group))
+        yield from _pass(get_lane_system(n), group, n)
     for t in tasks:
         if not lane_capable(t):
             yield t, _tasks.run_task(t)

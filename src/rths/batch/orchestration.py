@@ -266,8 +266,9 @@ def run_study(
         if todo:
             # before the study copy, the manifest or any task file is written
             preflight(engine)
-            if n_lanes > 1 and scheduler is None and any(lane_capable(t) for t in todo):
-                lane_preflight(n_lanes)
+            n_capable = sum(1 for t in todo if lane_capable(t))
+            if n_lanes > 1 and scheduler is None and n_capable:
+                lane_preflight(min(n_lanes, n_capable))
             if scheduler is not None:
                 client = _dask_client(scheduler, connect_timeout_s)
                 cleanup.callback(_close_client, client)  # also if nothing ever runs

@@ -244,6 +244,10 @@ def reproduce(
         The ``reproduction.json`` document.
     """
     check_engine(engine, "--engine")
+    if lanes is not None:
+        from ..batch.lanes import resolve_lanes
+
+        resolve_lanes(None, lanes, engine)  # a bad --lanes before hours of studies
     keys = {e.key for e in EXPERIMENTS} | {"fig1", "fig2", "conventions"}
     wanted = set(only) if only else keys
     if wanted - keys:
