@@ -14,8 +14,12 @@ engine (:class:`_LaneClient`) hands every run to this process's pool and
 waits for its summary; the pool runs in the calling thread, and only one
 thread runs Python at a time (the others wait for their runs), so the
 threads are a way of writing a task's search as plain code, not parallelism.
-At most about L tasks are in flight, each keeping summaries only; a task's
+At most L + 2 tasks are in flight, each keeping summaries only; a task's
 rows are yielded (and committed by the study) as soon as its last run ends.
+Runs are queued longest record first, and each task's client speculates the
+next delays of its bracketing grid and its probes (:class:`_LaneClient`), so
+that the longest searches, which make the batch's critical path, do not run
+their grid one delay after another.
 
 Tasks the lane FMUs cannot run fall back to the single-system FMU engine, one
 after another in this process: the servo-hydraulic actuator (its plant needs
@@ -28,10 +32,14 @@ engine, bit for bit (the lanes run the same kernels in the same order).
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import math
 import threading
+import time
 from collections import deque
 from collections.abc import Iterator, Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -89,30 +97,45 @@ class _Abort(BaseException):
     """Ends a task's thread when the pool stops (not an Exception: run_task lets it through)."""
 
 
+#: How long a free lane waits for a task thread that is about to ask for a run [s]
+#: before it takes speculative work (or idles): all lanes wait meanwhile.
+_PATIENCE_S = 0.002
+
+_QUEUED, _RUNNING, _FINISHED = range(3)
+
+
 class _Ticket:
-    """One run a task's thread waits for."""
+    """One run: submitted by a task's thread (or speculatively by its client)."""
 
-    __slots__ = ("event", "hub", "result", "error")
+    __slots__ = ("hub", "event", "result", "error", "state", "waiter", "job")
 
-    def __init__(self, hub):
-        self.event = threading.Event()
+    def __init__(self, hub, job=None):
         self.hub = hub
+        self.event = threading.Event()
         self.result = None
         self.error: BaseException | None = None
+        self.state = _QUEUED
+        self.waiter = False  # a thread waits for it (it then counts as not computing)
+        self.job = job
 
     def done(self, summary, history=None) -> None:
         """Called by the pool (this process's thread) when the run ended."""
-        with self.hub.cond:
-            self.hub.tickets.discard(self)
-            self.hub.computing += 1  # the task's thread runs Python again
         self.result = (summary, history)
-        self.event.set()
+        self._finish()
 
     def fail(self, error: BaseException) -> None:
-        with self.hub.cond:
-            self.hub.tickets.discard(self)
-            self.hub.computing += 1
         self.error = error
+        self._finish()
+
+    def _finish(self) -> None:
+        hub = self.hub
+        with hub.cond:
+            if self.state == _FINISHED:
+                return
+            self.state = _FINISHED
+            hub.tickets.discard(self)
+            if self.waiter:
+                hub.computing += 1  # the task's thread runs Python again
         self.event.set()
 
 
@@ -121,19 +144,59 @@ class _Hub:
 
     def __init__(self):
         self.cond = threading.Condition()
-        self.requests: deque = deque()  # (LaneJob) submitted, not yet in a lane
-        self.tickets: set[_Ticket] = set()  # submitted, not yet done
+        # tickets not yet in a lane, longest runs first: (-priority, order, ticket)
+        self.queue: list = []
+        self.order = itertools.count()
+        self.tickets: set[_Ticket] = set()  # not finished
         self.computing = 0  # task threads running Python (not waiting for a run)
         self.active = 0  # task threads alive
 
+    def push(self, ticket, speculative: bool) -> None:
+        """Queue ``ticket``: the longest records first (they make a batch's critical
+        path), a speculative run as if its record were half as long."""
+        n = len(ticket.job.system.ground_acceleration)
+        priority = n / 2 if speculative else n
+        heapq.heappush(self.queue, (-priority, next(self.order), ticket))
+
+    def take(self):
+        """The next queued ticket (skipping those already dispatched or dropped)."""
+        queue = self.queue
+        while queue:
+            ticket = heapq.heappop(queue)[2]
+            if ticket.state == _QUEUED:
+                ticket.state = _RUNNING
+                return ticket
+        return None
+
 
 class _LaneClient:
-    """The engine a task's thread sees: each run is a job for the lane pool."""
+    """The engine a task's thread sees: each run is a job for the lane pool.
+
+    It also speculates: when it is asked for a delay of the search's bracketing
+    grid, it queues the grid's next delays and the probe delays as
+    *speculative* runs, which a lane takes only when no task is waiting for a
+    run of a record more than half as long (the longest records make a
+    batch's critical path: their grids run in parallel early). When
+    the search then asks for one of them, its summary is already there (or on
+    its way). The search asks the same delays in the same order whatever ran
+    them, so the results are the same (and ``n_runs`` counts the delays the
+    search asked, as before); a speculative run the search never asks for is
+    lane time spent for nothing (a third more lane-steps on a 44-record study,
+    for a third fewer steps of the whole pool).
+    """
 
     name = "fmu"
 
-    def __init__(self, hub: _Hub):
+    def __init__(self, hub: _Hub, task: Task):
+        from ..simulation.criticaldelay import DEFAULT_GRID
+
         self.hub = hub
+        search = task.search
+        grid = search.grid or DEFAULT_GRID
+        self.grid = sorted({g for g in grid if 0.0 < g < search.max_delay} | {search.max_delay})
+        self.probes = list(search.probe_delays)
+        self.memo: dict = {}  # key -> ticket, speculative runs not yet asked for
+        self.seen: set = set()  # keys asked or speculated
 
     def run(
         self,
@@ -142,18 +205,23 @@ class _LaneClient:
         record: bool = False,
         limit: float = math.inf,
     ) -> RawRun:
-        from ..fmi.lanes import LaneJob
-
         if system.ground_acceleration is None:
             raise RthsInputError("the system has no ground motion to run")
         hub = self.hub
-        ticket = _Ticket(hub)
-        job = LaneJob(system, x_exact, float(limit), ticket.done, bool(record))
+        key = None if record or x_exact is None else (system.actuator, float(limit), id(x_exact))
         with hub.cond:
-            hub.requests.append((job, ticket))
-            hub.tickets.add(ticket)
-            hub.computing -= 1
-            hub.cond.notify_all()
+            ticket = self.memo.pop(key, None) if key is not None else None
+            if ticket is None:
+                ticket = self._ticket(system, x_exact, limit, record)
+            if ticket.state != _FINISHED:
+                ticket.waiter = True
+                hub.computing -= 1
+                if ticket.state == _QUEUED:
+                    hub.push(ticket, False)  # (a speculative one: now wanted)
+                hub.cond.notify_all()
+            if key is not None:
+                self.seen.add(key)
+                self._speculate(system, x_exact, limit)
         ticket.event.wait()
         if ticket.error is not None:
             raise ticket.error
@@ -162,9 +230,41 @@ class _LaneClient:
         # the exact run's x history (what a prepared run keeps); other rows are not kept
         return RawRun(summary, None if history is None else history[np.newaxis, :])
 
+    def _ticket(self, system, x_exact, limit, record) -> _Ticket:
+        from ..fmi.lanes import LaneJob
 
-def _work(hub: _Hub, client: _LaneClient, task: Task, outbox: list) -> None:
-    """A task's thread: :func:`run_task` with the lane client as its fmu engine."""
+        ticket = _Ticket(self.hub)
+        ticket.job = LaneJob(system, x_exact, float(limit), ticket.done, bool(record))
+        self.hub.tickets.add(ticket)
+        return ticket
+
+    def _speculate(self, system, x_exact, limit) -> None:
+        """Queue the grid delays after this one and the probes, not yet asked (lock held)."""
+        delay = system.actuator.delay
+        later = [g for g in self.grid if g > delay] if delay in self.grid else []
+        for d in later + self.probes:
+            actuator = replace(system.actuator, delay=d)
+            key = (actuator, float(limit), id(x_exact))
+            if key in self.seen:
+                continue
+            self.seen.add(key)
+            ticket = self._ticket(system.with_actuator(actuator), x_exact, limit, False)
+            self.memo[key] = ticket
+            self.hub.push(ticket, True)
+
+    def close(self) -> None:
+        """The task ended: its speculative runs not yet started are dropped."""
+        with self.hub.cond:
+            for ticket in self.memo.values():
+                if ticket.state == _QUEUED:
+                    ticket.state = _FINISHED
+                    self.hub.tickets.discard(ticket)
+            self.memo.clear()
+
+
+def _work(hub: _Hub, task: Task, outbox: list) -> None:
+    """A task's thread: :func:`run_task` with a lane client as its fmu engine."""
+    client = _LaneClient(hub, task)
     _tasks._engines.by_name = {task.engine: client}
     rows = None
     try:
@@ -172,6 +272,7 @@ def _work(hub: _Hub, client: _LaneClient, task: Task, outbox: list) -> None:
     except _Abort:
         pass
     finally:
+        client.close()
         with hub.cond:
             if rows is not None:
                 outbox.append((task, rows))
@@ -183,38 +284,50 @@ def _work(hub: _Hub, client: _LaneClient, task: Task, outbox: list) -> None:
 def _pass(cosim, tasks: Sequence[Task], lanes: int) -> Iterator[tuple[Task, list[dict[str, Any]]]]:
     """One pool pass over tasks of one dt; yields (task, rows) as tasks finish."""
     hub = _Hub()
-    client = _LaneClient(hub)
     todo = deque(tasks)
     outbox: list = []
     threads: list[threading.Thread] = []
     max_active = lanes + _SPARE_TASKS
 
+    def start_tasks() -> None:
+        while todo and hub.active < max_active:
+            hub.active += 1
+            hub.computing += 1
+            t = threading.Thread(target=_work, args=(hub, todo.popleft(), outbox), daemon=True)
+            threads.append(t)
+            t.start()
+
     def next_job():
         with hub.cond:
+            start_tasks()
+            deadline = None
             while True:
-                if hub.requests:
-                    job, _ = hub.requests.popleft()
-                    return job
-                if todo and hub.active < max_active:
-                    hub.active += 1
-                    hub.computing += 1
-                    t = threading.Thread(
-                        target=_work, args=(hub, client, todo.popleft(), outbox), daemon=True
-                    )
-                    threads.append(t)
-                    t.start()
-                    continue
+                ticket = hub.take()
+                if ticket is not None:
+                    return ticket.job
                 if hub.computing == 0:
                     return None
-                hub.cond.wait()
+                # a task's thread is about to ask (it was just told a summary): wait a
+                # little, all lanes with this one, rather than idle a lane for a run
+                now = time.perf_counter()
+                if deadline is None:
+                    deadline = now + _PATIENCE_S
+                elif now >= deadline:
+                    return None
+                hub.cond.wait(deadline - now)
 
     def stop(error: BaseException) -> None:
         with hub.cond:
             pending = list(hub.tickets)
-            hub.requests.clear()
+            hub.queue.clear()
         for ticket in pending:
             ticket.fail(error)
 
+    # every lane starts with a task's first run: wait for the first requests
+    with hub.cond:
+        start_tasks()
+        while hub.computing and len(hub.queue) < lanes:
+            hub.cond.wait()
     try:
         yield from cosim.iter_jobs(next_job, outbox)
     except Exception as exc:

@@ -484,6 +484,7 @@ class LaneCosim:
                 while outbox:
                     yield outbox.pop(0)
                 if not restarting and not acc[:, _ACTIVE].any():
+                    self.global_steps = i  # what a benchmark reads: steps of the loop
                     break
             ag_slot[:] = AG[i - base]
 
