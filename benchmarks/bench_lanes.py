@@ -198,7 +198,7 @@ def searches(records: int) -> dict:
     t0 = time.perf_counter()
     lanes = find_critical_delays_lockstep([CriticalDelaySearch(p, act) for p in prepared], engine)
     t_lanes = time.perf_counter() - t0
-    pool_engine = LaneEngine(64)
+    pool_engine = LaneEngine(min(64, records))
     find_critical_delays_pool([CriticalDelaySearch(prepared[0], act)], pool_engine)  # JIT
     t0 = time.perf_counter()
     pooled = find_critical_delays_pool((CriticalDelaySearch(p, act) for p in prepared), pool_engine)
@@ -353,7 +353,7 @@ def main() -> None:
         print(
             f"{'lockstep':>8} {s['rounds']:>6} {s['lanes_s']:8.2f}   (rounds of L = {s['records']})"
         )
-        print(f"{'pool':>8} {s['runs']:>6} {s['pool_s']:8.2f}   (lane pool, L = 64)")
+        print(f"{'pool':>8} {s['runs']:>6} {s['pool_s']:8.2f}   (lane pool, L = min(64, records))")
         print(
             f"ratio lockstep / native: {s['lanes_s'] / s['native_s']:.1f}x; "
             f"pool / native: {s['pool_s'] / s['native_s']:.1f}x; identical: {s['identical']}"
