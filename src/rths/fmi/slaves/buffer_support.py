@@ -1,0 +1,69 @@
+"""Zero-copy ``set_real_buffer``/``get_real_buffer`` for the lane slaves.
+
+The fast path of rths's FMI export layer (:mod:`rths.fmi.bridge`): when an
+``fmi2SetReal``/``fmi2GetReal`` call names consecutive value references
+``vr_first … vr_first + n - 1``, the bridge calls these methods with a
+memoryview (format ``"d"``, no copy) of the caller's array instead of
+building two Python lists. A method returns True when it handled the range
+and False to decline; the bridge then takes pythonfmu's list protocol
+(``set_real``/``get_real``), whose checked per-value path keeps every rule
+(fixed parameters, outputs that cannot be set, unknown references).
+
+:class:`RealBuffers` works over :class:`lanes_support.LaneSlave`'s flat store
+(``_store``, ``_input_end``, ``_stored_end``): it accepts exactly the ranges
+``LaneSlave.set_real``/``get_real`` take as one slice, so both paths give the
+same values bit for bit. The memoryviews are valid during the call only (the
+bridge releases any the slave keeps).
+
+To adopt: ``class LaneSlave(RealBuffers, fs.RthsSlave)`` and bundle this file
+next to ``lanes_support.py`` (:func:`rths.fmi.bridge.with_bridge` does the
+equivalent, ``lane_buffers=True``, for FMUs built before).
+"""
+
+from __future__ import annotations
+
+from array import array
+
+
+class RealBuffers:
+    """``set_real_buffer``/``get_real_buffer`` over a :class:`LaneSlave` store."""
+
+    _buffer_view = None
+    _buffer_owner = None
+
+    def _store_view(self):
+        # a memoryview of the numpy store (compiled kernels), built once: slice
+        # assignment between two "d" memoryviews is one memcpy
+        store = self._store
+        if self._buffer_owner is not store:
+            self._buffer_view = memoryview(store) if not isinstance(store, list) else None
+            self._buffer_owner = store
+        return self._buffer_view
+
+    def set_real_buffer(self, vr_first: int, n: int, values: memoryview) -> bool:
+        """Set the inputs ``vr_first … vr_first + n - 1`` from ``values`` (n doubles).
+
+        Returns False (nothing set) unless the whole range is inputs.
+        """
+        hi = vr_first + n
+        if 0 <= vr_first < len(self._kinds) and hi <= self._input_end[vr_first]:
+            view = self._store_view()
+            if view is None:
+                self._store[vr_first:hi] = values  # list store: floats, one by one
+            else:
+                view[vr_first:hi] = values
+            return True
+        return False
+
+    def get_real_buffer(self, vr_first: int, n: int, out: memoryview) -> bool:
+        """Copy the stored values ``vr_first … vr_first + n - 1`` into ``out``.
+
+        Returns False (nothing written) unless the whole range is stored
+        (inputs, parameters, stored outputs; computed outputs decline).
+        """
+        hi = vr_first + n
+        if 0 <= vr_first < len(self._kinds) and hi <= self._stored_end[vr_first]:
+            view = self._store_view()
+            out[:] = array("d", self._store[vr_first:hi]) if view is None else view[vr_first:hi]
+            return True
+        return False
