@@ -28,14 +28,11 @@ from array import array
 class RealBuffers:
     """``set_real_buffer``/``get_real_buffer`` over a :class:`LaneSlave` store."""
 
-    _buffer_view = None
-    _buffer_owner = None
-
     def _store_view(self):
         # a memoryview of the numpy store (compiled kernels), built once: slice
         # assignment between two "d" memoryviews is one memcpy
         store = self._store
-        if self._buffer_owner is not store:
+        if getattr(self, "_buffer_owner", None) is not store:
             self._buffer_view = memoryview(store) if not isinstance(store, list) else None
             self._buffer_owner = store
         return self._buffer_view
