@@ -370,6 +370,99 @@ def test_buffer_methods_take_consecutive_ranges_as_memoryviews(tmp_path, library
     assert "kept view released" in [e[4] for e in events if e[0] == "log"]
 
 
+HOST_C = r"""
+/* A non-Python FMI host: loads libpython globally (as such hosts must for
+ * pythonfmu FMUs), then the FMU binary; runs a few steps and frees. */
+#include <dlfcn.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include "fmi2Functions.h"
+
+static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status s, fmi2String cat,
+                   fmi2String msg, ...)
+{
+    printf("log %s %d %s %s\n", name, (int)s, cat ? cat : "-", msg);
+}
+
+#define LOAD(name) name##TYPE *name = (name##TYPE *)dlsym(lib, #name); if (!name) { printf("no %s\n", #name); return 3; }
+
+int main(int argc, char **argv)
+{
+    /* argv: libpython, binary, resource URI, vr_x, vr_y */
+    if (!dlopen(argv[1], RTLD_NOW | RTLD_GLOBAL)) { printf("libpython: %s\n", dlerror()); return 2; }
+    void *lib = dlopen(argv[2], RTLD_NOW | RTLD_LOCAL);
+    if (!lib) { printf("binary: %s\n", dlerror()); return 2; }
+    LOAD(fmi2Instantiate) LOAD(fmi2SetupExperiment) LOAD(fmi2EnterInitializationMode)
+    LOAD(fmi2ExitInitializationMode) LOAD(fmi2SetReal) LOAD(fmi2GetReal) LOAD(fmi2DoStep)
+    LOAD(fmi2Terminate) LOAD(fmi2FreeInstance)
+    fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
+    fmi2ValueReference x = (fmi2ValueReference)atoi(argv[4]), y = (fmi2ValueReference)atoi(argv[5]);
+    for (int round = 0; round < 2; round++) {
+        fmi2Component c = fmi2Instantiate("host", fmi2CoSimulation, "", argv[3], &cb, fmi2False, fmi2True);
+        if (!c) { printf("instantiate failed\n"); return 4; }
+        fmi2SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0);
+        fmi2EnterInitializationMode(c);
+        fmi2ExitInitializationMode(c);
+        double t = 0.0, v = 0.0;
+        for (int k = 0; k < 3; k++) {
+            double in = 1.0 + k;
+            int s1 = fmi2SetReal(c, &x, 1, &in);
+            int s2 = fmi2DoStep(c, t, 0.1, fmi2True);
+            int s3 = fmi2GetReal(c, &y, 1, &v);
+            printf("step %d: %d %d %d y=%.17g\n", k, s1, s2, s3, v);
+            t += 0.1;
+        }
+        fmi2Terminate(c);
+        fmi2FreeInstance(c);
+    }
+    printf("done\n");
+    return 0;
+}
+"""
+
+
+def test_a_non_python_host_runs_the_bridge_as_pythonfmu(probe, tmp_path):
+    """A C host that preloads libpython (as any non-Python host of a pythonfmu FMU
+    must) and dlopens the binary: the bridge starts the interpreter itself and
+    gives the same log and values as pythonfmu's binary, over two instances."""
+    import sysconfig
+
+    from rths.fmi.build import find_c_compiler, fmi2_headers
+
+    libpython = Path(sysconfig.get_config_var("LIBDIR") or "") / (
+        sysconfig.get_config_var("INSTSONAME") or ""
+    )
+    compiler = find_c_compiler()
+    if not sysconfig.get_config_var("Py_ENABLE_SHARED") or not libpython.is_file():
+        pytest.skip("this Python has no shared libpython to preload")
+    (tmp_path / "host.c").write_text(HOST_C, encoding="utf-8")
+    host = tmp_path / "host"
+    build = [*compiler, "-std=c99", "-I", str(fmi2_headers()), str(tmp_path / "host.c")]
+    done = subprocess.run([*build, "-o", str(host), "-ldl"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    outputs = []
+    for label, fmu in zip(("stock", "bridged"), probe, strict=True):
+        unzipped = tmp_path / label
+        with zipfile.ZipFile(fmu) as z:
+            z.extractall(unzipped)
+        binary = unzipped / "binaries" / "linux64" / "BridgeProbe.so"
+        uri = (unzipped / "resources").as_uri()
+        env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
+        env["PYTHONHOME"] = sys.base_prefix
+        proc = subprocess.run(
+            [str(host), str(libpython), str(binary), uri, "0", "2"],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            env=env,
+        )
+        assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+        outputs.append(proc.stdout.replace(str(unzipped), "<dir>"))
+    assert outputs[0] == outputs[1]
+    assert outputs[1].count("step 2: 0 0 0 y=") == 2 and outputs[1].endswith("done\n")
+
+
 # ----------------------------------------------------------------------------- single FMUs
 @pytest.fixture(scope="module")
 def motion():

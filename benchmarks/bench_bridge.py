@@ -1,0 +1,176 @@
+"""The FMI bridge: microseconds per run-step, pythonfmu's binary against the bridge.
+
+Run::
+
+    python benchmarks/bench_bridge.py [--duration 10] [--lanes 1,8,64] [--reps 3]
+
+Not a test: it asserts nothing about speed, it prints tables.
+
+What is timed
+-------------
+*lane FMUs*: ``LaneEngine(L).run_many`` of L Bouc-Wen systems (the systems
+of ``bench_lanes.py``) through the lane FMUs as built
+(:func:`rths.fmi.lanes_build.ensure_lane_fmus`: pythonfmu's binary, the
+"stock" column) and through copies with the bridge and the memoryview fast
+path (``with_bridge(..., lane_buffers=True)``: "bridged"), per lane and per
+step; the native engine runs the same systems in the same process
+(``NativeEngine.run``), so each ratio is measured in one run. Stock and
+bridged run in separate processes: lane FMUs of one L share their Python
+modules within a process. The first run (extraction, numba JIT) is made and
+discarded; the figure is the best of ``--reps``.
+
+*single FMUs*: ``FmuEngine`` (the compiled master of :mod:`rths.fmi.compiled`
+when numba is importable) over Structure/Actuator/Specimen.fmu, stock and
+bridged (the list protocol: these slaves have no buffer methods), per step.
+
+The machine's load (``os.getloadavg``) is printed with the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+from bench_lanes import best, systems  # noqa: E402
+
+
+def bridged_set(paths: dict, lane_buffers: bool) -> dict:
+    from rths.fmi import bridge
+    from rths.fmi.build import cache_root
+
+    library = bridge.compile_bridge(cache_root() / "bridge")
+    if library is None:
+        raise SystemExit(f"bench_bridge: {bridge.unavailable_reason()}")
+    out = cache_root() / "bridge" / f"fmus-{bridge.bridge_hash()}"
+    return {
+        m: bridge.with_bridge(p, out / Path(p).parent.name / Path(p).name, library, lane_buffers)
+        for m, p in paths.items()
+    }
+
+
+def child(lanes: int, variant: str, duration: float, reps: int) -> dict:
+    """One L, one variant (stock or bridged), with native in the same process."""
+    from rths.fmi.lanes import LaneEngine
+    from rths.fmi.lanes_build import ensure_lane_fmus
+    from rths.simulation.engine import NativeEngine
+
+    fmus = ensure_lane_fmus(lanes)
+    if variant == "bridged":
+        fmus = bridged_set(fmus, lane_buffers=True)
+    syst = systems(lanes, duration)
+    n = len(syst[0].ground_acceleration)
+    limits = [10.0] * lanes
+    engine = LaneEngine(lanes, fmus=fmus)
+    got = engine.run_many(syst, limits=limits)  # extraction, JIT
+    t_lanes = best(lambda: engine.run_many(syst, limits=limits), reps)
+    native = NativeEngine()
+    want = [native.run(s, limit=10.0) for s in syst]
+    t_native = best(lambda: [native.run(s, limit=10.0) for s in syst], reps)
+    same = [a.summary for a in got] == [w.summary for w in want]
+    return {
+        "us": 1e6 * t_lanes / (lanes * n),
+        "native_us": 1e6 * t_native / (lanes * n),
+        "identical": same,
+        "load": os.getloadavg()[0],
+    }
+
+
+def single_figures(duration: float, reps: int) -> dict:
+    from rths.fmi.build import ensure_fmus
+    from rths.fmi.engine import FmuEngine
+    from rths.simulation.engine import NativeEngine
+
+    stock = ensure_fmus()
+    stock = {m: stock[m] for m in ("Structure", "Actuator", "Specimen")}
+    bridged = bridged_set(stock, lane_buffers=False)
+    (s,) = systems(1, duration)
+    n = len(s.ground_acceleration)
+    out = {}
+    native = NativeEngine()
+    native.run(s, limit=10.0)
+    out["native"] = 1e6 * best(lambda: native.run(s, limit=10.0), reps) / n
+    summaries = []
+    for label, fmus in (("stock", stock), ("bridged", bridged)):
+        for compiled in (True, False):
+            engine = FmuEngine(fmus=fmus)
+            cosim = engine.system()
+            cosim.compiled = compiled and cosim.compiled
+            summaries.append(engine.run(s, limit=10.0).summary)
+            key = f"{label}-{'compiled' if cosim.compiled else 'python'}"
+            out[key] = 1e6 * best(lambda e=engine: e.run(s, limit=10.0), reps) / n
+    out["identical"] = all(x == summaries[0] for x in summaries)
+    out["load"] = os.getloadavg()[0]
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=10.0, help="record length [s]")
+    parser.add_argument("--lanes", default="1,8,64", help="lane counts, comma-separated")
+    parser.add_argument("--reps", type=int, default=3, help="repetitions (best is kept)")
+    parser.add_argument("--child", nargs=2, metavar=("L", "VARIANT"), help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.child:
+        lanes, variant = int(args.child[0]), args.child[1]
+        print(json.dumps(child(lanes, variant, args.duration, args.reps)))
+        return
+
+    print(f"load average at start: {os.getloadavg()[0]:.2f} (2 cores, shared)")
+    print(f"\nLane FMUs, {args.duration:g} s records at 1024 Hz: us per lane per run-step")
+    head = (
+        f"{'L':>4} {'native':>8} {'stock':>8} {'x native':>9} {'bridged':>8} "
+        f"{'x native':>9} {'speed-up':>9} {'same':>5} {'load':>5}"
+    )
+    print(head)
+    print("-" * len(head))
+    for lanes in [int(x) for x in args.lanes.split(",")]:
+        rows = {}
+        for variant in ("stock", "bridged"):
+            command = [
+                sys.executable,
+                __file__,
+                "--child",
+                str(lanes),
+                variant,
+                "--duration",
+                str(args.duration),
+                "--reps",
+                str(args.reps),
+            ]
+            proc = subprocess.run(command, capture_output=True, text=True)
+            if proc.returncode != 0:
+                raise SystemExit(proc.stderr[-3000:])
+            rows[variant] = json.loads(proc.stdout.splitlines()[-1])
+        st, br = rows["stock"], rows["bridged"]
+        print(
+            f"{lanes:>4} {br['native_us']:>8.3f} {st['us']:>8.3f} "
+            f"{st['us'] / st['native_us']:>8.1f}x {br['us']:>8.3f} "
+            f"{br['us'] / br['native_us']:>8.1f}x {st['us'] / br['us']:>8.2f}x "
+            f"{str(st['identical'] and br['identical']):>5} {br['load']:>5.2f}"
+        )
+    print("(x native: against the native engine timed in the same process)")
+
+    t0 = time.perf_counter()
+    single = single_figures(min(args.duration, 5.0), args.reps)
+    print(f"\nSingle-system FMUs ({min(args.duration, 5.0):g} s record): us per run-step")
+    print(f"{'master':>10} {'stock':>8} {'bridged':>8} {'speed-up':>9}")
+    for master in ("compiled", "python"):
+        a, b = single.get(f"stock-{master}"), single.get(f"bridged-{master}")
+        if a is not None and b is not None:
+            print(f"{master:>10} {a:>8.2f} {b:>8.2f} {a / b:>8.2f}x")
+    print(
+        f"native {single['native']:.3f} us/step; all summaries identical: "
+        f"{single['identical']}; load {single['load']:.2f}; {time.perf_counter() - t0:.0f} s"
+    )
+
+
+if __name__ == "__main__":
+    main()
