@@ -127,6 +127,8 @@ def test_compile_bridge_says_why_without_a_compiler(tmp_path, monkeypatch):
 
 # ----------------------------------------------------------------------------- probe slaves
 PROBE = """
+from array import array
+
 from pythonfmu import Fmi2Slave, Fmi2Causality, Fmi2Variability, Real, Integer, Boolean, String
 from pythonfmu.enums import Fmi2Status
 
@@ -192,6 +194,31 @@ BUFFERS = """
         for k in range(n):
             out[k] = getattr(self, "xzy"[vr_first + k])
         return True
+"""
+
+STORE = """
+    def _st(self):
+        return self.__dict__.setdefault("_store", array("d", [0.0, 0.0, 0.0]))
+
+    x = property(lambda s: s._st()[0], lambda s, v: s._st().__setitem__(0, v))
+    z = property(lambda s: s._st()[1], lambda s, v: s._st().__setitem__(1, v))
+    y = property(lambda s: s._st()[2], lambda s, v: s._st().__setitem__(2, v))
+
+    def fmi_real_store(self):
+        type(self).stores += 1
+        return self._st(), [2, 2, 0], [3, 3, 3]  # set: x, z; get: x, z, y
+
+    stores = 0
+
+    def set_real(self, vrs, values):
+        type(self).lists.append(list(vrs))
+        return super().set_real(vrs, values)
+
+    def get_real(self, vrs):
+        type(self).lists.append(list(vrs))
+        return super().get_real(vrs)
+
+    lists = []
 """
 
 DRIVER = r"""
@@ -463,6 +490,36 @@ def test_a_non_python_host_runs_the_bridge_as_pythonfmu(probe, tmp_path):
     assert outputs[1].count("step 2: 0 0 0 y=") == 2 and outputs[1].endswith("done\n")
 
 
+def test_direct_store_copies_consecutive_ranges_without_python(tmp_path, library):
+    """A slave exposing fmi_real_store() has the ranges its tables allow copied in C
+    (no set_real/get_real call), the others through the list protocol; the store is
+    taken again after fmi2Reset; every value as with pythonfmu's binary."""
+    stock = _build_probe(tmp_path, "BridgeStore", "rths_test_bridge_store", STORE)
+    bridged = bridge.with_bridge(stock, tmp_path / "b" / "BridgeStore.fmu", library)
+    script = tmp_path / "store.py"
+    script.write_text(
+        DRIVER.replace(
+            "print(json.dumps(events))",
+            "import rths_test_bridge_store as m\n"
+            "print(json.dumps([events, m.BridgeStore.lists, m.BridgeStore.stores]))",
+        ),
+        encoding="utf-8",
+    )
+    runs = {}
+    for label, path in (("stock", stock), ("bridged", bridged)):
+        proc = subprocess.run(
+            [sys.executable, str(script), str(path), "off"], capture_output=True, text=True
+        )
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        runs[label] = json.loads(proc.stdout)
+    (want, stock_lists, stock_stores), (got, lists, stores) = runs["stock"], runs["bridged"]
+    assert got == want
+    assert stock_stores == 0 and stores == 2  # construction, then fmi2Reset
+    # the bridge calls set_real/get_real only for what the tables exclude
+    assert [0, 1] in stock_lists and [0, 1, 2] in stock_lists and [1] in stock_lists
+    assert lists == [[2, 0], [0, 999]]  # get y, x (not consecutive); the bad reference
+
+
 # ----------------------------------------------------------------------------- single FMUs
 @pytest.fixture(scope="module")
 def motion():
@@ -617,33 +674,51 @@ sys.path.insert(0, sys.argv[1])
 import test_bridge as t
 from rths.fmi.lanes import LaneEngine
 from rths.simulation.engine import NativeEngine
-fmus = dict(zip(("Structure", "Actuator", "Specimen"), sys.argv[2:5]))
+fmus = dict(zip(("Structure", "Actuator", "Specimen"), sys.argv[3:6]))
+engine = LaneEngine(4, fmus=fmus)
+engine.system()  # instantiated: the slave modules are loaded
+import rths_lanes_structure_l4_physics.lanes_support as ls
+counts = {"set": 0, "get": 0}
+if sys.argv[2] == "methods":  # no direct store: the memoryview methods
+    ls.LaneSlave.fmi_real_store = None
+if hasattr(ls.LaneSlave, "set_real_buffer"):
+    for name in ("set", "get"):
+        def counted(self, *a, _f=getattr(ls.LaneSlave, name + "_real_buffer"), _n=name):
+            counts[_n] += 1
+            return _f(self, *a)
+        setattr(ls.LaneSlave, name + "_real_buffer", counted)
 systems = t.mixed(6)
 limits = [1.0, math.inf, 0.3, 1.0, 1.0, 2.0]
-got = [r.summary for r in LaneEngine(4, fmus=fmus).run_many(systems, limits=limits)]
+got = [r.summary for r in engine.run_many(systems, limits=limits)]
 native = NativeEngine()
 want = [native.run(s, limit=lim).summary for s, lim in zip(systems, limits)]
-import rths_lanes_structure_l4_physics.lanes_support as ls
-print(json.dumps([got == want, hasattr(ls.LaneSlave, "set_real_buffer")]))
+print(json.dumps([got == want, counts["set"] > 0 and counts["get"] > 0]))
 """
 
 
-@pytest.mark.parametrize("path", ["fast", "lists"])
+@pytest.mark.parametrize("path", ["direct", "methods", "lists", "pure-python"])
 def test_bridged_lane_fmus_equal_native_bit_for_bit(lane_sets, tmp_path, path):
-    """Through the memoryview fast path (lane_buffers) and through the list protocol
-    (a lane slave without the methods), each in its own process: lane FMUs of one L
-    share their Python modules within a process."""
-    fmus = lane_sets[1 if path == "fast" else 2]
+    """Through the direct store, the memoryview methods (both from lane_buffers; the
+    methods also with the pure-Python kernels' list store, which has no direct store)
+    and the list protocol (a lane slave without them), each in its own process: lane
+    FMUs of one L share their Python modules within a process."""
+    fmus = lane_sets[2 if path == "lists" else 1]
     script = tmp_path / "lanes.py"
     script.write_text(_LANES, encoding="utf-8")
+    env = dict(os.environ)
+    if path == "pure-python":
+        env["RTHS_PURE_PYTHON"] = "1"
     proc = subprocess.run(
-        [sys.executable, str(script), os.path.dirname(__file__), *(str(fmus[m]) for m in MODELS)],
+        [sys.executable, str(script), os.path.dirname(__file__), path]
+        + [str(fmus[m]) for m in MODELS],
         capture_output=True,
         text=True,
         timeout=300,
+        env=env,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert json.loads(proc.stdout.splitlines()[-1]) == [True, path == "fast"]
+    # the memoryview methods run only where there is no direct store
+    assert json.loads(proc.stdout.splitlines()[-1]) == [True, path in ("methods", "pure-python")]
 
 
 def test_lane_retrofit_adds_the_buffer_methods(lane_sets):
@@ -652,7 +727,7 @@ def test_lane_retrofit_adds_the_buffer_methods(lane_sets):
         package = "resources/rths_lanes_specimen_l4_physics/"
         assert package + "buffer_support.py" in f.namelist()
         assert package + "buffer_support.py" not in s.namelist()
-        assert b"LaneSlave.set_real_buffer" in f.read(package + "lanes_support.py")
+        assert b"from .buffer_support import RealBuffers" in f.read(package + "lanes_support.py")
     from fmpy.validation import validate_fmu
 
     for path in (*fast.values(), *lists.values()):

@@ -10,11 +10,14 @@ lane FMUs that is the floor of a co-simulation step.
 ``rths_pyfmu_export.c`` (beside this module) is a drop-in replacement: the
 same slave discovery, constructor arguments, statuses, log messages and
 FMI 2.0 co-simulation functions as pythonfmu's binary (see the C file's
-header), plus a fast path: when the slave defines
+header), plus two fast paths. When the slave defines
+``fmi_real_store()`` (a buffer of doubles by value reference and the ranges
+that may be copied directly) the values of consecutive value references are
+one ``memcpy`` with no Python call; when it defines
 ``set_real_buffer(vr_first, n, values)`` / ``get_real_buffer(vr_first, n,
-out)`` (:mod:`rths.fmi.slaves.buffer_support`) and the value references are
-consecutive, the values pass as a zero-copy memoryview of the caller's
-array. Any other pythonfmu slave runs through the list protocol.
+out)`` they pass as a zero-copy memoryview of the caller's array
+(:mod:`rths.fmi.slaves.buffer_support`). Any other pythonfmu slave, and any
+other range, runs through pythonfmu's list protocol.
 
 - :func:`compile_bridge` compiles the library (system C compiler, Python's
   and fmpy's FMI 2.0 headers), cached by source and Python version; None
@@ -60,9 +63,8 @@ _RETROFIT = b"""
 # added by rths.fmi.bridge.with_bridge(lane_buffers=True): the bridge's fast path
 from .buffer_support import RealBuffers as _RealBuffers  # noqa: E402
 
-LaneSlave.set_real_buffer = _RealBuffers.set_real_buffer
-LaneSlave.get_real_buffer = _RealBuffers.get_real_buffer
-LaneSlave._store_view = _RealBuffers._store_view
+for _name in ("fmi_real_store", "set_real_buffer", "get_real_buffer", "_store_view"):
+    setattr(LaneSlave, _name, getattr(_RealBuffers, _name))
 """
 
 
@@ -189,7 +191,8 @@ def with_bridge(
         :class:`~rths.fmi.slaves.buffer_support.RealBuffers` the fast-path
         methods: ``buffer_support.py`` is added next to the bundled
         ``lanes_support.py``, which gets three lines attaching them to
-        ``LaneSlave``. Ignored for other FMUs, or when ``LaneSlave`` already
+        ``LaneSlave`` (``fmi_real_store``, ``set_real_buffer``,
+        ``get_real_buffer``). Ignored for other FMUs, or when ``LaneSlave`` already
         defines ``set_real_buffer``.
 
     Returns

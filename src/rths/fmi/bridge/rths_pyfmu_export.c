@@ -27,6 +27,11 @@
  *     process, or a host that preloads libpython).
  *
  * What differs:
+ *   - direct store: when the slave defines fmi_real_store() -> (buffer of
+ *     doubles indexed by value reference, settable run ends, readable run
+ *     ends), asked once per Python instance, an fmi2SetReal/fmi2GetReal of
+ *     consecutive value references inside one run is a memcpy: no Python call
+ *     (the buffer is held, so it stays valid, until the instance is dropped);
  *   - fast path: when the slave defines set_real_buffer(vr_first, n, values)
  *     / get_real_buffer(vr_first, n, out) and the value references of an
  *     fmi2SetReal/fmi2GetReal call are consecutive, the values are passed as
@@ -67,6 +72,11 @@ typedef struct {
     PyObject *queue;
     PyObject *set_buf; /* bound set_real_buffer or NULL */
     PyObject *get_buf; /* bound get_real_buffer or NULL */
+    Py_buffer store;   /* the direct store (fmi_real_store), when has_store */
+    int has_store;
+    Py_ssize_t nstore;
+    Py_ssize_t *set_end; /* per value reference: end of the directly settable run */
+    Py_ssize_t *get_end; /* per value reference: end of the directly readable run */
     PyObject *strings; /* bytes kept alive for fmi2GetString */
     double last_time;
     int visible;
@@ -210,14 +220,6 @@ static int ensure_helpers(void)
 }
 
 /* ------------------------------------------------------------ the instance */
-static void drop_instance(Comp *c)
-{
-    Py_CLEAR(c->set_buf);
-    Py_CLEAR(c->get_buf);
-    Py_CLEAR(c->queue);
-    Py_CLEAR(c->inst);
-}
-
 static PyObject *bound_or_null(PyObject *obj, const char *name)
 {
     PyObject *m = PyObject_GetAttrString(obj, name);
@@ -227,6 +229,90 @@ static PyObject *bound_or_null(PyObject *obj, const char *name)
         return NULL;
     }
     return m;
+}
+
+static int consecutive(const fmi2ValueReference vr[], size_t nvr)
+{
+    size_t i;
+    for (i = 1; i < nvr; i++)
+        if (vr[i] != vr[0] + i) return 0;
+    return 1;
+}
+
+static void drop_store(Comp *c)
+{
+    if (c->has_store) PyBuffer_Release(&c->store);
+    c->has_store = 0;
+    c->nstore = 0;
+    free(c->set_end);
+    free(c->get_end);
+    c->set_end = c->get_end = NULL;
+}
+
+/* A table of run ends (a sequence of n ints) as a C array, or NULL. */
+static Py_ssize_t *run_ends(PyObject *obj, Py_ssize_t n)
+{
+    PyObject *seq = PySequence_Fast(obj, "a sequence of ints expected");
+    Py_ssize_t *out, i;
+    if (seq == NULL) return NULL;
+    if (PySequence_Fast_GET_SIZE(seq) != n || (out = (Py_ssize_t *)calloc((size_t)n + 1, sizeof(Py_ssize_t))) == NULL) {
+        Py_DECREF(seq);
+        return NULL;
+    }
+    for (i = 0; i < n; i++) {
+        Py_ssize_t end = PyLong_AsSsize_t(PySequence_Fast_GET_ITEM(seq, i));
+        out[i] = (end < i || end > n) ? 0 : end; /* 0: not direct */
+    }
+    Py_DECREF(seq);
+    if (PyErr_Occurred()) {
+        free(out);
+        return NULL;
+    }
+    return out;
+}
+
+/* The slave's direct store: fmi_real_store() -> (buffer of doubles by value
+ * reference, settable run ends, readable run ends), or None. Anything else:
+ * no direct path (the methods and the list protocol still hold). */
+static void take_store(Comp *c)
+{
+    PyObject *m = bound_or_null(c->inst, "fmi_real_store"), *r;
+    Py_buffer *b = &c->store;
+    if (m == NULL) return;
+    r = PyObject_CallNoArgs(m);
+    Py_DECREF(m);
+    if (r != NULL && PyTuple_Check(r) && PyTuple_GET_SIZE(r) == 3 &&
+        PyObject_GetBuffer(PyTuple_GET_ITEM(r, 0), b, PyBUF_WRITABLE | PyBUF_FORMAT | PyBUF_ND) == 0) {
+        c->has_store = 1;
+        if (b->ndim == 1 && b->itemsize == (Py_ssize_t)sizeof(double) && b->format != NULL &&
+            strcmp(b->format, "d") == 0 && PyBuffer_IsContiguous(b, 'C')) {
+            c->nstore = b->shape[0];
+            c->set_end = run_ends(PyTuple_GET_ITEM(r, 1), c->nstore);
+            c->get_end = run_ends(PyTuple_GET_ITEM(r, 2), c->nstore);
+        }
+        if (c->set_end == NULL || c->get_end == NULL) drop_store(c);
+    }
+    Py_XDECREF(r);
+    PyErr_Clear();
+}
+
+/* [vr[0], vr[0] + nvr) within one run of `ends` (consecutive references checked). */
+static int direct(const Comp *c, const Py_ssize_t *ends, const fmi2ValueReference vr[], size_t nvr)
+{
+    Py_ssize_t lo;
+    if (!c->has_store || nvr == 0) return 0;
+    lo = (Py_ssize_t)vr[0];
+    if (lo >= c->nstore || lo + (Py_ssize_t)nvr > ends[lo]) return 0;
+    return consecutive(vr, nvr);
+}
+
+static void drop_instance(Comp *c)
+{
+    drop_store(c);
+    Py_CLEAR(c->set_buf);
+    Py_CLEAR(c->get_buf);
+    Py_CLEAR(c->queue);
+    Py_CLEAR(c->inst);
 }
 
 /* A new Python instance of the slave class (pythonfmu's initialize). */
@@ -250,6 +336,7 @@ static fmi2Status initialize(Comp *c)
     if (c->queue == NULL) PyErr_Clear();
     c->set_buf = bound_or_null(c->inst, "set_real_buffer");
     c->get_buf = bound_or_null(c->inst, "get_real_buffer");
+    take_store(c);
     return fmi2OK;
 }
 
@@ -438,14 +525,6 @@ fmi2Status fmi2Reset(fmi2Component comp)
 }
 
 /* ------------------------------------------------------------- variables */
-static int consecutive(const fmi2ValueReference vr[], size_t nvr)
-{
-    size_t i;
-    for (i = 1; i < nvr; i++)
-        if (vr[i] != vr[0] + i) return 0;
-    return 1;
-}
-
 static PyObject *vr_list(const fmi2ValueReference vr[], size_t nvr)
 {
     PyObject *list = PyList_New((Py_ssize_t)nvr);
@@ -519,6 +598,12 @@ fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t
     PyObject *vrs, *values, *result;
     size_t i;
     fmi2Status s;
+    if (direct(c, c->set_end, vr, nvr)) {
+        /* no Python runs: the slave's store takes the values as they are */
+        memcpy((double *)c->store.buf + vr[0], value, nvr * sizeof(double));
+        PyGILState_Release(g);
+        return fmi2OK;
+    }
     if (c->set_buf != NULL && nvr > 0 && consecutive(vr, nvr)) {
         int h = buffer_call(c->set_buf, vr[0], nvr, (void *)value, 1);
         if (h != 0) {
@@ -554,6 +639,11 @@ fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t
     PyObject *vrs, *result, *seq;
     Py_ssize_t i;
     fmi2Status s;
+    if (direct(c, c->get_end, vr, nvr)) {
+        memcpy(value, (double *)c->store.buf + vr[0], nvr * sizeof(double));
+        PyGILState_Release(g);
+        return fmi2OK;
+    }
     if (c->get_buf != NULL && nvr > 0 && consecutive(vr, nvr)) {
         int h = buffer_call(c->get_buf, vr[0], nvr, (void *)value, 0);
         if (h != 0) {

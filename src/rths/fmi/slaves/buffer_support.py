@@ -1,18 +1,31 @@
-"""Zero-copy ``set_real_buffer``/``get_real_buffer`` for the lane slaves.
+"""The fast paths of rths's FMI export layer (:mod:`rths.fmi.bridge`) for the lane slaves.
 
-The fast path of rths's FMI export layer (:mod:`rths.fmi.bridge`): when an
-``fmi2SetReal``/``fmi2GetReal`` call names consecutive value references
-``vr_first … vr_first + n - 1``, the bridge calls these methods with a
-memoryview (format ``"d"``, no copy) of the caller's array instead of
-building two Python lists. A method returns True when it handled the range
-and False to decline; the bridge then takes pythonfmu's list protocol
-(``set_real``/``get_real``), whose checked per-value path keeps every rule
-(fixed parameters, outputs that cannot be set, unknown references).
+Two optional protocols, tried in this order for an ``fmi2SetReal``/
+``fmi2GetReal`` call naming consecutive value references ``vr_first …
+vr_first + n - 1``:
+
+1. ``fmi_real_store()`` -> ``(store, settable_end, readable_end)`` or None,
+   asked once per Python instance (after construction and every reset):
+   ``store`` exports a writable, C-contiguous buffer of doubles indexed by
+   value reference (it must stay the instance's store for its life: the
+   bridge holds the buffer), and for each value reference the two tables give
+   the end of the run starting there that ``fmi2SetReal`` (resp.
+   ``fmi2GetReal``) may copy directly (0: none). A range inside one run is
+   one ``memcpy`` in C: no Python runs.
+2. ``set_real_buffer(vr_first, n, values)`` / ``get_real_buffer(vr_first, n,
+   out)``: called with a memoryview (format ``"d"``, no copy) of the caller's
+   array; True when handled, False to decline.
+
+Otherwise the bridge takes pythonfmu's list protocol (``set_real``/
+``get_real``), whose checked per-value path keeps every rule (fixed
+parameters, outputs that cannot be set, unknown references).
 
 :class:`RealBuffers` works over :class:`lanes_support.LaneSlave`'s flat store
 (``_store``, ``_input_end``, ``_stored_end``): it accepts exactly the ranges
 ``LaneSlave.set_real``/``get_real`` take as one slice, so both paths give the
-same values bit for bit. The memoryviews are valid during the call only (the
+same values bit for bit (``fmi_real_store`` exposes exactly those ranges:
+inputs for set; inputs, parameters and stored outputs for get; never the
+computed outputs, whose getters run Python). The memoryviews are valid during the call only (the
 bridge releases any the slave keeps).
 
 To adopt: ``class LaneSlave(RealBuffers, fs.RthsSlave)`` and bundle this file
@@ -36,6 +49,14 @@ class RealBuffers:
             self._buffer_view = memoryview(store) if not isinstance(store, list) else None
             self._buffer_owner = store
         return self._buffer_view
+
+    def fmi_real_store(self):
+        """``(store, settable_end, readable_end)`` for the bridge's direct copies,
+        or None when the store is a list (pure-Python kernels: no buffer)."""
+        store = self._store
+        if isinstance(store, list):
+            return None
+        return store, self._input_end, self._stored_end
 
     def set_real_buffer(self, vr_first: int, n: int, values: memoryview) -> bool:
         """Set the inputs ``vr_first … vr_first + n - 1`` from ``values`` (n doubles).
