@@ -9,14 +9,20 @@ Not a test: it asserts nothing about speed, it prints tables.
 What is timed
 -------------
 *lane FMUs*: ``LaneEngine(L).run_many`` of L Bouc-Wen systems (the systems
-of ``bench_lanes.py``) through the lane FMUs as built
-(:func:`rths.fmi.lanes_build.ensure_lane_fmus`: pythonfmu's binary, the
-"stock" column) and through copies with the bridge and the memoryview fast
-path (``with_bridge(..., lane_buffers=True)``: "bridged"), per lane and per
-step; the native engine runs the same systems in the same process
-(``NativeEngine.run``), so each ratio is measured in one run. Stock and
-bridged run in separate processes: lane FMUs of one L share their Python
-modules within a process. The first run (extraction, numba JIT) is made and
+of ``bench_lanes.py``), per lane and per step, through
+
+- *stock*: the lane FMUs as built (:func:`rths.fmi.lanes_build.ensure_lane_fmus`,
+  pythonfmu's binary);
+- *lists*: the bridge, with the lane slaves as they are (the list protocol);
+- *views*: the bridge with ``lane_buffers=True`` but the direct store
+  disabled: the memoryview methods ``set_real_buffer``/``get_real_buffer``;
+- *direct*: the bridge with ``lane_buffers=True``: ``fmi_real_store``, a
+  ``memcpy`` in C for every set and get of the loop.
+
+The native engine runs the same systems in the same process
+(``NativeEngine.run``), so each ratio is measured in one run. Every variant
+runs in its own process: lane FMUs of one L share their Python modules within
+a process. The first run (extraction, numba JIT) is made and
 discarded; the figure is the best of ``--reps``.
 
 *single FMUs*: ``FmuEngine`` (the compiled master of :mod:`rths.fmi.compiled`
@@ -63,12 +69,16 @@ def child(lanes: int, variant: str, duration: float, reps: int) -> dict:
     from rths.simulation.engine import NativeEngine
 
     fmus = ensure_lane_fmus(lanes)
-    if variant == "bridged":
-        fmus = bridged_set(fmus, lane_buffers=True)
+    if variant != "stock":
+        fmus = bridged_set(fmus, lane_buffers=variant != "lists")
     syst = systems(lanes, duration)
     n = len(syst[0].ground_acceleration)
     limits = [10.0] * lanes
     engine = LaneEngine(lanes, fmus=fmus)
+    engine.system()  # instantiated: the slave modules are loaded
+    if variant == "views":  # no direct store: the next configure() takes the methods
+        package = f"rths_lanes_structure_l{lanes}_physics.lanes_support"
+        sys.modules[package].LaneSlave.fmi_real_store = None
     got = engine.run_many(syst, limits=limits)  # extraction, JIT
     t_lanes = best(lambda: engine.run_many(syst, limits=limits), reps)
     native = NativeEngine()
@@ -125,15 +135,14 @@ def main() -> None:
 
     print(f"load average at start: {os.getloadavg()[0]:.2f} (2 cores, shared)")
     print(f"\nLane FMUs, {args.duration:g} s records at 1024 Hz: us per lane per run-step")
-    head = (
-        f"{'L':>4} {'native':>8} {'stock':>8} {'x native':>9} {'bridged':>8} "
-        f"{'x native':>9} {'speed-up':>9} {'same':>5} {'load':>5}"
-    )
+    variants = ("stock", "lists", "views", "direct")
+    head = f"{'L':>4} {'native':>7}" + "".join(f" {v:>15}" for v in variants)
+    head += f" {'speed-up':>9} {'same':>5} {'load':>5}"
     print(head)
     print("-" * len(head))
     for lanes in [int(x) for x in args.lanes.split(",")]:
         rows = {}
-        for variant in ("stock", "bridged"):
+        for variant in variants:
             command = [
                 sys.executable,
                 __file__,
@@ -149,14 +158,17 @@ def main() -> None:
             if proc.returncode != 0:
                 raise SystemExit(proc.stderr[-3000:])
             rows[variant] = json.loads(proc.stdout.splitlines()[-1])
-        st, br = rows["stock"], rows["bridged"]
-        print(
-            f"{lanes:>4} {br['native_us']:>8.3f} {st['us']:>8.3f} "
-            f"{st['us'] / st['native_us']:>8.1f}x {br['us']:>8.3f} "
-            f"{br['us'] / br['native_us']:>8.1f}x {st['us'] / br['us']:>8.2f}x "
-            f"{str(st['identical'] and br['identical']):>5} {br['load']:>5.2f}"
-        )
-    print("(x native: against the native engine timed in the same process)")
+        line = f"{lanes:>4} {rows['direct']['native_us']:>7.3f}"
+        for v in variants:
+            r = rows[v]
+            line += f" {r['us']:>6.3f} ({r['us'] / r['native_us']:>5.1f}x)"
+        same = all(r["identical"] for r in rows.values())
+        line += f" {rows['stock']['us'] / rows['direct']['us']:>8.2f}x {str(same):>5}"
+        print(line + f" {max(r['load'] for r in rows.values()):>5.2f}")
+    print(
+        "(us per lane-step; (Nx): against the native engine timed in the same process;"
+        " speed-up: stock / direct)"
+    )
 
     t0 = time.perf_counter()
     single = single_figures(min(args.duration, 5.0), args.reps)
