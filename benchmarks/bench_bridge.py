@@ -62,6 +62,50 @@ def bridged_set(paths: dict, lane_buffers: bool) -> dict:
     }
 
 
+def call_costs(cosim, lanes: int, reps: int) -> dict | None:
+    """us per fmi2SetReal of the Structure's 2L inputs and per fmi2GetReal of its L
+    displacements, called from numba-compiled code (no ctypes); None without numba."""
+    import ctypes
+
+    from rths.fmi import compiled
+
+    if not compiled.AVAILABLE:
+        return None
+    import numba
+
+    real = compiled._fmi2_real
+
+    @numba.njit
+    def calls(fn, component, vrs, nvr, values, k):
+        status = 0
+        for _ in range(k):
+            status |= real(fn, component, vrs, nvr, values)
+        return status
+
+    s = cosim.structure
+    names = [
+        f"{n}_{lane}" for n in ("ground_acceleration", "restoring_force") for lane in range(lanes)
+    ]
+    out = {}
+    for label, function, refs in (
+        ("set", s.set_real, s.refs(*names)),
+        ("get", s.get_real, s.refs(*[f"displacement_{lane}" for lane in range(lanes)])),
+    ):
+        vrs, nvr = refs
+        values = (ctypes.c_double * nvr.value)()
+        args = (
+            ctypes.cast(function, ctypes.c_void_p).value,
+            s.component.value,
+            ctypes.addressof(vrs),
+            nvr.value,
+            ctypes.addressof(values),
+        )
+        assert calls(*args, 1) == 0
+        k = 20000
+        out[label] = 1e6 * best(lambda a=args, k=k: calls(*a, k), reps) / k
+    return out
+
+
 def child(lanes: int, variant: str, duration: float, reps: int) -> dict:
     """One L, one variant (stock or bridged), with native in the same process."""
     from rths.fmi.lanes import LaneEngine
@@ -85,7 +129,11 @@ def child(lanes: int, variant: str, duration: float, reps: int) -> dict:
     want = [native.run(s, limit=10.0) for s in syst]
     t_native = best(lambda: [native.run(s, limit=10.0) for s in syst], reps)
     same = [a.summary for a in got] == [w.summary for w in want]
+    cosim = engine.system()
+    cosim.configure(syst)
+    costs = call_costs(cosim, lanes, reps)
     return {
+        "calls": costs,
         "us": 1e6 * t_lanes / (lanes * n),
         "native_us": 1e6 * t_native / (lanes * n),
         "identical": same,
@@ -140,6 +188,7 @@ def main() -> None:
     head += f" {'speed-up':>9} {'same':>5} {'load':>5}"
     print(head)
     print("-" * len(head))
+    table = []
     for lanes in [int(x) for x in args.lanes.split(",")]:
         rows = {}
         for variant in variants:
@@ -165,10 +214,22 @@ def main() -> None:
         same = all(r["identical"] for r in rows.values())
         line += f" {rows['stock']['us'] / rows['direct']['us']:>8.2f}x {str(same):>5}"
         print(line + f" {max(r['load'] for r in rows.values()):>5.2f}")
+        table.append((lanes, {v: rows[v]["calls"] for v in variants}))
     print(
         "(us per lane-step; (Nx): against the native engine timed in the same process;"
         " speed-up: stock / direct)"
     )
+    if all(all(c is not None for c in row.values()) for _, row in table):
+        print("\nOne FMI call from compiled code (numba, no ctypes): us per call")
+        print(f"{'L':>4} {'call':>18}" + "".join(f" {v:>8}" for v in variants))
+        for lanes, row in table:
+            for label, what in (
+                ("set", f"SetReal {2 * lanes} values"),
+                ("get", f"GetReal {lanes}"),
+            ):
+                print(
+                    f"{lanes:>4} {what:>18}" + "".join(f" {row[v][label]:>8.3f}" for v in variants)
+                )
 
     t0 = time.perf_counter()
     single = single_figures(min(args.duration, 5.0), args.reps)
