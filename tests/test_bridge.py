@@ -687,6 +687,11 @@ if hasattr(ls.LaneSlave, "set_real_buffer"):
             counts[_n] += 1
             return _f(self, *a)
         setattr(ls.LaneSlave, name + "_real_buffer", counted)
+# the bridge binds the fast-path methods when a Python instance is made: reset the
+# instances made above at the next initialisation, so that they see the patches
+for inst in vars(engine.system()).values():
+    if hasattr(inst, "fresh"):
+        inst.fresh = False
 systems = t.mixed(6)
 limits = [1.0, math.inf, 0.3, 1.0, 1.0, 2.0]
 got = [r.summary for r in engine.run_many(systems, limits=limits)]
@@ -723,11 +728,13 @@ def test_bridged_lane_fmus_equal_native_bit_for_bit(lane_sets, tmp_path, path):
 
 def test_lane_retrofit_adds_the_buffer_methods(lane_sets):
     stock, fast, lists = lane_sets
+    # the lane slaves adopted RealBuffers: every build has it, and a retrofit adds nothing
     with zipfile.ZipFile(fast["Specimen"]) as f, zipfile.ZipFile(stock["Specimen"]) as s:
         package = "resources/rths_lanes_specimen_l4_physics/"
-        assert package + "buffer_support.py" in f.namelist()
-        assert package + "buffer_support.py" not in s.namelist()
-        assert b"from .buffer_support import RealBuffers" in f.read(package + "lanes_support.py")
+        assert package + "buffer_support.py" in s.namelist()
+        support = s.read(package + "lanes_support.py")
+        assert b"class LaneSlave(RealBuffers" in support
+        assert f.read(package + "lanes_support.py") == support
     from fmpy.validation import validate_fmu
 
     for path in (*fast.values(), *lists.values()):

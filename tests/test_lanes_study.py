@@ -124,7 +124,10 @@ def test_servo_hydraulic_tasks_fall_back_to_the_single_fmus(tmp_path):
 @pytest.mark.parametrize(
     "body, message",
     [
-        ('lanes = 0\nengine = "fmu"\n', r"lanes: must be a whole number >= 1, got an integer \(0\)"),
+        (
+            'lanes = 0\nengine = "fmu"\n',
+            r"lanes: must be a whole number >= 1, got an integer \(0\)",
+        ),
         ('lanes = 2.5\nengine = "fmu"\n', r"lanes: must be a whole number >= 1"),
         ('lanes = true\nengine = "fmu"\n', r"lanes: must be a whole number >= 1"),
         ("lanes = 8\n", r'lanes: lanes run the FMU engine: engine = "fmu"'),
@@ -190,6 +193,9 @@ def test_memory_stays_flat_as_the_batch_grows(tmp_path):
     )
     tasks = load_study(study).tasks()
     assert len(tasks) == 100
-    _peak_memory(tasks[:4])  # FMUs loaded and compiled before measuring
+    # FMUs loaded and compiled, and the worker's bounded caches (motions, up to
+    # rths.batch.tasks.MOTION_CACHE_SIZE) filled, before measuring: what is left to
+    # grow is what the batch itself keeps
+    _peak_memory(tasks)
     small, large = _peak_memory(tasks[:10]), _peak_memory(tasks)
     assert large < 2.0 * small, (small, large)

@@ -290,6 +290,8 @@ def _pass(cosim, tasks: Sequence[Task], lanes: int) -> Iterator[tuple[Task, list
     max_active = lanes + _SPARE_TASKS
 
     def start_tasks() -> None:
+        # a finished task's thread is dropped: memory stays flat as the batch grows
+        threads[:] = [t for t in threads if t.is_alive()]
         while todo and hub.active < max_active:
             hub.active += 1
             hub.computing += 1

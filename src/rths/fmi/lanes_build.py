@@ -36,7 +36,7 @@ LANE_SUBSTRUCTURES = {
 }
 #: Files of rths bundled into every lane FMU's package (same relative paths).
 LANE_KERNEL_FILES = (*build.KERNEL_FILES, "physics/lanes.py", "physics/_kernel.py")
-_SUPPORT = ("fmi_support.py", "lanes_support.py")
+_SUPPORT = ("fmi_support.py", "lanes_support.py", "buffer_support.py")
 
 
 def require_lanes(lanes) -> int:
@@ -80,7 +80,40 @@ def lanes_source_hash() -> str:
     digest.update(f"python={sys.version_info[0]}.{sys.version_info[1]};".encode())
     for name, content in sorted(_sources().items()):
         digest.update(name.encode() + b"\0" + hashlib.sha256(content).digest())
+    # a bridged and a stock set never share a directory
+    digest.update(f"bridge={_bridge_key()};".encode())
     return digest.hexdigest()[:16]
+
+
+def _bridge_wanted() -> bool:
+    """Lane FMUs run on rths's FMI export layer unless ``RTHS_FMI_BRIDGE=0``."""
+    return os.environ.get("RTHS_FMI_BRIDGE", "1").strip() not in ("0", "no", "off", "false")
+
+
+def _bridge_key() -> str:
+    if not _bridge_wanted():
+        return "off"
+    from . import bridge
+
+    return bridge.bridge_hash()
+
+
+def _bridged(path: Path) -> Path:
+    """``path`` with its Linux binary replaced by the bridge (:mod:`rths.fmi.bridge`), in place.
+
+    The bridge passes consecutive fmi2SetReal/fmi2GetReal ranges without
+    building Python lists (the lane slaves' ``RealBuffers`` fast paths): a
+    lane-step costs about half. Where it cannot be compiled (no C compiler,
+    not Linux x86-64) pythonfmu's own binary stays: same results, slower.
+    """
+    if not _bridge_wanted():
+        return path
+    from . import bridge
+
+    library = bridge.compile_bridge(build.cache_root() / "bridge")
+    if library is None:
+        return path
+    return bridge.with_bridge(path, path, library)
 
 
 def _build_lane_fmu(model: str, lanes: int, out: Path) -> Path:
@@ -139,7 +172,7 @@ def build_lane_fmus(
             # built aside and renamed: another process never sees half an FMU
             work = Path(tempfile.mkdtemp(prefix=f".{path.stem}.", dir=target))
             try:
-                built = _build_lane_fmu(model, lanes, work / path.name)
+                built = _bridged(_build_lane_fmu(model, lanes, work / path.name))
                 os.replace(built, path)
             finally:
                 shutil.rmtree(work, ignore_errors=True)

@@ -231,7 +231,8 @@ def with_bridge(
         if lane_buffers:
             for name in names:
                 if name.startswith("resources/") and name.endswith("/lanes_support.py"):
-                    if b"def set_real_buffer" not in fmu.read(name):
+                    text = fmu.read(name)
+                    if b"def set_real_buffer" not in text and b"RealBuffers" not in text:
                         supports.append(name)
         out.parent.mkdir(parents=True, exist_ok=True)
         fd, partial = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)

@@ -56,7 +56,18 @@ class RealBuffers:
         store = self._store
         if isinstance(store, list):
             return None
-        return store, self._input_end, self._stored_end
+        settable = self._input_end
+        lo, hi = getattr(self, "_restart_lo", -1), getattr(self, "_restart_hi", -1)
+        if 0 <= lo < hi:
+            # restart_<l> must go through Python (set_real_buffer), which notes that a
+            # restart is pending: a direct copy would leave the lane unrestarted
+            settable = list(settable)
+            for vr in range(len(settable)):
+                if lo <= vr < hi:
+                    settable[vr] = 0
+                elif vr < lo < settable[vr]:
+                    settable[vr] = lo
+        return store, settable, self._stored_end
 
     def set_real_buffer(self, vr_first: int, n: int, values: memoryview) -> bool:
         """Set the inputs ``vr_first … vr_first + n - 1`` from ``values`` (n doubles).
@@ -70,6 +81,8 @@ class RealBuffers:
                 self._store[vr_first:hi] = values  # list store: floats, one by one
             else:
                 view[vr_first:hi] = values
+            if vr_first < getattr(self, "_restart_hi", -1) and hi > self._restart_lo:
+                self._restart_pending = True  # as LaneSlave.set_real
             return True
         return False
 

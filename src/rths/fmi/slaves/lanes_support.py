@@ -27,6 +27,7 @@ from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Variability
 from pythonfmu.variables import Real, String
 
 from . import fmi_support as fs
+from .buffer_support import RealBuffers
 from .errors import RthsInputError
 from .physics import _kernel
 
@@ -63,7 +64,7 @@ def new_table(rows):
     return [list(map(float, r)) for r in rows]
 
 
-class LaneSlave(fs.RthsSlave):
+class LaneSlave(RealBuffers, fs.RthsSlave):
     """A slave carrying :attr:`lanes` independent systems (see the module docstring)."""
 
     lanes = 1
