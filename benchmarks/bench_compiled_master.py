@@ -49,63 +49,20 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import c_fmus  # noqa: E402
+from bench_cosim import best_of, make_system, motion  # noqa: E402  (the same cases)
 
 from rths.fmi import compiled  # noqa: E402
 from rths.fmi.engine import fmu_parameters, get_system  # noqa: E402
 from rths.fmi.master import CosimSystem  # noqa: E402
-from rths.physics import boucwen  # noqa: E402
 from rths.physics.actuators import Actuator  # noqa: E402
 from rths.simulation.engine import NativeEngine  # noqa: E402
-from rths.simulation.system import ResolvedSpecimen, Structure, System  # noqa: E402
 
 DT = 1.0 / 1024.0
 SPECIMENS = ("linear", "none", "stiffness-significant")
 DELAYS = (0.0, 0.008)
-
-
-def motion(duration: float, seed: int = 7) -> np.ndarray:
-    """Filtered white noise with a trapezoidal envelope [m/s2], PGA 3 m/s2."""
-    rng = np.random.default_rng(seed)
-    n = int(round(duration / DT)) + 1
-    t = np.arange(n) * DT
-    w = rng.standard_normal(n)
-    wg, zg = 2 * math.pi * 1.5, 0.6
-    y = np.zeros(n)
-    yd = 0.0
-    for i in range(1, n):
-        ydd = -2 * zg * wg * yd - wg * wg * y[i - 1] + w[i - 1]
-        yd += DT * ydd
-        y[i] = y[i - 1] + DT * yd
-    acc = -(2 * zg * wg * np.gradient(y, DT) + wg * wg * y)
-    env = np.clip(t / 2.0, 0, 1) * np.clip((t[-1] - t) / 5.0, 0, 1)
-    acc *= env
-    return acc * (3.0 / np.max(np.abs(acc)))
-
-
-def make_system(ag: np.ndarray, preset: str, delay: float) -> System:
-    structure = Structure(1.0, 0.02, 1.0)
-    elastic = NativeEngine().run(
-        System(structure, ResolvedSpecimen.linear(structure), Actuator(), "CR", DT, ag)
-    )
-    uy = elastic.summary["peak_displacement"] / 4.0
-    specimen = ResolvedSpecimen(
-        preset, boucwen.PRESETS[preset], structure.stiffness, structure.omega, uy
-    )
-    return System(structure, specimen, Actuator(delay), "CR", DT, ag)
-
-
-def best_of(fn, reps: int) -> float:
-    best = math.inf
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def loop_seconds(cosim, params, ag, exact, coupling, flag, reps) -> float:
