@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -64,3 +66,14 @@ def fmu_paths(tmp_path_factory):
             os.environ.pop("RTHS_FMU_CACHE", None)
         else:
             os.environ["RTHS_FMU_CACHE"] = old
+
+
+def edit_fmu(src: Path, dst: Path, edit) -> Path:
+    """Copy an FMU with its modelDescription.xml passed through ``edit(text) -> text``."""
+    with zipfile.ZipFile(src) as zi, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zo:
+        for item in zi.infolist():
+            data = zi.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                data = edit(data.decode("utf-8")).encode("utf-8")
+            zo.writestr(item, data)
+    return dst

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import synthetic_motion
+from conftest import edit_fmu, synthetic_motion
 
 from rths.cli import main
 from rths.errors import RthsInputError
@@ -34,17 +34,6 @@ def plants() -> tuple[Path, Path]:
     if build.find_c_compiler() is None:
         pytest.skip("no C compiler")
     return build.servohydraulic_fmu(), build.servohydraulic_fmu(fmi_version=3)
-
-
-def edit_fmu(src: Path, dst: Path, edit) -> Path:
-    """Copy an FMU with its modelDescription.xml passed through ``edit(text) -> text``."""
-    with zipfile.ZipFile(src) as zi, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zo:
-        for item in zi.infolist():
-            data = zi.read(item.filename)
-            if item.filename == "modelDescription.xml":
-                data = edit(data.decode("utf-8")).encode("utf-8")
-            zo.writestr(item, data)
-    return dst
 
 
 def edit_variable(text: str, name: str, old: str, new: str) -> str:

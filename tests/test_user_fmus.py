@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import synthetic_motion
+from conftest import edit_fmu, synthetic_motion
 
 from rths.batch.study import load_study
 from rths.cli import main
@@ -134,17 +134,6 @@ def build_pythonfmu(d: Path, module: str, source: str) -> Path:
     finally:
         sys.path[:] = saved
         sys.modules.pop(module, None)
-
-
-def edit_fmu(src: Path, dst: Path, edit) -> Path:
-    """Copy an FMU with its modelDescription.xml passed through ``edit(text) -> text``."""
-    with zipfile.ZipFile(src) as zi, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zo:
-        for item in zi.infolist():
-            data = zi.read(item.filename)
-            if item.filename == "modelDescription.xml":
-                data = edit(data.decode("utf-8")).encode("utf-8")
-            zo.writestr(item, data)
-    return dst
 
 
 def rename(text: str, renames: dict[str, str]) -> str:
