@@ -64,6 +64,30 @@ def lane_cache(tmp_path_factory):
         os.environ["RTHS_FMU_CACHE"] = old
 
 
+@pytest.fixture(params=["compiled", "python"])
+def master_loop(request, monkeypatch):
+    """The lane master's step loop: numba-compiled (calling the FMI functions by
+    address) or the Python loop (ctypes calls); both must give the same bits."""
+    from rths.fmi import lanes as lane_master
+
+    compiled = request.param == "compiled"
+    if compiled and not lane_master._compiled_default():
+        pytest.skip("numba is not available")
+    monkeypatch.setattr(lane_master.LaneCosim, "compiled", compiled)
+    calls = []
+    if compiled:
+        real = lane_master._get_lane_steps
+
+        def spy():
+            calls.append(1)
+            return real()
+
+        monkeypatch.setattr(lane_master, "_get_lane_steps", spy)
+    yield request.param
+    # the compiled loop really ran (not the Python fallback)
+    assert bool(calls) == compiled
+
+
 def system(ag, f, preset, actuator, integrator="CR", zeta=0.03, uy=0.01):
     omega = 2.0 * math.pi * f
     parameters = PRESETS.get(preset)
@@ -189,7 +213,7 @@ def test_the_servo_hydraulic_plant_is_refused_by_lanes(lane_cache):
 
 # ----------------------------------------------------------------------------- lanes == native
 @pytest.mark.parametrize("lanes, block", [(1, 4096), (4, 4096), (4, 97)])
-def test_lanes_equal_native_bit_for_bit(lane_cache, monkeypatch, lanes, block):
+def test_lanes_equal_native_bit_for_bit(lane_cache, master_loop, monkeypatch, lanes, block):
     """Presets, integrators, actuator models, compensators, record lengths: each lane is
     the native engine's run exactly, whatever shares the FMU call with it (also when
     the motions are fed in short blocks)."""
@@ -210,7 +234,7 @@ def test_lanes_equal_native_bit_for_bit(lane_cache, monkeypatch, lanes, block):
     )
 
 
-def test_unstable_lanes_are_frozen_at_their_own_step(lane_cache):
+def test_unstable_lanes_are_frozen_at_their_own_step(lane_cache, master_loop):
     """Lanes going unstable at different steps (past the limit; overflowing to a
     non-finite force or acceleration with no limit) next to stable ones of other
     lengths: every lane's summary is frozen where the native engine stops."""
@@ -282,7 +306,9 @@ def restart_systems():
 
 
 @pytest.mark.parametrize("lanes, block", [(2, 4096), (3, 97)])
-def test_lane_pool_restarts_equal_native_bit_for_bit(lane_cache, monkeypatch, lanes, block):
+def test_lane_pool_restarts_equal_native_bit_for_bit(
+    lane_cache, master_loop, monkeypatch, lanes, block
+):
     """Per-lane restart: a lane whose run ended restarts at once with the next system
     (its own clock, state, ring and parameters) while the others go on; every run
     equals the native engine's, bit for bit."""
@@ -545,7 +571,7 @@ def test_pooled_searches_equal_sequential(lane_cache, prepared_runs, lanes):
 
 
 @pytest.mark.parametrize("block", [4096, 97])
-def test_lane_pool_records_the_exact_displacement(lane_cache, monkeypatch, block):
+def test_lane_pool_records_the_exact_displacement(lane_cache, master_loop, monkeypatch, block):
     """A job with ``record`` hands back x_0 … x_{n-1}: the native history[0], bit for bit,
     also when its lane restarted in the middle of a block, next to jobs without."""
     from rths.fmi import lanes as lane_master
@@ -573,3 +599,24 @@ def test_lane_pool_records_the_exact_displacement(lane_cache, monkeypatch, block
         summary, x = out[k]
         assert summary == want.summary
         assert np.array_equal(x, want.history[0])
+
+
+def test_a_failing_fmi_call_is_reported_alike_by_both_loops(lane_cache, monkeypatch):
+    """An FMU refusing a step (here a communication step that is not its fixed step)
+    stops either loop with the same CosimError: FMU, function, time."""
+    from rths.fmi import lanes as lane_master
+    from rths.fmi.instance import CosimError
+
+    systems = mixed_systems(2, seed=7)
+    messages = []
+    for compiled in (True, False):
+        monkeypatch.setattr(lane_master.LaneCosim, "compiled", compiled)
+        cosim = lane_master.get_lane_system(2)
+        cosim.configure(systems)
+        cosim.dt = cosim.dt * 1.5  # the master now sends steps the FMUs refuse
+        with pytest.raises(CosimError) as err:
+            cosim.run([s.ground_acceleration for s in systems], limits=[1.0, 1.0])
+        messages.append(str(err.value))
+        cosim.dt = None
+    assert messages[0] == messages[1]
+    assert messages[0].startswith("Structure 'structure' at t = 0 s: communication step")

@@ -137,6 +137,188 @@ def _after_specimen(buf, acc, exact, row, compare, limits, starts, i, lanes):
     return attention
 
 
+# ----------------------------------------------------------------------------- compiled loop
+# How a call of the compiled step loop ended: a motion block is used up (the
+# master refills it), runs ended at this step (the master hands them back and
+# restarts lanes), an FMI call failed.
+_STOP_BLOCK, _STOP_FINISHED, _STOP_FAILED = 0, 1, 2
+# the integer results: the last completed step, finished lanes, a pending
+# restart, the failure's role, function and status
+_R_I, _R_NFIN, _R_RESTARTING, _R_ROLE, _R_FUNC, _R_STATUS = range(6)
+_ROLES = ("structure", "actuator", "specimen")
+_FUNCS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
+_SET, _STEP, _GET = range(3)
+
+
+def _compiled_default() -> bool:
+    """Whether :class:`LaneCosim` steps with the compiled loop unless told otherwise."""
+    from ..physics import _kernel
+    from . import compiled
+
+    return compiled.AVAILABLE and not _kernel.PURE_PYTHON
+
+
+_lane_steps = None
+
+
+def _get_lane_steps():
+    """The compiled step loop (compiled on first use, cached on disk)."""
+    global _lane_steps
+    if _lane_steps is None:
+        _lane_steps = _make_lane_steps()
+    return _lane_steps
+
+
+def _make_lane_steps():
+    from numba import njit
+
+    from .compiled import _fmi2_do_step, _fmi2_real
+
+    attend_get = _fmi2_real
+
+    @njit(cache=True)
+    def attend(acc, energy, lengths, starts, i, fin, nfin, gS, cS, gP, cP, vr_acc, vr_en, out):
+        """:meth:`LaneCosim._attend` compiled; returns the new ``nfin`` or -1 - status."""
+        p_out = out.ctypes.data
+        for lane in range(acc.shape[0]):
+            flag = acc[lane, _FLAG]
+            if flag == 0.0:
+                continue
+            acc[lane, _FLAG] = 0.0
+            local = i - int(starts[lane])
+            if flag == _NAN_X:
+                s = attend_get(gS, cS, vr_acc.ctypes.data + 4 * lane, 1, p_out)
+                if s > 1:
+                    out[1] = 0.0  # the structure failed
+                    return -1 - s
+                if not abs(out[0]) < math.inf:
+                    acc[lane, _STABLE] = 0.0
+                    acc[lane, _STEPS] = local
+                    acc[lane, _ACTIVE] = 0.0
+                else:
+                    _commit(acc, lane)
+                    if local == lengths[lane]:
+                        acc[lane, _STEPS] = lengths[lane]
+                        acc[lane, _ACTIVE] = 0.0
+                    else:
+                        continue
+            s = attend_get(gP, cP, vr_en.ctypes.data + 4 * lane, 1, p_out)
+            if s > 1:
+                out[1] = 2.0  # the specimen failed
+                return -1 - s
+            energy[lane] = out[0]
+            fin[nfin] = lane
+            nfin += 1
+        return nfin
+
+    @njit(cache=True)
+    def lane_steps(
+        fn, comp, vr, nvr, buf, flags, acc, energy, lengths, starts, compare, lim,
+        AG, EX, REC, base, i, h, restarting, fin, res, vr_acc, vr_en, out, lanes,
+    ):  # fmt: skip
+        """Steps i + 1, i + 2, ... of :meth:`LaneCosim._loop`, until a block is used up,
+        runs ended at a step, or an FMI call failed (see :func:`_loop_compiled`).
+
+        fn[3, 3] int64   set/doStep/get addresses of Structure, Actuator, Specimen
+        comp[3] int64    their component pointers
+        vr[9], nvr[9]    value-reference arrays (addresses) and lengths: S in, S x,
+                         A in, A out, P in, P out, then the three restart blocks
+        """
+        L = lanes
+        b = buf.ctypes.data
+        p0, p1, p3, p4 = b, b + 8 * L, b + 24 * L, b + 32 * L
+        pf = flags.ctypes.data
+        sS, dS, gS = fn[0, 0], fn[0, 1], fn[0, 2]
+        sA, dA, gA = fn[1, 0], fn[1, 1], fn[1, 2]
+        sP, dP, gP = fn[2, 0], fn[2, 1], fn[2, 2]
+        cS, cA, cP = comp[0], comp[1], comp[2]
+        size = AG.shape[0]
+        nfin = 0
+        role, func, status = -1, 0, 0
+        while True:
+            if i + 1 - base >= size:
+                break
+            i += 1
+            t = (i - 1) * h
+            s = _fmi2_real(sS, cS, vr[0], nvr[0], p0)
+            if s > 1:
+                role, func, status = 0, _SET, s
+                break
+            s = _fmi2_do_step(dS, cS, t, h, 1)
+            if s > 1:
+                role, func, status = 0, _STEP, s
+                break
+            s = _fmi2_real(gS, cS, vr[1], nvr[1], p3)
+            if s > 1:
+                role, func, status = 0, _GET, s
+                break
+            if _after_structure(buf, acc, lengths, starts, REC, i - base, i, L):
+                nfin = attend(acc, energy, lengths, starts, i, fin, nfin, gS, cS, gP, cP,
+                              vr_acc, vr_en, out)  # fmt: skip
+                if nfin < 0:
+                    role, func, status = int(out[1]), _GET, -1 - nfin
+                    break
+            s = _fmi2_real(sA, cA, vr[2], nvr[2], p3)
+            if s > 1:
+                role, func, status = 1, _SET, s
+                break
+            s = _fmi2_do_step(dA, cA, t, h, 1)
+            if s > 1:
+                role, func, status = 1, _STEP, s
+                break
+            s = _fmi2_real(gA, cA, vr[3], nvr[3], p4)
+            if s > 1:
+                role, func, status = 1, _GET, s
+                break
+            s = _fmi2_real(sP, cP, vr[4], nvr[4], p4)
+            if s > 1:
+                role, func, status = 2, _SET, s
+                break
+            s = _fmi2_do_step(dP, cP, t, h, 1)
+            if s > 1:
+                role, func, status = 2, _STEP, s
+                break
+            s = _fmi2_real(gP, cP, vr[5], nvr[5], p1)
+            if s > 1:
+                role, func, status = 2, _GET, s
+                break
+            if restarting:
+                # every FMU restarted its lanes at this step: back to 0
+                flags[:] = 0.0
+                for k in range(3):
+                    s = _fmi2_real(fn[k, 0], comp[k], vr[6 + k], nvr[6 + k], pf)
+                    if s > 1:
+                        role, func, status = k, _SET, s
+                        break
+                if role >= 0:
+                    break
+                restarting = False
+            if _after_specimen(buf, acc, EX, i - base, compare, lim, starts, i, L):
+                nfin = attend(acc, energy, lengths, starts, i, fin, nfin, gS, cS, gP, cP,
+                              vr_acc, vr_en, out)  # fmt: skip
+                if nfin < 0:
+                    role, func, status = int(out[1]), _GET, -1 - nfin
+                    break
+            if nfin > 0:
+                break
+            row = i - base
+            for lane in range(L):
+                buf[lane] = AG[row, lane]
+        res[_R_I] = i
+        res[_R_NFIN] = nfin if nfin > 0 else 0
+        res[_R_RESTARTING] = 1 if restarting else 0
+        res[_R_ROLE] = role
+        res[_R_FUNC] = func
+        res[_R_STATUS] = status
+        if role >= 0:
+            return _STOP_FAILED
+        if nfin > 0:
+            return _STOP_FINISHED
+        return _STOP_BLOCK
+
+    return lane_steps
+
+
 class LaneCosim:
     """The RTHS loop of lane FMU instances (L systems), configured and run by the master.
 
@@ -147,6 +329,11 @@ class LaneCosim:
     lanes : int
         L of these FMUs.
     """
+
+    #: True: step with the numba-compiled loop (:func:`_make_lane_steps`) when the
+    #: instances' FMI functions are C functions; False: the Python loop; None: the
+    #: compiled loop when numba is there (and ``RTHS_PURE_PYTHON`` is not set)
+    compiled: bool | None = None
 
     def __init__(self, fmus: Mapping[str, str | os.PathLike], lanes: int):
         L = self.lanes = require_lanes(lanes)
@@ -175,6 +362,13 @@ class LaneCosim:
         self._vr_restart = [inst.refs(*names("restart")) for inst in (s, a, p)]
         self._flags = np.zeros(L)
         self._p_flags = self._flags.ctypes.data_as(ctypes.POINTER(_F64))
+        # what the compiled loop reads for a lane that needs attention
+        self._vr_acc = np.array(
+            [s.variables[f"acceleration_{lane}"].valueReference for lane in range(L)], np.uint32
+        )
+        self._vr_energy = np.array(
+            [p.variables[f"energy_state_{lane}"].valueReference for lane in range(L)], np.uint32
+        )
         self._params: list[dict] = [{} for _ in range(L)]
         self._state = None
         self._done: list = [None] * L
@@ -403,6 +597,107 @@ class LaneCosim:
         self._params[lane] = new
 
     def _loop(self, next_job, outbox):
+        """The step loop: compiled when it can be (:attr:`compiled`), else in Python."""
+        compiled = _compiled_default() if self.compiled is None else self.compiled
+        plan = self._compiled_plan() if compiled else None
+        if plan is None:
+            return self._loop_python(next_job, outbox)
+        return self._loop_compiled(next_job, outbox, plan)
+
+    def _compiled_plan(self):
+        """The compiled loop's fixed arguments, or None when an instance's FMI functions
+        are not C functions (e.g. replaced by Python ones) or numba is missing."""
+        try:
+            fn = np.array(
+                [
+                    [ctypes.cast(f, ctypes.c_void_p).value or 0 for f in
+                     (inst.set_real, inst.do_step, inst.get_real)]
+                    for inst in self.instances
+                ],
+                np.int64,
+            )  # fmt: skip
+            steps = _get_lane_steps()
+        except (TypeError, ctypes.ArgumentError, ImportError):
+            return None
+        if not fn.all():
+            return None
+        refs = [self._vr_s_in, self._vr_s_x, self._vr_a_in, self._vr_a_out,
+                self._vr_p_in, self._vr_p_out, *self._vr_restart]  # fmt: skip
+        vr = np.array([ctypes.addressof(array) for array, _ in refs], np.int64)
+        nvr = np.array([size.value for _, size in refs], np.int64)
+        return steps, fn, vr, nvr
+
+    def _loop_compiled(self, next_job, outbox, plan):
+        """:meth:`_loop_python` with its steps compiled (:func:`_make_lane_steps`).
+
+        The compiled function makes the steps, with the same calls, bookkeeping
+        and attention to flagged lanes in the same order, until runs end at a
+        step (then this method hands them back and restarts lanes, as the
+        Python loop does), a motion block is used up, or an FMI call fails.
+        """
+        lane_steps, fn, vr, nvr = plan
+        S, A, P = self.structure, self.actuator, self.specimen
+        if any(inst.failed for inst in self.instances):
+            raise CosimError("configure() the lanes again after a failure")
+        L = self.lanes
+        buf = self.buffer
+        lengths, starts, compare, lim, acc, energy, blocks = self._state
+        p1, p3, p4 = self._ptr[1], self._ptr[3], self._ptr[4]
+        vSx, nSx = self._vr_s_x
+        vAout, nAout = self._vr_a_out
+        vPout, nPout = self._vr_p_out
+        restarts = [(inst, *self._vr_restart[k]) for k, inst in enumerate(self.instances)]
+        flags, p_flags = self._flags, self._p_flags
+        h = self.dt
+        finished = self._finished
+        finished.clear()
+        comp = np.array([int(inst.component.value or 0) for inst in self.instances], np.int64)
+        fin = np.zeros(L, np.int64)
+        res = np.zeros(6, np.int64)
+        out = np.zeros(2)
+
+        # t_0: the outputs after initialisation
+        if (s := S.get_real(S.component, vSx, nSx, p3)) > 1:
+            raise S.fail("fmi2GetReal", s, 0.0)
+        if (s := A.get_real(A.component, vAout, nAout, p4)) > 1:
+            raise A.fail("fmi2GetReal", s, 0.0)
+        if (s := P.get_real(P.component, vPout, nPout, p1)) > 1:
+            raise P.fail("fmi2GetReal", s, 0.0)
+        ag_slot = buf[:L]
+        AG, EX, base = blocks.fill(0)
+        REC = blocks.rec
+        ag_slot[:] = AG[0]
+        restarting = False
+        i = 0
+        while True:
+            stop = lane_steps(
+                fn, comp, vr, nvr, buf, flags, acc, energy, lengths, starts, compare, lim,
+                AG, EX, REC, base, i, h, restarting, fin, res, self._vr_acc, self._vr_energy,
+                out, L,
+            )  # fmt: skip
+            i = int(res[_R_I])
+            restarting = bool(res[_R_RESTARTING])
+            if stop == _STOP_FAILED:
+                inst = self.instances[int(res[_R_ROLE])]
+                raise inst.fail(_FUNCS[int(res[_R_FUNC])], int(res[_R_STATUS]), (i - 1) * h)
+            if stop == _STOP_BLOCK:
+                AG, EX, base = blocks.fill(i + 1)
+                continue
+            finished.extend(int(lane) for lane in fin[: int(res[_R_NFIN])])
+            t = (i - 1) * h
+            restarting = self._next_runs(next_job, i, base)
+            if restarting:
+                for inst, vrs, n in restarts:
+                    if (s := inst.set_real(inst.component, vrs, n, p_flags)) > 1:
+                        raise inst.fail("fmi2SetReal", s, t)
+            while outbox:
+                yield outbox.pop(0)
+            if not restarting and not acc[:, _ACTIVE].any():
+                self.global_steps = i  # what a benchmark reads: steps of the loop
+                break
+            ag_slot[:] = AG[i - base]
+
+    def _loop_python(self, next_job, outbox):
         S, A, P = self.structure, self.actuator, self.specimen
         if any(inst.failed for inst in self.instances):
             raise CosimError("configure() the lanes again after a failure")
