@@ -175,8 +175,9 @@ def _peak_memory(tasks) -> int:
 
 @pytest.mark.slow
 def test_memory_stays_flat_as_the_batch_grows(tmp_path):
-    """10 vs 100 tasks through 4 lanes: the peak grows far less than 10x (tasks in
-    flight keep summaries; at most L + 2 are in flight)."""
+    """10 vs 100 tasks through 4 lanes: the peak stays about the same (tasks in
+    flight keep summaries; at most L + 2 are in flight; a finished or dropped run
+    keeps no system, motion or reference)."""
     rec = _record(tmp_path, 0.4, "short")
     freqs = ", ".join(str(1.0 + 0.05 * k) for k in range(50))
     study = _study(
@@ -198,4 +199,5 @@ def test_memory_stays_flat_as_the_batch_grows(tmp_path):
     # grow is what the batch itself keeps
     _peak_memory(tasks)
     small, large = _peak_memory(tasks[:10]), _peak_memory(tasks)
-    assert large < 2.0 * small, (small, large)
+    # measured 0.90 MB vs 0.98 MB: finished runs free their systems at once
+    assert large < 1.5 * small, (small, large)

@@ -136,6 +136,9 @@ class _Ticket:
             hub.tickets.discard(self)
             if self.waiter:
                 hub.computing += 1  # the task's thread runs Python again
+            # job.done is this ticket's method: drop the cycle, so that the run's
+            # system and motion are freed now rather than by a later gc pass
+            self.job = None
         self.event.set()
 
 
@@ -258,8 +261,16 @@ class _LaneClient:
             for ticket in self.memo.values():
                 if ticket.state == _QUEUED:
                     ticket.state = _FINISHED
+                    ticket.job = None  # what stays in the queue until popped: no motion
                     self.hub.tickets.discard(ticket)
             self.memo.clear()
+            queue = self.hub.queue
+            live = [entry for entry in queue if entry[2].state == _QUEUED]
+            if len(live) < len(queue) // 2:
+                # dropped runs left in the queue by finished tasks: the queue stays
+                # as long as the runs in flight, not the batch
+                queue[:] = live
+                heapq.heapify(queue)
 
 
 def _work(hub: _Hub, task: Task, outbox: list) -> None:
