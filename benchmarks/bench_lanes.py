@@ -21,9 +21,13 @@ with numba when the host Python has it; the pure-Python figure comes from
 the same benchmark in a subprocess with ``RTHS_PURE_PYTHON=1`` (which also
 makes the native engine pure Python there: only its lane figure is shown).
 
-*master*: the lane master's own work per step (two compiled bookkeeping
-calls, the Python loop making nine calls): the same loop with every FMI
-function replaced by a Python function returning fmi2OK, divided by L n.
+*lanes* is the lane master with its numba-compiled step loop (the FMI
+functions called by address, the default); *Py loop* the same master with its
+Python loop (ctypes calls, compiled bookkeeping).
+
+*master*: the lane master's own work per step: the compiled loop with every
+FMI function replaced by a C no-op returning fmi2OK (``c_fmus.build_noop_library``),
+divided by L n; *Py mst* the Python loop with Python no-ops.
 
 *searches*: the critical-delay searches of ``--records`` far-field records
 (1 Hz, zeta = 0.05, Bouc-Wen stiffness-moderate at strength ratio 4, pure
@@ -105,16 +109,26 @@ def best(fn, reps: int) -> float:
 
 
 def lane_figures(lane_counts, duration, reps, native=True) -> dict:
-    """us per run-step for each L: lanes, native, master's share."""
+    """us per run-step for each L: lanes (compiled and Python master loop), native,
+    and the master's own cost with no-op FMI functions (both loops)."""
+    from rths.fmi import lanes as lane_master
+
+    noop = _noop_library()
     out = {}
     for L in lane_counts:
         syst = systems(L, duration)
         n = len(syst[0].ground_acceleration)
         engine = LaneEngine(L)
         limits = [10.0] * L
-        engine.run_many(syst, limits=limits)  # extraction, JIT
-        t_lanes = best(lambda e=engine, y=syst, lim=limits: e.run_many(y, limits=lim), reps)
-        row = {"lanes_us": 1e6 * t_lanes / (L * n)}
+        cosim = engine.system()
+        row = {}
+        results = {}
+        for label, flag in (("lanes_py_us", False), ("lanes_us", True)):
+            cosim.compiled = flag
+            results[label] = engine.run_many(syst, limits=limits)  # extraction, JIT
+            t = best(lambda e=engine, y=syst, lim=limits: e.run_many(y, limits=lim), reps)
+            row[label] = 1e6 * t / (L * n)
+        cosim.compiled = None
         if native:
             nat = NativeEngine()
             for s in syst:
@@ -122,13 +136,12 @@ def lane_figures(lane_counts, duration, reps, native=True) -> dict:
             t_nat = best(lambda e=nat, y=syst: [e.run(s, limit=10.0) for s in y], reps)
             row["native_us"] = 1e6 * t_nat / (L * n)
             # the same answers (asserted here only as a sanity check of the benchmark)
-            same = all(
-                a.summary == nat.run(s, limit=10.0).summary
-                for a, s in zip(engine.run_many(syst, limits=limits), syst, strict=True)
-            )
-            row["identical"] = same
-        # the master alone: every FMI call a no-op returning fmi2OK
-        cosim = engine.system()
+            want = [nat.run(s, limit=10.0).summary for s in syst]
+            row["identical"] = all(
+                [a.summary for a in r] == want for r in results.values()
+            )  # fmt: skip
+        motions = [s.ground_acceleration for s in syst]
+        # the master alone, Python loop: every FMI call a Python no-op returning fmi2OK
         cosim.configure(syst)
         saved = {}
 
@@ -139,18 +152,54 @@ def lane_figures(lane_counts, duration, reps, native=True) -> dict:
             saved[inst] = (inst.set_real, inst.do_step, inst.get_real)
             inst.set_real = inst.do_step = inst.get_real = ok
         try:
-            t_master = best(
-                lambda c=cosim, y=syst, lim=limits: c.run(
-                    [s.ground_acceleration for s in y], None, lim
-                ),
-                reps,
-            )
+            t_master = best(lambda c=cosim, m=motions, lim=limits: c.run(m, None, lim), reps)
         finally:
             for inst, (s_, d_, g_) in saved.items():
                 inst.set_real, inst.do_step, inst.get_real = s_, d_, g_
-        row["master_us"] = 1e6 * t_master / (L * n)
+        row["master_py_us"] = 1e6 * t_master / (L * n)
+        # the master alone, compiled loop: C no-op FMI functions at the same addresses
+        if noop is not None and lane_master._compiled_default():
+            plan_of = lane_master.LaneCosim._compiled_plan
+
+            def noop_plan(self, plan_of=plan_of):
+                steps, fn, vr, nvr = plan_of(self)
+                fn = np.array([noop] * 3, np.int64)
+                return steps, fn, vr, nvr
+
+            cosim.configure(syst)
+            lane_master.LaneCosim._compiled_plan = noop_plan
+            try:
+                t_cc = best(lambda c=cosim, m=motions, lim=limits: c.run(m, None, lim), reps)
+            finally:
+                lane_master.LaneCosim._compiled_plan = plan_of
+            row["master_us"] = 1e6 * t_cc / (L * n)
         out[L] = row
     return out
+
+
+_NOOP = []
+
+
+def _noop_library():
+    """Addresses [set, doStep, get] of C no-op FMI functions, or None (no C compiler)."""
+    import tempfile
+
+    import c_fmus
+
+    from rths.fmi import compiled
+
+    if c_fmus.compiler() is None or not compiled.AVAILABLE:
+        return None
+    if not _NOOP:
+        tmp = tempfile.mkdtemp(prefix="rths-bench-noop-")
+        lib = c_fmus.build_noop_library(tmp)
+        _NOOP.append(
+            [
+                compiled.function_address(lib, f)
+                for f in ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
+            ]
+        )
+    return _NOOP[0]
 
 
 def single_fmu_figure(duration, reps) -> float:
@@ -332,16 +381,28 @@ def main() -> None:
     single = single_fmu_figure(min(args.duration, 5.0), args.reps)
     print(f"\nus per run-step, {args.duration:g} s Bouc-Wen runs at 1024 Hz, Gauss-Seidel")
     print(f"single-system FMUs (FmuEngine, today's): {single:.2f} us")
-    head = f"{'L':>4} {'native':>8} {'lanes':>8} {'ratio':>7} {'master':>8} {'share':>6} {'pure-Py':>8} {'same':>5}"
+    head = (
+        f"{'L':>4} {'native':>8} {'lanes':>8} {'ratio':>7} {'Py loop':>8} {'ratio':>7} "
+        f"{'master':>8} {'share':>6} {'Py mst':>8} {'pure-Py':>8} {'same':>5}"
+    )
     print(head)
+    nan = float("nan")
     for L, row in figures.items():
         ratio = row["lanes_us"] / row["native_us"]
-        share = row["master_us"] / row["lanes_us"]
-        p = pure.get(L, {}).get("lanes_us", float("nan"))
+        ratio_py = row["lanes_py_us"] / row["native_us"]
+        master = row.get("master_us", nan)
+        share = master / row["lanes_us"]
+        p = pure.get(L, {}).get("lanes_us", nan)
         print(
             f"{L:>4} {row['native_us']:8.3f} {row['lanes_us']:8.3f} {ratio:6.1f}x "
-            f"{row['master_us']:8.3f} {100 * share:5.0f}% {p:8.2f} {str(row['identical']):>5}"
+            f"{row['lanes_py_us']:8.3f} {ratio_py:6.1f}x {master:8.3f} {100 * share:5.0f}% "
+            f"{row['master_py_us']:8.3f} {p:8.2f} {str(row['identical']):>5}"
         )
+    print(
+        "lanes: the compiled lane master; Py loop: its Python loop (ctypes calls); master: "
+        "the compiled loop alone with C no-op FMI functions (share of lanes); Py mst: the "
+        "Python loop alone with Python no-ops"
+    )
     if args.records > 0:
         s = searches(args.records)
         print(

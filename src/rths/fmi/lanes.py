@@ -607,6 +607,8 @@ class LaneCosim:
     def _compiled_plan(self):
         """The compiled loop's fixed arguments, or None when an instance's FMI functions
         are not C functions (e.g. replaced by Python ones) or numba is missing."""
+        if not _compiled_default():
+            return None
         try:
             fn = np.array(
                 [
