@@ -15,8 +15,12 @@ where x is the structure's computed displacement (the command).
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -24,7 +28,7 @@ from ..errors import RthsInputError, require_positive
 from ..motions import MAX_PGA_G, G
 from ..physics import boucwen, integrators
 from ..physics.actuators import Actuator
-from .engine import NativeEngine, RawRun
+from .engine import SUMMARY_FIELDS, NativeEngine, RawRun
 from .engines import Engine, get_engine
 from .system import ResolvedSpecimen, Structure, System
 
@@ -163,11 +167,17 @@ def resolve_yield_displacement(
     if specimen.strength_ratio is None:
         return None
     engine = engine or NativeEngine()
-    elastic_system = System(
-        structure, ResolvedSpecimen.linear(structure), Actuator(), integrator, dt, ag
-    )
-    elastic = engine.run(elastic_system)
-    peak = elastic.summary["peak_displacement"]
+    elastic = engine.run(_elastic_system(ag, dt, structure, integrator))
+    return _strength_yield(elastic.summary["peak_displacement"], specimen)
+
+
+def _elastic_system(ag: np.ndarray, dt: float, structure: Structure, integrator: str) -> System:
+    """The elastic run that resolves a strength ratio: rths's linear spring, ideal actuator."""
+    return System(structure, ResolvedSpecimen.linear(structure), Actuator(), integrator, dt, ag)
+
+
+def _strength_yield(peak: float, specimen: Specimen) -> float:
+    """u_y [m] from the elastic run's peak displacement ``peak`` [m] and the strength ratio."""
     if not peak > 0.0:
         raise RthsInputError(
             "the ground motion is zero: a strength ratio needs an elastic response"
@@ -283,13 +293,42 @@ def prepare(
     exact_eng = eng.exact_engine() if hasattr(eng, "exact_engine") else eng
     elastic_eng = eng.elastic_engine() if hasattr(eng, "elastic_engine") else eng
     uy = resolve_yield_displacement(ag, dt, structure, specimen, integrator, elastic_eng)
-    system = System(
+    system = _exact_system(ag, dt, structure, specimen, integrator, uy)
+    exact = exact_eng.run(system, record=True, limit=_exact_limit(ag, structure, uy))
+    return _prepared(ag, system, specimen, uy, eng, exact)
+
+
+def _exact_system(
+    ag: np.ndarray,
+    dt: float,
+    structure: Structure,
+    specimen: Specimen,
+    integrator: str,
+    uy: float | None,
+) -> System:
+    """The exact run's system: the specimen with u_y [m] resolved, the ideal actuator."""
+    return System(
         structure, specimen.resolve(structure, uy), Actuator(), integrator, dt, ag
     ).validate()
+
+
+def _exact_limit(ag: np.ndarray, structure: Structure, uy: float | None) -> float:
+    """|x| [m] beyond which the exact run under ``ag`` [m/s2] has diverged."""
     # the exact run itself may not blow up; a generous bound catches a broken model
     peak_ag = float(np.max(np.abs(ag)))
-    scale = max(uy or 0.0, peak_ag / structure.omega**2, 1e-12)
-    exact = exact_eng.run(system, record=True, limit=1e6 * scale)
+    return 1e6 * max(uy or 0.0, peak_ag / structure.omega**2, 1e-12)
+
+
+def _prepared(
+    ag: np.ndarray,
+    system: System,
+    specimen: Specimen,
+    uy: float | None,
+    engine: Engine,
+    exact: RawRun,
+) -> PreparedRun:
+    """The prepared run of ``system``'s exact run ``exact`` (its x history in row 0)."""
+    dt = system.dt
     if not exact.summary["stable"]:
         raise RthsInputError(
             f"the exact (zero-delay) run diverged at t = {exact.summary['steps'] * dt:.3f} s: "
@@ -299,10 +338,10 @@ def prepare(
     return PreparedRun(
         ag,
         dt,
-        structure,
+        system.structure,
         specimen,
-        integrator,
-        eng,
+        system.integrator,
+        engine,
         system,
         uy,
         exact,
@@ -346,9 +385,222 @@ def simulate(
     return simulate_acceleration(ag, dt, structure, specimen, actuator, integrator, engine, history)
 
 
+class RunCase(NamedTuple):
+    """One exact + delayed run of :func:`simulate_many`: :func:`simulate`'s arguments.
+
+    Attributes
+    ----------
+    motion : rths.motions.Motion
+        Resampled onto ``dt`` (linear interpolation), as :func:`simulate` does.
+    structure, specimen, actuator
+        The structure, the specimen, the actuator under study.
+    integrator : str
+        One of :data:`rths.physics.integrators.INTEGRATORS`.
+    dt : float
+        Integration time step [s].
+    """
+
+    motion: Any
+    structure: Structure
+    specimen: Specimen
+    actuator: Actuator
+    integrator: str = "CR"
+    dt: float = integrators.DEFAULT_DT
+
+
+def simulate_many(
+    cases: Iterable[RunCase],
+    engine: str | Engine = "native",
+    lanes: int | None = None,
+) -> list[RunSummary]:
+    """The summaries of many :func:`simulate` runs: ``simulate(*case).summary`` per case.
+
+    On the ``fmu`` engine (rths's own FMUs, Gauss-Seidel) the runs go through
+    one lane pool (:class:`rths.fmi.lanes.LaneEngine`, min(L, cases) lanes):
+    each case's elastic run (a strength ratio), exact run and delayed run are
+    jobs, the next one queued as soon as the previous one ends, the cases with
+    the most steps left first. Every summary equals the single-system FMU
+    engine's and the native engine's, field for field and bit for bit. Cases
+    the lanes cannot run (the servo-hydraulic actuator), other engines and
+    ``lanes=1`` run :func:`simulate` one by one.
+
+    Parameters
+    ----------
+    cases : iterable of RunCase
+        The runs.
+    engine : str or Engine
+        ``native``, ``fmu`` or an engine object.
+    lanes : int, optional
+        L of the lane FMUs (default :data:`rths.batch.lanes.DEFAULT_FMU_LANES`;
+        1: the single-system FMUs, case by case). Only for the ``fmu`` engine.
+
+    Returns
+    -------
+    list of RunSummary
+        One per case, in the order of ``cases``.
+
+    Raises
+    ------
+    RthsInputError
+        The error :func:`simulate` raises for the first case (in order) that
+        has one, after the other cases ran.
+    """
+    cases = [RunCase(*c) for c in cases]
+    eng = get_engine(engine) if isinstance(engine, str) else engine
+    L = _pool_lanes(eng, lanes)
+    out: list[RunSummary | None] = [None] * len(cases)
+    errors: dict[int, RthsInputError] = {}
+    single: list[int] = []
+    by_dt: dict[float, list[_LaneCase]] = {}
+    for k, case in enumerate(cases):
+        if L <= 1 or case.actuator.model == "servo-hydraulic":
+            # no lane FMU for the servo-hydraulic plant (it needs the specimen's force)
+            single.append(k)
+            continue
+        try:
+            ag = _check_motion(case.motion.resampled(case.dt).acceleration, case.dt)
+            case.structure.validate()
+            case.specimen.validate()
+        except RthsInputError as exc:
+            errors[k] = exc
+            continue
+        by_dt.setdefault(float(case.dt), []).append(_LaneCase(k, case, ag, eng, out, errors))
+    for group in by_dt.values():
+        _run_lane_cases(group, min(L, len(group)))
+    for k in single:
+        if errors and k > min(errors):
+            break  # simulate() one by one would have stopped at that error
+        try:
+            out[k] = simulate(*cases[k], engine=eng).summary
+        except RthsInputError as exc:
+            errors[k] = exc
+    if errors:
+        raise errors[min(errors)]
+    return out  # type: ignore[return-value]
+
+
+def _pool_lanes(engine: Engine, lanes: int | None) -> int:
+    """The lanes ``engine`` runs many cases with: 1 for anything but rths's own FMUs."""
+    if getattr(engine, "name", None) != "fmu":
+        return 1
+    # a user's FMU, another FMU set or the Jacobi master have no lane FMUs
+    if getattr(engine, "user", None) or getattr(engine, "fmus", None) is not None:
+        return 1
+    if getattr(engine, "coupling", None) != "gauss-seidel":
+        return 1
+    if lanes is None:
+        from ..batch.lanes import DEFAULT_FMU_LANES
+
+        return DEFAULT_FMU_LANES
+    if isinstance(lanes, bool) or not isinstance(lanes, int) or lanes < 1:
+        raise RthsInputError(f"lanes must be a whole number >= 1, got {lanes!r}")
+    return lanes
+
+
+class _LaneCase:
+    """One case of :func:`simulate_many` in a lane pool: its runs as jobs, one after another.
+
+    :func:`prepare` and :meth:`PreparedRun.run` in stages: the elastic run of a
+    strength ratio, the exact run (its x history kept), the delayed run.
+    Each stage's job is queued by the previous one's end (``done``), with the
+    steps the case still has to run as its priority.
+    """
+
+    def __init__(self, index, case, ag, engine, out, errors):
+        self.index, self.case, self.ag, self.engine = index, case, ag, engine
+        self.out, self.errors = out, errors
+        self.prepared: PreparedRun | None = None
+        self.push = None
+
+    def start(self, push) -> None:
+        """Queue the case's first job with ``push(job, remaining_steps)``."""
+        self.push = push
+        self._guard(self._first)()
+
+    def _first(self) -> None:
+        case, n = self.case, len(self.ag)
+        if case.specimen.yield_displacement is not None:
+            self._exact(float(case.specimen.yield_displacement))
+        elif case.specimen.strength_ratio is None:
+            self._exact(None)
+        else:
+            system = _elastic_system(self.ag, case.dt, case.structure, case.integrator)
+            self._job(system, None, math.inf, self._elastic_done, False, 3 * n)
+
+    def _job(self, system, x_exact, limit, done, record, remaining) -> None:
+        from ..fmi.lanes import LaneJob
+
+        self.push(LaneJob(system, x_exact, limit, self._guard(done), record), remaining)
+
+    def _guard(self, done):
+        def guarded(*args):
+            try:
+                done(*args)
+            except RthsInputError as exc:
+                self.errors[self.index] = exc
+                self.prepared = None
+
+        return guarded
+
+    def _elastic_done(self, summary) -> None:
+        self._exact(_strength_yield(summary["peak_displacement"], self.case.specimen))
+
+    def _exact(self, uy) -> None:
+        case = self.case
+        system = _exact_system(self.ag, case.dt, case.structure, case.specimen, case.integrator, uy)
+        self.uy, self.system = uy, system
+        limit = _exact_limit(self.ag, case.structure, uy)
+        self._job(system, None, limit, self._exact_done, True, 2 * len(self.ag))
+
+    def _exact_done(self, summary, x) -> None:
+        exact = RawRun(_fields(summary), x[np.newaxis, :])
+        self.prepared = p = _prepared(
+            self.ag, self.system, self.case.specimen, self.uy, self.engine, exact
+        )
+        actuator = self.case.actuator
+        actuator.validate()
+        self._job(
+            p.system.with_actuator(actuator),
+            p.exact_displacement,
+            p.limit,
+            self._delayed_done,
+            False,
+            len(self.ag),
+        )
+
+    def _delayed_done(self, summary) -> None:
+        self.out[self.index] = self.prepared._summarise(RawRun(_fields(summary), None))
+        self.prepared = None  # the exact history is no longer needed
+
+
+def _fields(summary: dict) -> dict:
+    """A lane run's summary as the native engine's (its fields only)."""
+    return {name: summary[name] for name in SUMMARY_FIELDS}
+
+
+def _run_lane_cases(group: list[_LaneCase], lanes: int) -> None:
+    """Every case of ``group`` (one dt) through a pool of ``lanes`` lanes."""
+    from ..fmi.lanes import LaneEngine  # lazy: fmpy only with FMUs
+
+    queue: list = []
+    order = itertools.count()
+
+    def push(job, remaining) -> None:
+        heapq.heappush(queue, (-remaining, next(order), job))
+
+    for case in group:
+        case.start(push)
+
+    def next_job():
+        return heapq.heappop(queue)[2] if queue else None
+
+    LaneEngine(lanes).run_jobs(next_job)
+
+
 __all__ = [
     "Actuator",
     "PreparedRun",
+    "RunCase",
     "RunResult",
     "ResolvedSpecimen",
     "RunSummary",
@@ -358,4 +610,5 @@ __all__ = [
     "prepare",
     "simulate",
     "simulate_acceleration",
+    "simulate_many",
 ]
