@@ -380,7 +380,10 @@ class LaneCosim:
             (self.specimen, "specimen"),
         ):
             reals, real_vrs, strings, string_vrs = [], [], [], []
-            for k, v in new[role].items():
+            # a parameter the new run leaves out (a Bouc-Wen override, the sub-step)
+            # goes back to the FMU's default, not the lane's previous run's value
+            values = {k: inst.variables[f"{k}_{lane}"].start for k in old[role].keys() - new[role]}
+            for k, v in {**values, **new[role]}.items():
                 if old[role].get(k) == v:
                     continue
                 var = inst.variables[f"{k}_{lane}"]

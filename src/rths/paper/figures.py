@@ -15,7 +15,7 @@ from ..report import probe_columns
 from ..report.labels import motion_label
 from ..report.runplots import save_delay_sweep_figure, save_hysteresis_figure, save_run_figure
 from ..simulation.engines import get_engine
-from ..simulation.run import Actuator, Specimen, Structure, simulate
+from ..simulation.run import Actuator, RunCase, Specimen, Structure, simulate, simulate_many
 from .experiments import _r
 from .runs import _FIG1_DT, _FIG6_MOTION
 from .table4 import PAPER
@@ -27,38 +27,49 @@ __all__ = [
 ]
 
 
-def fig1(out: Path, engine: str = "native", motions: str = "farfield") -> dict[str, Any]:
+def fig1(
+    out: Path, engine: str = "native", motions: str = "farfield", lanes: int | None = None
+) -> dict[str, Any]:
     """Fig. 1: linear 2 Hz, 2 % damping, 2 ms; rank the records against the seed.
 
     Every component is run unscaled and FEMA-normalised; the score is the sum
     of the relative differences to the seed's 45.5 mm and 54.1 %. The best
     candidate and ``farfield/2/b`` (whose exact peak matches the seed's
     implied 45.5 / 0.541 = 84.1 mm) are drawn.
+
+    On the ``fmu`` engine the ranking runs go through one lane pool of
+    ``lanes`` lanes (:func:`rths.simulation.run.simulate_many`; default
+    :data:`rths.batch.lanes.DEFAULT_FMU_LANES`, 1: the single-system FMUs);
+    the two drawn runs, which need every history column, through the
+    single-system FMUs. ``fig1.json`` is the same on every engine.
     """
     out.mkdir(parents=True, exist_ok=True)
     eng = get_engine(engine)
     structure, specimen, act = Structure(2.0, 0.02), Specimen("linear"), Actuator(delay=0.002)
     paper = PAPER["fig1"]
-    cands = []
+    keys, cases = [], []
     for mid in resolve_suite(motions):
         m0 = load_motion(mid)
         for norm in (False, True):
             m = fema_normalized(m0) if norm else m0
-            s = simulate(m, structure, specimen, act, dt=_FIG1_DT, engine=eng).summary
-            diff_mm = 1e3 * s.max_error_pct / 100.0 * s.exact_peak_displacement
-            score = abs(diff_mm / paper["max_difference_mm"] - 1) + abs(
-                s.max_error_pct / paper["max_error_pct"] - 1
-            )
-            cands.append(
-                {
-                    "motion": mid,
-                    "fema_normalized": norm,
-                    "max_difference_mm": _r(diff_mm, 2),
-                    "max_error_pct": _r(s.max_error_pct, 2),
-                    "exact_peak_mm": _r(1e3 * s.exact_peak_displacement, 2),
-                    "score": _r(score, 4),
-                }
-            )
+            keys.append((mid, norm))
+            cases.append(RunCase(m, structure, specimen, act, dt=_FIG1_DT))
+    cands = []
+    for (mid, norm), s in zip(keys, simulate_many(cases, eng, lanes), strict=True):
+        diff_mm = 1e3 * s.max_error_pct / 100.0 * s.exact_peak_displacement
+        score = abs(diff_mm / paper["max_difference_mm"] - 1) + abs(
+            s.max_error_pct / paper["max_error_pct"] - 1
+        )
+        cands.append(
+            {
+                "motion": mid,
+                "fema_normalized": norm,
+                "max_difference_mm": _r(diff_mm, 2),
+                "max_error_pct": _r(s.max_error_pct, 2),
+                "exact_peak_mm": _r(1e3 * s.exact_peak_displacement, 2),
+                "score": _r(score, 4),
+            }
+        )
     cands.sort(key=lambda c: c["score"])
     drawn = [cands[0]] + [
         c for c in cands if c["motion"] == _FIG6_MOTION and not c["fema_normalized"]

@@ -223,8 +223,8 @@ def reproduce(
     workers : int, optional
         Local worker processes per study (default ``os.cpu_count()``).
     lanes : int, optional
-        Systems per lane FMU call for the studies on the ``fmu`` engine
-        (default :data:`rths.batch.lanes.DEFAULT_FMU_LANES`; 1: the single-system
+        Systems per lane FMU call for the studies and Fig. 1's runs on the ``fmu``
+        engine (default :data:`rths.batch.lanes.DEFAULT_FMU_LANES`; 1: the single-system
         FMUs; :func:`rths.batch.orchestration.run_study`).
     studies : str or Path, optional
         Directory of the ``paper-*.toml`` files (default :func:`studies_dir`).
@@ -322,7 +322,7 @@ def reproduce(
         )
     if "fig1" in wanted:
         t0 = time.perf_counter()
-        res["fig1"] = fig1(root / "fig1", engine, QUICK_MOTIONS if quick else "farfield")
+        res["fig1"] = fig1(root / "fig1", engine, QUICK_MOTIONS if quick else "farfield", lanes)
         res["timings_s"]["fig1"] = _r(time.perf_counter() - t0, 1)
         log(f"fig1: {res['timings_s']['fig1']:.1f} s")
     if "fig2" in wanted:
