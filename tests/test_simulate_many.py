@@ -22,6 +22,7 @@ from rths.motions import Motion
 from rths.paper.figures import fig1
 from rths.physics.actuators import Actuator
 from rths.simulation.engine import NativeEngine
+from rths.simulation.engines import get_engine
 from rths.simulation.run import (
     RunCase,
     Specimen,
@@ -135,6 +136,11 @@ def test_other_engines_and_one_lane_run_simulate_case_by_case(fmu_paths, cases):
     expected = [bits(simulate(*c, engine="native").summary) for c in few]
     assert [bits(s) for s in simulate_many(few, "native")] == expected
     assert [bits(s) for s in simulate_many(few, "fmu", lanes=1)] == expected
+    # the lanes are Gauss-Seidel: a Jacobi master runs the single-system FMUs
+    jacobi = get_engine("fmu", "jacobi")
+    expected = [bits(simulate(*c, engine=jacobi).summary) for c in few]
+    assert expected != [bits(simulate(*c, engine="native").summary) for c in few]
+    assert [bits(s) for s in simulate_many(few, jacobi, lanes=LANES)] == expected
 
 
 def test_servo_hydraulic_cases_fall_back_to_the_single_system_fmus(fmu_paths, cases):
@@ -153,18 +159,18 @@ def test_the_first_case_in_order_with_an_error_raises_simulates_error(fmu_paths,
         Specimen("none", strength_ratio=4.0),
         Actuator(0.002),
     )
-    bad_structure = cases[0]._replace(structure=Structure(-1.0, 0.02))
+    bad_structure = cases[5]._replace(structure=Structure(-1.0, 0.02))
     with pytest.raises(RthsInputError) as expected:
         simulate(*zero)
     # the zero motion fails in the pool (its elastic run), after the bad structure
     # was refused up front: the first case in order wins, as simulate() in a loop
     with pytest.raises(RthsInputError) as got:
-        simulate_many([cases[0], zero, bad_structure], "fmu", lanes=LANES)
+        simulate_many([cases[5], zero, bad_structure], "fmu", lanes=LANES)
     assert str(got.value) == str(expected.value)
     with pytest.raises(RthsInputError, match="natural frequency"):
-        simulate_many([cases[0], bad_structure, zero], "fmu", lanes=LANES)
+        simulate_many([cases[5], bad_structure, zero], "fmu", lanes=LANES)
     with pytest.raises(RthsInputError, match="delay"):
-        simulate_many([cases[0]._replace(actuator=Actuator(-0.001))], "fmu", lanes=LANES)
+        simulate_many([cases[5]._replace(actuator=Actuator(-0.001))], "fmu", lanes=LANES)
     with pytest.raises(RthsInputError, match="lanes must be a whole number"):
         simulate_many(cases[:1], "fmu", lanes=0)
 
