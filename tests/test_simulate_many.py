@@ -147,8 +147,9 @@ def test_servo_hydraulic_cases_fall_back_to_the_single_system_fmus(fmu_paths, ca
     servo = RunCase(
         motion(1.5, 8), Structure(2.0, 0.02), Specimen("linear"), Actuator(model="servo-hydraulic")
     )
-    got = simulate_many([cases[0], servo, cases[6]], "fmu", lanes=LANES)
-    expected = [simulate(*c, engine="fmu").summary for c in (cases[0], servo, cases[6])]
+    mixed = [cases[5], servo, cases[6], cases[2]]
+    got = simulate_many(mixed, "fmu", lanes=LANES)
+    expected = [simulate(*c, engine="fmu").summary for c in mixed]
     assert [bits(s) for s in got] == [bits(s) for s in expected]
 
 
@@ -160,17 +161,19 @@ def test_the_first_case_in_order_with_an_error_raises_simulates_error(fmu_paths,
         Actuator(0.002),
     )
     bad_structure = cases[5]._replace(structure=Structure(-1.0, 0.02))
+    # refused only when its exact run ended: after the pool started
+    bad_actuator = cases[5]._replace(actuator=Actuator(-0.001))
     with pytest.raises(RthsInputError) as expected:
         simulate(*zero)
     # the zero motion fails in the pool (its elastic run), after the bad structure
     # was refused up front: the first case in order wins, as simulate() in a loop
     with pytest.raises(RthsInputError) as got:
-        simulate_many([cases[5], zero, bad_structure], "fmu", lanes=LANES)
+        simulate_many([cases[5], cases[6], zero, bad_structure], "fmu", lanes=LANES)
     assert str(got.value) == str(expected.value)
     with pytest.raises(RthsInputError, match="natural frequency"):
-        simulate_many([cases[5], bad_structure, zero], "fmu", lanes=LANES)
+        simulate_many([cases[5], cases[6], bad_structure, zero], "fmu", lanes=LANES)
     with pytest.raises(RthsInputError, match="delay"):
-        simulate_many([cases[5]._replace(actuator=Actuator(-0.001))], "fmu", lanes=LANES)
+        simulate_many([bad_actuator, cases[5], cases[6]], "fmu", lanes=LANES)
     with pytest.raises(RthsInputError, match="lanes must be a whole number"):
         simulate_many(cases[:1], "fmu", lanes=0)
 
