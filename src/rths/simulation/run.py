@@ -419,10 +419,14 @@ def simulate_many(
     one lane pool (:class:`rths.fmi.lanes.LaneEngine`, min(L, cases) lanes):
     each case's elastic run (a strength ratio), exact run and delayed run are
     jobs, the next one queued as soon as the previous one ends, the cases with
-    the most steps left first. Every summary equals the single-system FMU
-    engine's and the native engine's, field for field and bit for bit. Cases
-    the lanes cannot run (the servo-hydraulic actuator), other engines and
-    ``lanes=1`` run :func:`simulate` one by one.
+    the most steps left first; one pool pass per dt. Every summary equals the
+    native engine's field for field and bit for bit, and the single-system FMU
+    engine's but for the last bit its hysteretic energies may lose in their
+    round trip through J. Cases the lanes cannot run (the servo-hydraulic
+    actuator), other engines (native, Jacobi, user FMUs) and ``lanes=1`` run
+    :func:`simulate` one by one. The cases' resampled motions are held until
+    the pool ends (and each exact displacement history until its delayed run
+    ends).
 
     Parameters
     ----------
