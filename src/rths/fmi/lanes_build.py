@@ -36,7 +36,7 @@ LANE_SUBSTRUCTURES = {
 }
 #: Files of rths bundled into every lane FMU's package (same relative paths).
 LANE_KERNEL_FILES = (*build.KERNEL_FILES, "physics/lanes.py", "physics/_kernel.py")
-_SUPPORT = ("fmi_support.py", "lanes_support.py", "buffer_support.py")
+_SUPPORT = ("fmi_support.py", "lanes_support.py", "buffer_support.py", "fast_step_support.py")
 
 
 def require_lanes(lanes) -> int:

@@ -40,6 +40,20 @@
  *     false value declines, and the call takes the list protocol
  *     (set_real(vrs, values) / get_real(vrs)). A memoryview the slave kept is
  *     released after the call, so it can never reach freed memory;
+ *   - fast step: when the slave defines fmi_fast_step() -> (function address,
+ *     context address) (the lane slaves, fast_step_support.py), asked once per
+ *     Python instance, fmi2DoStep first calls
+ *     int32_t function(int64_t context, double t, double h) without taking the
+ *     GIL: 0 is the step done (fmi2OK, nothing to log), 1 a decline (nothing
+ *     changed: do_step runs as before). Any other status is not trusted: the
+ *     fast step is dropped for this instance and the slave's
+ *     fmi_fast_step_failed(status, t, h) reports it (its truth value gives
+ *     fmi2OK/fmi2Discard, as do_step's); without that method the step is
+ *     fmi2Error with a logged message and every later step is refused until
+ *     fmi2Reset. Calling without the GIL is safe because the function touches
+ *     no Python object: only memory the slave owns (its arrays, kept alive by
+ *     the instance, replaced and re-published only inside calls on this same
+ *     instance, which FMI serialises with this one);
  *   - the list protocol builds its lists with PyLong_FromLong/
  *     PyFloat_FromDouble instead of Py_BuildValue per value (same values);
  *   - after an exception the instance's Python objects are kept (pythonfmu
@@ -54,6 +68,7 @@
 
 #include <math.h>
 #include <pthread.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -78,6 +93,9 @@ typedef struct {
     Py_ssize_t *set_end; /* per value reference: end of the directly settable run */
     Py_ssize_t *get_end; /* per value reference: end of the directly readable run */
     PyObject *strings; /* bytes kept alive for fmi2GetString */
+    int32_t (*fast_fn)(int64_t, double, double); /* fmi_fast_step's function or NULL */
+    int64_t fast_ctx;                            /* its context (owned by the slave) */
+    int fast_broken; /* an untrusted status and no fmi_fast_step_failed: refuse steps */
     double last_time;
     int visible;
 } Comp;
@@ -306,8 +324,31 @@ static int direct(const Comp *c, const Py_ssize_t *ends, const fmi2ValueReferenc
     return consecutive(vr, nvr);
 }
 
+/* The slave's compiled doStep: fmi_fast_step() -> (function address, context
+ * address), or None. Anything else: no fast step (do_step as always). */
+static void take_fast_step(Comp *c)
+{
+    PyObject *m = bound_or_null(c->inst, "fmi_fast_step"), *r;
+    if (m == NULL) return;
+    r = PyObject_CallNoArgs(m);
+    Py_DECREF(m);
+    if (r != NULL && PyTuple_Check(r) && PyTuple_GET_SIZE(r) == 2) {
+        long long fn = PyLong_AsLongLong(PyTuple_GET_ITEM(r, 0));
+        long long ctx = PyLong_AsLongLong(PyTuple_GET_ITEM(r, 1));
+        if (!PyErr_Occurred() && fn != 0 && ctx != 0) {
+            c->fast_fn = (int32_t(*)(int64_t, double, double))(intptr_t)fn;
+            c->fast_ctx = (int64_t)ctx;
+        }
+    }
+    Py_XDECREF(r);
+    PyErr_Clear();
+}
+
 static void drop_instance(Comp *c)
 {
+    c->fast_fn = NULL;
+    c->fast_ctx = 0;
+    c->fast_broken = 0;
     drop_store(c);
     Py_CLEAR(c->set_buf);
     Py_CLEAR(c->get_buf);
@@ -337,6 +378,7 @@ static fmi2Status initialize(Comp *c)
     c->set_buf = bound_or_null(c->inst, "set_real_buffer");
     c->get_buf = bound_or_null(c->inst, "get_real_buffer");
     take_store(c);
+    take_fast_step(c);
     return fmi2OK;
 }
 
@@ -957,13 +999,65 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte serialized
 }
 
 /* ------------------------------------------------------------ stepping */
+/* An untrusted fast-step status: reported by the slave's
+ * fmi_fast_step_failed(status, t, h) (its truth value as do_step's), or, without
+ * that method, fmi2Error and every later step refused (GIL held). */
+static fmi2Status fast_step_failed(Comp *c, int32_t status, fmi2Real t, fmi2Real h)
+{
+    PyObject *m = bound_or_null(c->inst, "fmi_fast_step_failed"), *r;
+    int ok;
+    c->fast_fn = NULL; /* never again for this Python instance */
+    if (m == NULL) {
+        char message[160];
+        c->fast_broken = 1;
+        snprintf(message, sizeof message,
+                 "fmi2DoStep: the compiled fast step returned status %d (not 0 or 1); "
+                 "the instance cannot step again (reset it)", (int)status);
+        log_raw(c, fmi2Error, "", message);
+        c->last_time = t;
+        return fmi2Error;
+    }
+    r = PyObject_CallFunction(m, "idd", (int)status, t, h);
+    Py_DECREF(m);
+    if (r == NULL) return py_fail(c, "[doStep] fmi_fast_step_failed");
+    ok = PyObject_IsTrue(r);
+    Py_DECREF(r);
+    if (ok < 0) return py_fail(c, "[doStep] fmi_fast_step_failed");
+    drain(c);
+    c->last_time = ok ? t + h : t;
+    return ok ? fmi2OK : fmi2Discard;
+}
+
 fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior)
 {
     Comp *c = (Comp *)comp;
-    PyGILState_STATE g = PyGILState_Ensure();
-    PyObject *r = PyObject_CallMethod(c->inst, "do_step", "(dd)", t, h);
+    PyGILState_STATE g;
+    PyObject *r;
     fmi2Status s;
+    int32_t fast = 1;
     (void)noSetPrior;
+    if (c->fast_fn != NULL) {
+        /* no GIL: the function touches only the slave's own memory (see the top) */
+        fast = c->fast_fn(c->fast_ctx, t, h);
+        if (fast == 0) {
+            c->last_time = t + h;
+            return fmi2OK;
+        }
+    }
+    g = PyGILState_Ensure();
+    if (fast != 1) {
+        s = fast_step_failed(c, fast, t, h);
+        PyGILState_Release(g);
+        return s;
+    }
+    if (c->fast_broken) {
+        log_raw(c, fmi2Error, "",
+                "fmi2DoStep: refusing to step after the compiled fast step failed (reset the FMU)");
+        c->last_time = t;
+        PyGILState_Release(g);
+        return fmi2Error;
+    }
+    r = PyObject_CallMethod(c->inst, "do_step", "(dd)", t, h);
     if (r == NULL) {
         s = py_fail(c, "[doStep] PyObject_CallMethod");
     } else {

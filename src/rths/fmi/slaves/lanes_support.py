@@ -29,6 +29,7 @@ from pythonfmu.variables import Real, String
 from . import fmi_support as fs
 from .buffer_support import RealBuffers
 from .errors import RthsInputError
+from .fast_step_support import ArrayClock, FastStep
 from .physics import _kernel
 
 #: True when the lane loops run compiled (numba in the host Python, and
@@ -64,13 +65,15 @@ def new_table(rows):
     return [list(map(float, r)) for r in rows]
 
 
-class LaneSlave(RealBuffers, fs.RthsSlave):
+class LaneSlave(RealBuffers, FastStep, fs.RthsSlave):
     """A slave carrying :attr:`lanes` independent systems (see the module docstring)."""
 
     lanes = 1
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        # the clock's state in an array that the compiled fast step shares
+        self._clock = ArrayClock(None)
         self._kinds = []  # per value reference
         self._start = []
         self._strings = {}

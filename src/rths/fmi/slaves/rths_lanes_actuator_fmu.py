@@ -22,6 +22,7 @@ _ls = importlib.import_module(_PACKAGE + ".lanes_support")
 _actuators = importlib.import_module(_PACKAGE + ".physics.actuators")
 _integrators = importlib.import_module(_PACKAGE + ".physics.integrators")
 _lanes = importlib.import_module(_PACKAGE + ".physics.lanes")
+_fss = importlib.import_module(_PACKAGE + ".fast_step_support")
 
 _step = _actuators.actuator_step
 _lane = _lanes.actuator_lane
@@ -69,6 +70,23 @@ class Actuator(_ls.LaneSlave):
         )
         self.finish_variables()
         self._A = None
+
+    # the compiled doStep (fast_step_support): the arrays and offsets of step()'s call
+    fast_arrays = ("_A", "_sent", "_raw", "_counts", "_lags", "_dead")
+    fast_offsets = ("command", "measured_displacement")
+
+    @classmethod
+    def _compile_fast_lanes(cls):
+        all_lanes, vector, table, offset = _all_lanes, _fss.vector, _fss.table, _fss.offset
+
+        @_fss.njit
+        def lanes_step(ctx, store, lanes):
+            all_lanes(
+                table(ctx, 0), table(ctx, 1), table(ctx, 2), vector(ctx, 3), table(ctx, 4),
+                vector(ctx, 5), store, offset(ctx, 0), offset(ctx, 1), lanes, 1,
+            )  # fmt: skip
+
+        return lanes_step
 
     def _pack(self, lane):
         tau_c = self.lane("compensation_delay", lane)

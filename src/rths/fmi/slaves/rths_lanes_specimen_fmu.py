@@ -23,6 +23,7 @@ _boucwen = importlib.import_module(_PACKAGE + ".physics.boucwen")
 _integrators = importlib.import_module(_PACKAGE + ".physics.integrators")
 _lanes = importlib.import_module(_PACKAGE + ".physics.lanes")
 _errors = importlib.import_module(_PACKAGE + ".errors")
+_fss = importlib.import_module(_PACKAGE + ".fast_step_support")
 
 _lane = _lanes.specimen_lane
 _all_lanes = _lanes.specimen_lanes
@@ -82,6 +83,25 @@ class Specimen(_ls.LaneSlave):
         )
         self.finish_variables()
         self._P = None
+
+    # the compiled doStep (fast_step_support): the arrays and offsets of step()'s call
+    fast_arrays = ("_P", "_zs", "_eps", "_xms", "_dead")
+    fast_offsets = ("displacement", "restoring_force", "hysteretic_state")
+
+    @classmethod
+    def _compile_fast_lanes(cls):
+        all_lanes, vector, table, offset = _all_lanes, _fss.vector, _fss.table, _fss.offset
+        kind, substep, scale = _KIND, _SUBSTEP, _SCALE
+
+        @_fss.njit
+        def lanes_step(ctx, store, lanes):
+            all_lanes(
+                table(ctx, 0), vector(ctx, 1), vector(ctx, 2), vector(ctx, 3), vector(ctx, 4),
+                store, offset(ctx, 0), offset(ctx, 1), offset(ctx, 2), lanes, kind, substep,
+                scale,
+            )  # fmt: skip
+
+        return lanes_step
 
     def _pack(self, lane):
         overrides = {}

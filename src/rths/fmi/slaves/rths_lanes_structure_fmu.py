@@ -25,6 +25,7 @@ _PACKAGE = __name__[: -len("_fmu")] + "_physics"
 _ls = importlib.import_module(_PACKAGE + ".lanes_support")
 _integrators = importlib.import_module(_PACKAGE + ".physics.integrators")
 _lanes = importlib.import_module(_PACKAGE + ".physics.lanes")
+_fss = importlib.import_module(_PACKAGE + ".fast_step_support")
 
 _start = _integrators.structure_start
 _correct = _integrators.structure_correct
@@ -98,6 +99,23 @@ class Structure(_ls.LaneSlave):
         self._st = None
         self._dead = None
         self._started = None
+
+    # the compiled doStep (fast_step_support): the arrays and offsets of step()'s call
+    fast_arrays = ("_S", "_st", "_dead", "_started")
+    fast_offsets = ("ground_acceleration", "restoring_force", "displacement")
+
+    @classmethod
+    def _compile_fast_lanes(cls):
+        all_lanes, vector, table, offset = _all_lanes, _fss.vector, _fss.table, _fss.offset
+
+        @_fss.njit
+        def lanes_step(ctx, store, lanes):
+            all_lanes(
+                table(ctx, 0), table(ctx, 1), vector(ctx, 2), store, vector(ctx, 3),
+                offset(ctx, 0), offset(ctx, 1), offset(ctx, 2), lanes, 1,
+            )  # fmt: skip
+
+        return lanes_step
 
     def _pack(self, lane):
         return _integrators.pack(

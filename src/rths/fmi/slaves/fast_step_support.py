@@ -1,0 +1,354 @@
+"""The compiled doStep of the lane slaves: a common step without Python.
+
+Bundled into every lane FMU next to :mod:`lanes_support`. rths's FMI export
+layer (:mod:`rths.fmi.bridge`) asks a slave once per Python instance
+(construction, every reset) for ``fmi_fast_step()`` -> ``(function address,
+context address)`` or None. The function is a numba ``cfunc``::
+
+    int32_t fast_step(int64_t context, double current_time, double step_size)
+
+which does exactly what the Python ``do_step`` does in the common case and
+returns 0 (the step is done: fmi2OK), or returns 1 without changing anything
+("decline": the bridge calls the Python ``do_step``, which gives today's
+behaviour and messages) whenever anything uncommon holds:
+
+- the context is not ready: before initialisation, after a failure
+  (``_fmi_failed``), or an array it needs is not a C-contiguous float64 array;
+- a ``restart_<l>`` input is not 0 (a restart is pending; a pending restart
+  with every ``restart_<l>`` at 0 restarts nothing on the Python path either);
+- the communication step is not exactly one fixed step within
+  :data:`fmi_support.STEP_TOLERANCE` (any finite step > 0 for a
+  rate-independent FMU), or the communication point does not follow the
+  previous one, or no start time was set.
+
+2 means an exception was raised inside the compiled lane loop (an arithmetic
+error numba reports, e.g. a division by zero): the clock has advanced and the
+lanes may be half stepped, as when the Python path's ``step`` raises; the
+bridge then calls :meth:`FastStep.fmi_fast_step_failed`, which fails the
+FMU as the Python path does (the message names the compiled step).
+
+The *context* is a stable ``array('q')`` kept by the slave: the addresses and
+shapes of the arrays the lane loop needs (store, parameter tables, states,
+rings, ...), the lane-0 value references of the variables it reads and
+writes, and the address of the clock's state (:class:`ArrayClock`, shared with
+the Python ``do_step``). Python rewrites it in place whenever it may have
+replaced one of those arrays: after ``exit_initialization_mode`` and after every
+Python ``do_step`` (restarts, rings that grow). Only calls on the same instance
+change the context or the arrays, and FMI serialises those, which is why the
+bridge may call the function without taking the GIL (see docs/fmi-bridge.md).
+
+Without numba (or with ``RTHS_PURE_PYTHON``, or ``RTHS_FMI_FAST_STEP=0`` when
+the bridge asks) there is no fast step: standard library only then.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from array import array
+
+from . import fmi_support as fs
+from .physics import _kernel
+
+#: True when the lane loops are compiled (the fast step is possible).
+COMPILED = not _kernel.PURE_PYTHON
+
+# context slots: header, then 3 per array (address, shape 0, shape 1 or 0),
+# then one per lane-0 value reference
+C_SIZE, C_READY, C_CLOCK, C_STORE, C_STORE_N, C_RESTART, C_LANES, C_NARRAYS = range(8)
+C_ARRAYS = 8
+# clock slots: next communication point (NaN: none yet), steps, fixed step (NaN: any)
+K_EXPECTED, K_STEPS, K_DT = range(3)
+
+#: Status of the fast step: done, declined (take the Python path), raised.
+DONE, DECLINE, RAISED = 0, 1, 2
+
+
+def wanted() -> bool:
+    """The fast step is on unless ``RTHS_FMI_FAST_STEP=0`` (read when the bridge asks)."""
+    return os.environ.get("RTHS_FMI_FAST_STEP", "1").strip().lower() not in (
+        "0",
+        "no",
+        "off",
+        "false",
+    )
+
+
+class ArrayClock(fs.StepClock):
+    """:class:`fmi_support.StepClock` with its state in a float64 ``array``.
+
+    ``state`` is (next communication point or NaN, steps, dt or NaN): the
+    compiled fast step reads and advances the same numbers.
+    """
+
+    __slots__ = ("state",)
+
+    def __init__(self, dt: float | None):
+        self.state = array("d", [math.nan, 0.0, math.nan])
+        super().__init__(dt)
+
+    @property
+    def dt(self):
+        value = self.state[K_DT]
+        return None if value != value else value
+
+    @dt.setter
+    def dt(self, value):
+        self.state[K_DT] = math.nan if value is None else float(value)
+
+    @property
+    def expected(self):
+        value = self.state[K_EXPECTED]
+        return None if value != value else value
+
+    @expected.setter
+    def expected(self, value):
+        self.state[K_EXPECTED] = math.nan if value is None else float(value)
+
+    @property
+    def steps(self):
+        return int(self.state[K_STEPS])
+
+    @steps.setter
+    def steps(self, value):
+        self.state[K_STEPS] = float(value)
+
+
+def _address(buffer) -> int:
+    if isinstance(buffer, array):
+        return buffer.buffer_info()[0]
+    return buffer.__array_interface__["data"][0]
+
+
+def _float64_c(a) -> bool:
+    # only numpy arrays reach here when COMPILED; a list (pure Python) never does
+    return (
+        getattr(a, "dtype", None) is not None
+        and a.dtype.char == "d"
+        and a.ndim in (1, 2)
+        and a.flags.c_contiguous
+        and a.flags.writeable
+    )
+
+
+class FastStep:
+    """Mixin of :class:`lanes_support.LaneSlave`: the bridge's compiled fast step.
+
+    A slave declares :attr:`fast_arrays` (its attributes the lane loop needs, in
+    the order of its compiled call) and :attr:`fast_offsets` (variables whose
+    lane-0 value reference the call needs), and implements the class method
+    ``_compile_fast_lanes()`` -> an njit function ``(ctx, store, lanes)`` that
+    runs its lane loop once over the arrays of ``ctx`` (:func:`vector`,
+    :func:`table`, :func:`offset`).
+    """
+
+    fast_arrays: tuple[str, ...] = ()
+    fast_offsets: tuple[str, ...] = ()
+    _fast_ctx = None
+    # per slave class: the compiled cfunc (kept: its code lives as long as it does),
+    # False when it could not be compiled
+    _fast_cfunc = None
+
+    @classmethod
+    def _compile_fast_lanes(cls):  # pragma: no cover - every lane slave implements it
+        return None
+
+    def fmi_fast_step(self):
+        """``(function address, context address)`` of the compiled doStep, or None.
+
+        None without numba, with ``RTHS_FMI_FAST_STEP=0``, for a slave with
+        checked inputs (the lane slaves have none: a lane with a non-finite
+        input stops by itself), or when the step cannot be compiled.
+        """
+        if not COMPILED or not wanted() or self.checked_inputs or not self.fast_arrays:
+            return None
+        cls = type(self)
+        if cls.__dict__.get("_fast_cfunc") is None:
+            try:
+                cls._fast_cfunc = compile_fast_step(cls._compile_fast_lanes())
+            except Exception as exc:  # noqa: BLE001 - the Python path still works
+                cls._fast_cfunc = False
+                try:
+                    import sys
+
+                    sys.stderr.write(f"[WARNING] rths lane FMU: no compiled fast step ({exc!r})\n")
+                except Exception:  # stderr may be closed in an embedding host
+                    pass
+        if not cls._fast_cfunc:
+            return None
+        if self._fast_ctx is None:
+            size = C_ARRAYS + 3 * len(self.fast_arrays) + len(self.fast_offsets)
+            self._fast_ctx = array("q", [0] * size)
+            self._fast_ctx[C_SIZE] = size
+        self._publish()
+        return cls._fast_cfunc.address, _address(self._fast_ctx)
+
+    def _publish(self) -> None:
+        """Write the current arrays into the context (ready only when all are valid)."""
+        ctx = self._fast_ctx
+        if ctx is None:
+            return
+        ctx[C_READY] = 0
+        if self._fmi_failed is not None or not self._fmi_initialized:
+            return
+        store = self._store
+        if not _float64_c(store) or store.ndim != 1:
+            return
+        k = C_ARRAYS
+        for name in self.fast_arrays:
+            a = getattr(self, name, None)
+            if a is None or not _float64_c(a):
+                return
+            ctx[k] = _address(a)
+            ctx[k + 1] = a.shape[0]
+            ctx[k + 2] = a.shape[1] if a.ndim == 2 else 0
+            k += 3
+        for name in self.fast_offsets:
+            ctx[k] = self.offset(name)
+            k += 1
+        ctx[C_CLOCK] = _address(self._clock.state)
+        ctx[C_STORE] = _address(store)
+        ctx[C_STORE_N] = store.shape[0]
+        ctx[C_RESTART] = self._restart_lo if self._restart_lo >= 0 else -1
+        ctx[C_LANES] = self.lanes
+        ctx[C_NARRAYS] = len(self.fast_arrays)
+        ctx[C_READY] = 1
+
+    def fmi_fast_step_failed(self, status: int, current_time: float, step_size: float) -> bool:
+        """The fast step returned ``status`` (not 0 or 1): fail the FMU, as the Python
+        path fails it when its step raises. Returns False (fmi2Discard)."""
+        if status == RAISED:
+            message = (
+                "the compiled lane step raised an exception (an arithmetic error in a lane's "
+                "kernels); the lanes are left as that step left them"
+            )
+        else:
+            message = f"the compiled lane step returned the unknown status {status}"
+        try:
+            return fs.fail(self, current_time, message)
+        finally:
+            self._publish()
+
+    # the points where Python may have replaced an array of the context
+    def exit_initialization_mode(self):
+        try:
+            return super().exit_initialization_mode()
+        finally:
+            self._publish()
+
+    def do_step(self, current_time, step_size):
+        if self._fast_ctx is None:
+            return super().do_step(current_time, step_size)
+        try:
+            return super().do_step(current_time, step_size)
+        finally:
+            self._publish()
+
+
+if COMPILED:
+    from llvmlite import ir
+    from numba import carray, cfunc, njit, types
+    from numba.extending import intrinsic
+
+    #: C signature of the fast step.
+    SIGNATURE = types.int32(types.int64, types.float64, types.float64)
+
+    @intrinsic
+    def _f64p(typingctx, address):
+        """The int64 ``address`` as a ``double *``."""
+        sig = types.CPointer(types.float64)(types.int64)
+
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], ir.DoubleType().as_pointer())
+
+        return sig, codegen
+
+    @intrinsic
+    def _i64p(typingctx, address):
+        """The int64 ``address`` as an ``int64_t *``."""
+        sig = types.CPointer(types.int64)(types.int64)
+
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], ir.IntType(64).as_pointer())
+
+        return sig, codegen
+
+    @njit
+    def context(address):
+        """The context array at ``address`` (its size is its slot 0)."""
+        head = carray(_i64p(address), (1,))
+        return carray(_i64p(address), (head[C_SIZE],))
+
+    @njit
+    def vector(ctx, i):
+        """Array ``i`` of the context, 1-D."""
+        k = C_ARRAYS + 3 * i
+        return carray(_f64p(ctx[k]), (ctx[k + 1],))
+
+    @njit
+    def table(ctx, i):
+        """Array ``i`` of the context, 2-D."""
+        k = C_ARRAYS + 3 * i
+        return carray(_f64p(ctx[k]), (ctx[k + 1], ctx[k + 2]))
+
+    @njit
+    def offset(ctx, i):
+        """Lane-0 value reference ``i`` of the context."""
+        return ctx[C_ARRAYS + 3 * ctx[C_NARRAYS] + i]
+
+    @njit
+    def store_of(ctx):
+        """The slave's flat store of Real values."""
+        return carray(_f64p(ctx[C_STORE]), (ctx[C_STORE_N],))
+
+    _TOLERANCE = fs.STEP_TOLERANCE
+
+    @njit
+    def admit(ctx, store, t, h):
+        """0 and the clock advanced when the Python ``do_step`` would take this step as
+        one internal step with nothing else to do; 1 (nothing changed) otherwise."""
+        if ctx[C_READY] != 1:
+            return DECLINE
+        clock = carray(_f64p(ctx[C_CLOCK]), (3,))
+        # StepClock.substeps: only a single fixed step (or any step, dt None)
+        if not h > 0.0 or h == math.inf:
+            return DECLINE
+        dt = clock[K_DT]
+        if dt == dt and abs(h - dt) > _TOLERANCE * dt:
+            return DECLINE
+        # StepClock.advance: the point must follow the previous one
+        expected = clock[K_EXPECTED]
+        if expected != expected:
+            return DECLINE
+        if abs(t - expected) > _TOLERANCE * h + 1e-12 * abs(expected):
+            return DECLINE
+        lo = ctx[C_RESTART]
+        if lo >= 0:
+            for lane in range(ctx[C_LANES]):
+                if store[lo + lane] != 0.0:
+                    return DECLINE
+        clock[K_EXPECTED] = t + h
+        clock[K_STEPS] += 1.0
+        return DONE
+
+    def compile_fast_step(lanes_step):
+        """The fast step's ``cfunc`` around ``lanes_step(ctx, store, lanes)``."""
+
+        @cfunc(SIGNATURE, nopython=True)
+        def fast_step(address, t, h):
+            ctx = context(address)
+            store = store_of(ctx)
+            if admit(ctx, store, t, h) != DONE:
+                return DECLINE
+            try:
+                lanes_step(ctx, store, ctx[C_LANES])
+            except Exception:  # noqa: BLE001 - numba reports no more than that
+                return RAISED
+            return DONE
+
+        return fast_step
+
+else:
+
+    def compile_fast_step(lanes_step):  # pragma: no cover - not called without numba
+        raise RuntimeError("the fast step needs numba")
