@@ -19,11 +19,20 @@ of ``bench_lanes.py``), per lane and per step, through
 - *direct*: the bridge with ``lane_buffers=True``: ``fmi_real_store``, a
   ``memcpy`` in C for every set and get of the loop.
 
+The lane slaves also offer the compiled doStep now, which the bridged
+variants take (run with ``RTHS_FMI_FAST_STEP=0`` for the figures without it).
+
 The native engine runs the same systems in the same process
 (``NativeEngine.run``), so each ratio is measured in one run. Every variant
 runs in its own process: lane FMUs of one L share their Python modules within
 a process. The first run (extraction, numba JIT) is made and
 discarded; the figure is the best of ``--reps``.
+
+*fast step*: the lane FMUs as built (bridged, direct store) with the compiled
+fmi2DoStep of ``fast_step_support`` on and off (``RTHS_FMI_FAST_STEP=0``),
+per lane and per run-step, and ``fmi2DoStep`` alone per FMU (called from
+numba-compiled code, L lanes at rest, inputs held), with the native engine
+in the same process (``--fast-only`` prints just this part).
 
 *single FMUs*: ``FmuEngine`` (the compiled master of :mod:`rths.fmi.compiled`
 when numba is importable) over Structure/Actuator/Specimen.fmu, stock and
@@ -106,6 +115,110 @@ def call_costs(cosim, lanes: int, reps: int) -> dict | None:
     return out
 
 
+def do_step_costs(cosim, reps: int) -> dict | None:
+    """us per fmi2DoStep of each lane FMU (one fixed step, inputs held), called from
+    numba-compiled code; None without numba."""
+    from rths.fmi import compiled
+
+    if not compiled.AVAILABLE:
+        return None
+    import ctypes
+
+    import numba
+
+    step = compiled._fmi2_do_step
+
+    @numba.njit
+    def steps(fn, component, t0, h, k):
+        status = 0
+        t = t0
+        for _ in range(k):
+            status |= step(fn, component, t, h, 1)
+            t += h
+        return status
+
+    out = {}
+    k = 20000
+    h = cosim.dt
+    for inst in cosim.instances:
+        steps(0, 0, 0.0, h, 0)  # compiled before it is timed (no call made)
+        fn = ctypes.cast(inst.do_step, ctypes.c_void_p).value
+        t = [0.0]  # the instances were just configured: their clocks are at 0
+
+        def run(inst=inst, fn=fn, t=t):
+            assert steps(fn, inst.component.value, t[0], h, k) == 0
+            t[0] += k * h
+
+        out[inst.model] = 1e6 * best(run, reps) / k
+    return out
+
+
+def fast_child(lanes: int, duration: float, reps: int) -> dict:
+    """One L with the fast step as RTHS_FMI_FAST_STEP says, native in the same process."""
+    from rths.fmi.lanes import LaneEngine
+    from rths.simulation.engine import NativeEngine
+
+    syst = systems(lanes, duration)
+    n = len(syst[0].ground_acceleration)
+    limits = [10.0] * lanes
+    engine = LaneEngine(lanes)
+    got = engine.run_many(syst, limits=limits)  # extraction, JIT
+    t_lanes = best(lambda: engine.run_many(syst, limits=limits), reps)
+    native = NativeEngine()
+    want = [native.run(s, limit=10.0) for s in syst]
+    t_native = best(lambda: [native.run(s, limit=10.0) for s in syst], reps)
+    cosim = engine.system()
+    cosim.configure(syst)
+    return {
+        "us": 1e6 * t_lanes / (lanes * n),
+        "native_us": 1e6 * t_native / (lanes * n),
+        "identical": [a.summary for a in got] == [w.summary for w in want],
+        "do_step": do_step_costs(cosim, reps),
+        "load": os.getloadavg()[0],
+    }
+
+
+def fast_table(lane_counts, duration: float, reps: int) -> None:
+    print(
+        f"\nLane FMUs with the compiled fmi2DoStep (fast step), {duration:g} s records: "
+        "us per lane per run-step"
+    )
+    head = f"{'L':>4} {'native':>7} {'fast off':>16} {'fast on':>16} {'speed-up':>9} {'same':>5}"
+    print(head + f" {'load':>5}")
+    print("-" * (len(head) + 6))
+    steps = []
+    for lanes in lane_counts:
+        rows = {}
+        for fast in ("0", "1"):
+            command = [sys.executable, __file__, "--fast-child", str(lanes)]
+            command += ["--duration", str(duration), "--reps", str(reps)]
+            env = dict(os.environ, RTHS_FMI_FAST_STEP=fast)
+            proc = subprocess.run(command, capture_output=True, text=True, env=env)
+            if proc.returncode != 0:
+                raise SystemExit(proc.stderr[-3000:])
+            rows[fast] = json.loads(proc.stdout.splitlines()[-1])
+        off, on = rows["0"], rows["1"]
+        line = f"{lanes:>4} {on['native_us']:>7.3f}"
+        for r in (off, on):
+            line += f" {r['us']:>7.3f} ({r['us'] / r['native_us']:>5.1f}x)"
+        same = off["identical"] and on["identical"]
+        line += (
+            f" {off['us'] / on['us']:>8.2f}x {str(same):>5} {max(off['load'], on['load']):>5.2f}"
+        )
+        print(line)
+        steps.append((lanes, off, on))
+    print("((Nx): against the native engine timed in the same process; speed-up: off / on)")
+    if all(off["do_step"] and on["do_step"] for _, off, on in steps):
+        print("\nfmi2DoStep alone, from compiled code, lanes at rest: us per call (off / on)")
+        models = list(steps[0][1]["do_step"])
+        print(f"{'L':>4}" + "".join(f" {m:>20}" for m in models) + f" {'native run-step x L':>20}")
+        for lanes, off, on in steps:
+            line = f"{lanes:>4}"
+            for m in models:
+                line += f" {off['do_step'][m]:>9.3f} / {on['do_step'][m]:>7.3f}"
+            print(line + f" {on['native_us'] * lanes:>20.3f}")
+
+
 def child(lanes: int, variant: str, duration: float, reps: int) -> dict:
     """One L, one variant (stock or bridged), with native in the same process."""
     from rths.fmi.lanes import LaneEngine
@@ -174,14 +287,25 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=10.0, help="record length [s]")
     parser.add_argument("--lanes", default="1,8,64", help="lane counts, comma-separated")
     parser.add_argument("--reps", type=int, default=3, help="repetitions (best is kept)")
+    parser.add_argument(
+        "--fast-only", action="store_true", help="only the fast-step (compiled doStep) tables"
+    )
     parser.add_argument("--child", nargs=2, metavar=("L", "VARIANT"), help=argparse.SUPPRESS)
+    parser.add_argument("--fast-child", type=int, metavar="L", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.fast_child:
+        print(json.dumps(fast_child(args.fast_child, args.duration, args.reps)))
+        return
     if args.child:
         lanes, variant = int(args.child[0]), args.child[1]
         print(json.dumps(child(lanes, variant, args.duration, args.reps)))
         return
 
     print(f"load average at start: {os.getloadavg()[0]:.2f} (2 cores, shared)")
+    lane_counts = [int(x) for x in args.lanes.split(",")]
+    fast_table(lane_counts, args.duration, args.reps)
+    if args.fast_only:
+        return
     print(f"\nLane FMUs, {args.duration:g} s records at 1024 Hz: us per lane per run-step")
     variants = ("stock", "lists", "views", "direct")
     head = f"{'L':>4} {'native':>7}" + "".join(f" {v:>15}" for v in variants)

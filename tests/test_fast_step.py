@@ -208,6 +208,38 @@ def test_fast_step_is_offered_only_when_compiled_and_wanted(lane_cache, monkeypa
     assert slave.fmi_fast_step() is None
 
 
+def test_a_raising_lane_step_reports_status_2_and_fails_the_fmu(lane_cache):
+    """An exception inside the compiled lane loop: status 2 (after the clock advanced,
+    as on the Python path), and fmi_fast_step_failed fails the FMU with a message."""
+    import numba
+
+    from rths.fmi.lanes import LaneEngine
+
+    LaneEngine(2).system()
+    fss = sys.modules["rths_lanes_structure_l2_physics.fast_step_support"]
+
+    @numba.njit
+    def raising(ctx, store, lanes):
+        if lanes > 0:
+            raise ZeroDivisionError("lane")
+
+    step = fss.compile_fast_step(raising)
+    module = sys.modules["rths_lanes_structure_l2_fmu"]
+    slave = module.Structure(instance_name="s", resources="", logger=None, visible=False)
+    for name in ("step_size_0", "step_size_1"):
+        slave._store[slave._lane0[name[:-2]] + int(name[-1])] = DT
+    slave.setup_experiment(0.0)
+    slave.exit_initialization_mode()
+    _, ctx = slave.fmi_fast_step()
+    call = ctypes.CFUNCTYPE(ctypes.c_int32, ctypes.c_int64, ctypes.c_double, ctypes.c_double)
+    assert call(step.address)(ctx, 0.0, DT) == fss.RAISED
+    assert slave._clock.expected == DT and slave._clock.steps == 1
+    assert slave.fmi_fast_step_failed(2, 0.0, DT) is False
+    assert "compiled lane step raised an exception" in slave._fmi_failed
+    assert slave._fast_ctx[fss.C_READY] == 0  # declined from now on
+    assert call(step.address)(ctx, DT, DT) == fss.DECLINE
+
+
 _PURE = """
 import math, sys
 sys.path.insert(0, sys.argv[1])
