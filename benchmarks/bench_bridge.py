@@ -140,7 +140,7 @@ def do_step_costs(cosim, reps: int) -> dict | None:
     out = {}
     k = 20000
     h = cosim.dt
-    for inst in cosim.instances:
+    for model, inst in zip(("Structure", "Actuator", "Specimen"), cosim.instances, strict=True):
         steps(0, 0, 0.0, h, 0)  # compiled before it is timed (no call made)
         fn = ctypes.cast(inst.do_step, ctypes.c_void_p).value
         t = [0.0]  # the instances were just configured: their clocks are at 0
@@ -149,7 +149,7 @@ def do_step_costs(cosim, reps: int) -> dict | None:
             assert steps(fn, inst.component.value, t[0], h, k) == 0
             t[0] += k * h
 
-        out[inst.model] = 1e6 * best(run, reps) / k
+        out[model] = 1e6 * best(run, reps) / k
     return out
 
 
