@@ -133,7 +133,6 @@ class _Ticket:
             if self.state == _FINISHED:
                 return
             self.state = _FINISHED
-            self.job = None  # job.done is self.done: no cycle left for the gc to find
             hub.tickets.discard(self)
             if self.waiter:
                 hub.computing += 1  # the task's thread runs Python again
