@@ -16,6 +16,7 @@ import math
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from conftest import synthetic_motion
@@ -145,7 +146,13 @@ def _ring_width(cosim) -> int:
 
     gc.collect()  # the slaves' getter closures form cycles: drop the reset instances
     module = sys.modules[f"rths_lanes_actuator_l{cosim.lanes}_fmu"]
-    (live,) = [o for o in gc.get_objects() if type(o) is module.Actuator]
+    # this cosim's instance (other modules' lane systems of this L stay cached)
+    here = str(Path(cosim.actuator.fmu.unzipDirectory).resolve())
+    (live,) = [
+        o
+        for o in gc.get_objects()
+        if type(o) is module.Actuator and str(Path(o.resources).resolve()).startswith(here)
+    ]
     return live._sent.shape[1]
 
 

@@ -82,7 +82,7 @@ def _commit(acc, lane):
 def _after_structure(buf, acc, lengths, starts, rec, row, i, lanes):
     """After the structure's step t_{i-1} -> t_i: commit step i-1, finish lanes at their end.
 
-    Every active lane's x goes into row ``row`` of ``rec`` (the block's recorded
+    Every active lane's x goes into column ``row`` of ``rec`` (the block's recorded
     displacements, kept for the lanes whose job records).
 
     Returns the number of lanes flagged for the Python side (a NaN
@@ -94,7 +94,7 @@ def _after_structure(buf, acc, lengths, starts, rec, row, i, lanes):
         if acc[lane, _ACTIVE] == 0.0:
             continue
         x = buf[x0 + lane]
-        rec[row, lane] = x
+        rec[lane, row] = x
         if x != x:
             acc[lane, _FLAG] = _NAN_X
             attention += 1
@@ -131,7 +131,7 @@ def _after_specimen(buf, acc, exact, row, compare, limits, starts, i, lanes):
         acc[lane, _CR] = abs(r)
         acc[lane, _CZ] = abs(buf[2 * lanes + lane])
         if compare[lane] != 0.0:
-            xe = exact[row, lane]
+            xe = exact[lane, row]
             acc[lane, _CE] = abs(x - xe)
             acc[lane, _CEX] = xe * xe
     return attention
@@ -232,7 +232,7 @@ def _make_lane_steps():
         sA, dA, gA = fn[1, 0], fn[1, 1], fn[1, 2]
         sP, dP, gP = fn[2, 0], fn[2, 1], fn[2, 2]
         cS, cA, cP = comp[0], comp[1], comp[2]
-        size = AG.shape[0]
+        size = AG.shape[1]
         nfin = 0
         role, func, status = -1, 0, 0
         while True:
@@ -303,7 +303,7 @@ def _make_lane_steps():
                 break
             row = i - base
             for lane in range(L):
-                buf[lane] = AG[row, lane]
+                buf[lane] = AG[lane, row]
         res[_R_I] = i
         res[_R_NFIN] = nfin if nfin > 0 else 0
         res[_R_RESTARTING] = 1 if restarting else 0
@@ -671,7 +671,7 @@ class LaneCosim:
         ag_slot = buf[:L]
         AG, EX, base = blocks.fill(0)
         REC = blocks.rec
-        ag_slot[:] = AG[0]
+        ag_slot[:] = AG[:, 0]
         restarting = False
         i = 0
         while True:
@@ -700,7 +700,7 @@ class LaneCosim:
             if not restarting and not acc[:, _ACTIVE].any():
                 self.global_steps = i  # what a benchmark reads: steps of the loop
                 break
-            ag_slot[:] = AG[i - base]
+            ag_slot[:] = AG[:, i - base]
 
     def _loop_python(self, next_job, outbox):
         S, A, P = self.structure, self.actuator, self.specimen
@@ -737,7 +737,7 @@ class LaneCosim:
         ag_slot = buf[:L]
         AG, EX, base = blocks.fill(0)
         REC = blocks.rec
-        ag_slot[:] = AG[0]
+        ag_slot[:] = AG[:, 0]
         size = blocks.size
         restarting = False
         i = 0
@@ -786,7 +786,7 @@ class LaneCosim:
                 if not restarting and not acc[:, _ACTIVE].any():
                     self.global_steps = i  # what a benchmark reads: steps of the loop
                     break
-            ag_slot[:] = AG[i - base]
+            ag_slot[:] = AG[:, i - base]
 
     def _next_runs(self, next_job, i, base) -> bool:
         """Hand the runs finished at global step ``i`` back; restart their lanes with new jobs.
@@ -884,10 +884,10 @@ class LaneJob(NamedTuple):
 class _Blocks:
     """The lanes' motions and reference displacements, a block of steps at a time.
 
-    Row k of a block is global step ``start + k``; lane l's column holds its
-    own run's local step ``start + k - starts[l]`` (0 outside its run: the
-    ground at rest), so memory stays at ``2 size L`` values whatever the
-    record lengths and however many runs pass through a lane.
+    Column k of a block (``ag[:, k]``) is global step ``start + k``; lane l's
+    row holds its own run's local step ``start + k - starts[l]`` (0 outside its
+    run: the ground at rest), so memory stays at ``3 size L`` values whatever
+    the record lengths and however many runs pass through a lane.
     """
 
     size = 4096
@@ -896,9 +896,11 @@ class _Blocks:
         self.motions = [None] * lanes
         self.exacts = [None] * lanes
         self.records = [None] * lanes  # per lane: its displacement history, if kept
-        self.ag = np.zeros((self.size, lanes))
-        self.ex = np.zeros((self.size, lanes))
-        self.rec = np.zeros((self.size, lanes))
+        # lane-major: a lane's column of a block is contiguous (a fill is L copies, not
+        # L strided writes); a step reads one value per lane, each lane's line stays cached
+        self.ag = np.zeros((lanes, self.size))
+        self.ex = np.zeros((lanes, self.size))
+        self.rec = np.zeros((lanes, self.size))
         self.start = 0
         self.starts = starts  # the lane master's array, shared
 
@@ -920,12 +922,12 @@ class _Blocks:
         self._column(lane)
 
     def _keep(self, lane, history, rows):
-        """Rows [0, rows) of the block's recorded x into lane ``lane``'s history."""
+        """Steps [0, rows) of the block's recorded x into lane ``lane``'s history."""
         offset = self.start - int(self.starts[lane])
         lo = max(offset, 1)  # local step 0 is the rest state, not recorded
         hi = min(offset + rows, len(history))
         if lo < hi:
-            history[lo:hi] = self.rec[lo - offset : hi - offset, lane]
+            history[lo:hi] = self.rec[lane, lo - offset : hi - offset]
 
     def history(self, lane: int, i: int, steps: int):
         """Lane ``lane``'s recorded x_0 … x_{steps-1} at global step ``i``, or None."""
@@ -938,13 +940,13 @@ class _Blocks:
     def _column(self, lane):
         offset = self.start - int(self.starts[lane])  # local step of row 0
         for target, values in ((self.ag, self.motions[lane]), (self.ex, self.exacts[lane])):
-            target[:, lane] = 0.0
+            target[lane] = 0.0
             if values is None:
                 continue
             lo = max(offset, 0)
             hi = min(offset + self.size, len(values))
             if lo < hi:
-                target[lo - offset : hi - offset, lane] = values[lo:hi]
+                target[lane, lo - offset : hi - offset] = values[lo:hi]
 
 
 # ----------------------------------------------------------------------------- engine
