@@ -248,7 +248,7 @@ def study_figure(n_motions: int) -> dict:
         out = {}
         for label, kw in (
             ("native", {"engine": "native", "workers": 1}),
-            ("fmu", {"engine": "fmu", "lanes": 64}),
+            ("fmu", {"engine": "fmu", "lanes": 64, "workers": 1}),
         ):
             d = Path(tmp) / label
             t0 = time.perf_counter()

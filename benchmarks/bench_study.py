@@ -8,12 +8,14 @@ fresh directory each time (so nothing is resumed). Wall time includes starting
 the worker processes, the warm-up and writing the task files.
 
 Prints, for the native engine, the seconds and throughput with 1 and 2 workers
-(goal: <= 10 s on a 2-core machine) and the fitted lognormal law; then the same
-with the FMU engine if :mod:`rths.fmi.master` is available (goal: <= 10 min), and
-the largest difference between the engines' critical delays. Asserts nothing.
+(goal: <= 10 s on a 2-core machine) and the fitted lognormal law; then the FMU
+engine through lane pools (``--lanes``, default 64) with 1 and 2 worker
+processes (one lane pool each; :mod:`rths.batch.lanes`), its seconds, the ratio
+to the native engine with the most workers, and whether the rows are
+identical to the native engine's. Asserts nothing.
 
     python benchmarks/bench_study.py
-    python benchmarks/bench_study.py --workers 1,2 --fmu-workers 2
+    python benchmarks/bench_study.py --workers 1,2 --fmu-workers 1,2 --lanes 64
     python benchmarks/bench_study.py --no-fmu
 """
 
@@ -31,6 +33,7 @@ import numpy as np
 import pandas as pd
 
 from rths import stats
+from rths.batch.lanes import lane_plan
 from rths.batch.orchestration import run_study
 from rths.batch.study import parse_study
 
@@ -50,11 +53,18 @@ compensation = "none"
 """
 
 
-def _run(engine: str, workers: int, root: Path) -> tuple[float, pd.DataFrame]:
-    study = parse_study(STUDY, root / "bench.toml")
-    out = root / f"{engine}-{workers}"
+def _study_text(frequencies: str) -> str:
+    """The study with these natural frequencies [Hz] (``"1.0,2.0"``: 2 x 44 tasks)."""
+    return STUDY.replace("frequencies = [1.0]", f"frequencies = [{frequencies}]")
+
+
+def _run(
+    engine: str, workers: int, root: Path, lanes: int | None = None, text: str = STUDY
+) -> tuple[float, pd.DataFrame]:
+    study = parse_study(text, root / "bench.toml")
+    out = root / f"{engine}-{workers}-{lanes}"
     t0 = time.perf_counter()
-    report = run_study(study, out, engine=engine, workers=workers, progress=False)
+    report = run_study(study, out, engine=engine, workers=workers, progress=False, lanes=lanes)
     seconds = time.perf_counter() - t0
     if report.errors:
         print(f"  warning: {report.errors} task(s) failed")
@@ -80,16 +90,24 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workers", default="1,2", help="native worker counts (default 1,2)")
     parser.add_argument(
-        "--fmu-workers", type=int, default=os.cpu_count() or 1, help="FMU workers (default: CPUs)"
+        "--fmu-workers", default="1,2", help="FMU engine worker processes (default 1,2)"
+    )
+    parser.add_argument("--lanes", type=int, default=64, help="FMU engine lanes (default 64)")
+    parser.add_argument(
+        "--frequencies",
+        default="1.0",
+        help="natural frequencies [Hz], one configuration each (default 1.0: 44 tasks)",
     )
     parser.add_argument("--no-fmu", action="store_true", help="skip the FMU engine")
     args = parser.parse_args()
     counts = [int(w) for w in args.workers.split(",") if w.strip()]
 
-    study = parse_study(STUDY, "bench.toml")
+    text = _study_text(args.frequencies)
+    study = parse_study(text, "bench.toml")
     tasks = study.tasks()
     print(
-        f"study: {len(tasks)} tasks ({len(study.motions)} far-field components), {os.cpu_count()} CPUs"
+        f"study: {len(tasks)} tasks ({len(study.motions)} far-field components x "
+        f"{len(tasks) // len(study.motions)} configurations), {os.cpu_count()} CPUs"
     )
     with tempfile.TemporaryDirectory(prefix="rths-bench-") as tmp:
         root = Path(tmp)
@@ -99,7 +117,7 @@ def main() -> None:
         # start-up (spawning and warming up workers) and the parent's writing.
         print(f"  {'workers':>7} {'seconds':>8} {'tasks/s':>8} {'speed-up':>8} {'task-s':>8}")
         for w in counts:
-            native[w] = _run("native", w, root)
+            native[w] = _run("native", w, root, text=text)
             s, df = native[w]
             base = native[counts[0]][0]
             busy = df.drop_duplicates("task_id")["elapsed_s"].sum()
@@ -116,14 +134,27 @@ def main() -> None:
         if importlib.util.find_spec("rths.fmi.engine") is None:
             print("\nFMU engine: rths.fmi.master not available, skipped")
             return
-        print(f"\nFMU engine ({args.fmu_workers} workers)")
-        s, df = _run("fmu", args.fmu_workers, root)
-        print(f"  {s:.1f} s ({s / 60:.2f} min), {len(tasks) / s:.3f} tasks/s")
+        w_native = max(native)
+        s_native = native[w_native][0]
+        volatile = ["elapsed_s", "engine"]
+        print(f"\nFMU engine, lanes = {args.lanes} (a lane pool per worker process)")
+        print(
+            f"  {'workers':>7} {'pools':>9} {'seconds':>8} {'tasks/s':>8} {'/native':>8}"
+            "  rows identical"
+        )
+        for w in [int(w) for w in args.fmu_workers.split(",") if w.strip()]:
+            procs, per = lane_plan(args.lanes, len(tasks), w)
+            s, df = _run("fmu", w, root, lanes=args.lanes, text=text)
+            same = df.drop(columns=volatile).equals(ref.drop(columns=volatile))
+            pools = f"{procs} x {per}"
+            print(
+                f"  {w:>7} {pools:>9} {s:>8.2f} {len(tasks) / s:>8.2f} {s / s_native:>7.1f}x  {same}"
+            )
+        print("  (pools: processes x lanes, rths.batch.lanes.lane_plan)")
+        print(f"  (/native: over the native engine with {w_native} workers, {s_native:.2f} s)")
         print("  " + _describe(df))
-        both = (ref["status"] == "ok") & (df["status"] == "ok")
-        diff = np.abs(df["critical_delay_s"][both] - ref["critical_delay_s"][both])
-        rel = (diff / ref["critical_delay_s"][both]).max()
-        print(f"  largest relative difference of tau_c vs native: {rel:.2e}")
+    load = os.getloadavg()
+    print(f"\nload average at end: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
 
 
 if __name__ == "__main__":

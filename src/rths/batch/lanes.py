@@ -21,8 +21,14 @@ next delays of its bracketing grid and its probes (:class:`_LaneClient`), so
 that the longest searches, which make the batch's critical path, do not run
 their grid one delay after another.
 
+With ``workers`` W > 1 (``--workers``) and more tasks than one pool of L
+lanes holds, up to W worker processes run a lane pool each
+(:func:`lane_plan`), fed tasks longest record first as they finish
+theirs, at most lanes + 2 in flight each; each task's rows come back to the
+calling process, which commits them (:func:`_lane_processes`).
+
 Tasks the lane FMUs cannot run fall back to the single-system FMU engine, one
-after another in this process: the servo-hydraulic actuator (its plant needs
+after another in this process (on W processes when W > 1): the servo-hydraulic actuator (its plant needs
 the specimen's force, which lanes do not carry) and user FMUs. Tasks with
 different time steps run in successive pool passes, one per dt.
 
@@ -32,9 +38,13 @@ engine, bit for bit (the lanes run the same kernels in the same order).
 
 from __future__ import annotations
 
+import contextlib
 import heapq
 import itertools
 import math
+import multiprocessing
+import os
+import signal
 import threading
 import time
 from collections import deque
@@ -52,6 +62,7 @@ from .study import Task
 __all__ = [
     "DEFAULT_FMU_LANES",
     "lane_capable",
+    "lane_plan",
     "lane_preflight",
     "resolve_lanes",
     "run_tasks_lanes",
@@ -70,8 +81,17 @@ def lane_capable(task: Task) -> bool:
     return not task.fmus and task.actuator.model != "servo-hydraulic"
 
 
-def lane_preflight(lanes: int) -> None:
+def lane_preflight(lanes: int, run: bool = True) -> None:
     """Build (or find) the lane FMUs and make one tiny pool run, before any task starts.
+
+    Parameters
+    ----------
+    lanes : int
+        L of the lane FMUs.
+    run : bool
+        Make the tiny run (which also compiles the lane loops in this process,
+        a few seconds). False only builds the FMUs: for a parent whose lane
+        worker processes make the run themselves (:func:`run_tasks_lanes`).
 
     Raises
     ------
@@ -79,10 +99,14 @@ def lane_preflight(lanes: int) -> None:
         The lane FMUs cannot be built, loaded or run.
     """
     from ..fmi.lanes import LaneEngine  # lazy: fmpy only with FMUs
+    from ..fmi.lanes_build import ensure_lane_fmus
     from ..physics.actuators import Actuator
     from ..simulation.run import Specimen, Structure, prepare
 
     try:
+        if not run:
+            ensure_lane_fmus(lanes)
+            return
         ag = np.sin(np.linspace(0.0, 6.0, 64))
         p = prepare(ag, 0.01, Structure(1.0), Specimen("none", yield_displacement=1e-3), "CR")
         LaneEngine(lanes).run_many([p.system.with_actuator(Actuator(0.015))])
@@ -132,6 +156,8 @@ class _Ticket:
         with hub.cond:
             if self.state == _FINISHED:
                 return
+            if self.state == _RUNNING:
+                hub.running -= 1
             self.state = _FINISHED
             hub.tickets.discard(self)
             if self.waiter:
@@ -142,14 +168,15 @@ class _Ticket:
 class _Hub:
     """What the pool and the tasks' threads share (one lock, one condition)."""
 
-    def __init__(self):
-        self.cond = threading.Condition()
+    def __init__(self, cond: threading.Condition | None = None):
+        self.cond = threading.Condition() if cond is None else cond
         # tickets not yet in a lane, longest runs first: (-priority, order, ticket)
         self.queue: list = []
         self.order = itertools.count()
         self.tickets: set[_Ticket] = set()  # not finished
         self.computing = 0  # task threads running Python (not waiting for a run)
         self.active = 0  # task threads alive
+        self.running = 0  # tickets in a lane: 0 when every lane is idle
 
     def push(self, ticket, speculative: bool) -> None:
         """Queue ``ticket``: the longest records first (they make a batch's critical
@@ -165,6 +192,7 @@ class _Hub:
             ticket = heapq.heappop(queue)[2]
             if ticket.state == _QUEUED:
                 ticket.state = _RUNNING
+                self.running += 1
                 return ticket
         return None
 
@@ -281,10 +309,32 @@ def _work(hub: _Hub, task: Task, outbox: list) -> None:
             hub.cond.notify_all()
 
 
-def _pass(cosim, tasks: Sequence[Task], lanes: int) -> Iterator[tuple[Task, list[dict[str, Any]]]]:
-    """One pool pass over tasks of one dt; yields (task, rows) as tasks finish."""
-    hub = _Hub()
-    todo = deque(tasks)
+class _Feed:
+    """The tasks of one pool pass: all known at once, or streamed in by another thread.
+
+    ``closed`` says that no task will be added; the pass ends when its feed is
+    closed and empty and every task it took has ended. ``cond`` is the pass's
+    :class:`_Hub` condition, which a streaming thread notifies when it adds a task.
+    """
+
+    def __init__(
+        self,
+        tasks: Sequence[Task] = (),
+        closed: bool = True,
+        cond: threading.Condition | None = None,
+    ):
+        self.tasks: deque[Task] = deque(tasks)
+        self.closed = closed
+        self.cond = threading.Condition() if cond is None else cond
+
+    def exhausted(self) -> bool:
+        """No task now and none to come (lock held)."""
+        return self.closed and not self.tasks
+
+
+def _pass(cosim, feed: _Feed, lanes: int) -> Iterator[tuple[Task, list[dict[str, Any]]]]:
+    """One pool pass over the tasks of ``feed`` (one dt); yields (task, rows) as tasks finish."""
+    hub = _Hub(feed.cond)
     outbox: list = []
     threads: list[threading.Thread] = []
     max_active = lanes + _SPARE_TASKS
@@ -292,21 +342,31 @@ def _pass(cosim, tasks: Sequence[Task], lanes: int) -> Iterator[tuple[Task, list
     def start_tasks() -> None:
         # a finished task's thread is dropped: memory stays flat as the batch grows
         threads[:] = [t for t in threads if t.is_alive()]
-        while todo and hub.active < max_active:
+        while feed.tasks and hub.active < max_active:
             hub.active += 1
             hub.computing += 1
-            t = threading.Thread(target=_work, args=(hub, todo.popleft(), outbox), daemon=True)
+            t = threading.Thread(
+                target=_work, args=(hub, feed.tasks.popleft(), outbox), daemon=True
+            )
             threads.append(t)
             t.start()
 
     def next_job():
         with hub.cond:
-            start_tasks()
             deadline = None
             while True:
+                start_tasks()
                 ticket = hub.take()
                 if ticket is not None:
                     return ticket.job
+                if hub.running == 0:
+                    # every lane is idle: None now would end the pass, so wait for
+                    # work unless none can come (a task's thread between two runs,
+                    # a task still to arrive in the feed)
+                    if hub.active == 0 and feed.exhausted():
+                        return None
+                    hub.cond.wait(0.1)
+                    continue
                 if hub.computing == 0:
                     return None
                 # a task's thread is about to ask (it was just told a summary): wait a
@@ -325,11 +385,17 @@ def _pass(cosim, tasks: Sequence[Task], lanes: int) -> Iterator[tuple[Task, list
         for ticket in pending:
             ticket.fail(error)
 
-    # every lane starts with a task's first run: wait for the first requests
+    # every lane starts with a task's first run: wait for the first requests (and,
+    # from a stream, for the tasks to fill the lanes)
     with hub.cond:
-        start_tasks()
-        while hub.computing and len(hub.queue) < lanes:
-            hub.cond.wait()
+        while True:
+            start_tasks()
+            if len(hub.queue) >= lanes:
+                break
+            # nobody computing: every task started has asked for its run
+            if not hub.computing and (feed.exhausted() or hub.active >= max_active):
+                break
+            hub.cond.wait(0.1)
     try:
         yield from cosim.iter_jobs(next_job, outbox)
     except Exception as exc:
@@ -340,8 +406,10 @@ def _pass(cosim, tasks: Sequence[Task], lanes: int) -> Iterator[tuple[Task, list
             t.join()
         while outbox:
             yield outbox.pop(0)
-        if todo:
-            yield from _pass(cosim, list(todo), lanes)
+        with hub.cond:
+            more = not feed.exhausted()
+        if more:
+            yield from _pass(cosim, feed, lanes)
         return
     except BaseException:
         stop(_Abort())
@@ -356,28 +424,337 @@ def _pass(cosim, tasks: Sequence[Task], lanes: int) -> Iterator[tuple[Task, list
 
 
 def run_tasks_lanes(
-    tasks: Sequence[Task], lanes: int
+    tasks: Sequence[Task], lanes: int, workers: int = 1
 ) -> Iterator[tuple[Task, list[dict[str, Any]]]]:
-    """Run ``tasks`` (engine ``fmu``) through a pool of ``lanes`` lanes; yield (task, rows).
+    """Run ``tasks`` (engine ``fmu``) through lane pools of ``lanes`` lanes; yield (task, rows).
+
+    With ``workers`` W = 1, or tasks that fit in one pool, the pool runs in this
+    process. Otherwise up to W worker processes run a pool each
+    (:func:`lane_plan`), fed tasks as they finish theirs, longest records
+    first; the rows come back to this process as each task ends.
 
     Tasks the lanes cannot run (:func:`lane_capable`) run afterwards on the
-    single-system FMU engine, one after another. Rows are those of
-    :func:`rths.batch.tasks.run_task` for the same task, bit for bit.
+    single-system FMU engine, one after another (on W worker processes when
+    W > 1). Rows are those of :func:`rths.batch.tasks.run_task` for the same
+    task, bit for bit, whatever W.
+
+    Raises
+    ------
+    RthsInputError
+        Every worker process died (or failed) while tasks were left to run: the
+        tasks that were in a dead process got error rows, the others none.
+    """
+    capable = [t for t in tasks if lane_capable(t)]
+    others = [t for t in tasks if not lane_capable(t)]
+    procs, _ = lane_plan(lanes, len(capable), workers)
+    if procs > 1:
+        yield from _lane_processes(capable, lanes, procs)
+    else:
+        from ..fmi.lanes import get_lane_system  # lazy: fmpy only with FMUs
+
+        by_dt: dict[float, list[Task]] = {}
+        for t in capable:
+            by_dt.setdefault(t.dt, []).append(t)
+        for group in by_dt.values():
+            # a task has one run in flight at a time: more lanes than tasks would idle
+            # (and every lane costs its share of each FMI call)
+            n = min(lanes, len(group))
+            yield from _pass(get_lane_system(n), _Feed(group), n)
+    if workers > 1 and len(others) > 1:
+        from .local import _pool
+
+        yield from _pool(others, "fmu", min(workers, len(others)))
+    else:
+        for t in others:
+            yield t, _tasks.run_task(t)
+
+
+def lane_plan(lanes: int, n_tasks: int, workers: int) -> tuple[int, int]:
+    """How ``n_tasks`` lane tasks run on ``workers`` processes: (processes, lanes of each pool).
+
+    As many processes as the tasks fill pools of ``lanes`` lanes (⌈n_tasks /
+    lanes⌉), at most ``workers``; each pool has ``lanes`` lanes, or its share of
+    the tasks when that is smaller (a search has one run in flight at a time,
+    so more lanes than tasks would idle, and every lane costs its share of each
+    FMI call).
+
+    Tasks that fit in one pool stay in one process: the pool then runs every
+    task at once, and the batch lasts as long as its longest search's runs in
+    a row whatever the processes; a second pool would not shorten that (its
+    steps cost about as much: an FMI call's fixed cost dominates a lane's) but
+    would double the fixed cost of every step (44 far-field tasks, L = 64: 2
+    processes used twice the CPU time of one, and were slower on 2 shared cores).
+    """
+    procs = max(1, min(workers, -(-n_tasks // lanes)))
+    return procs, max(1, min(lanes, -(-n_tasks // procs)))
+
+
+# --------------------------------------------------------------------------
+# Several lane pools: one per worker process
+# --------------------------------------------------------------------------
+#: Tests only: ``"W:K[,W:K]"`` makes lane worker process W kill itself (SIGKILL)
+#: once it has sent the rows of K tasks (K = 0: as its first pass starts).
+_TEST_DIE_ENV = "RTHS_TEST_LANE_WORKER_DIES"
+
+#: How long a finished lane worker process may take to exit before it is killed [s].
+_JOIN_S = 10.0
+
+
+def _record_seconds(tasks: Sequence[Task]) -> dict[str, float]:
+    """Each motion's duration [s] (0 when it cannot be loaded: its task fails anyway).
+
+    Loaded once per motion and not kept: for the order in which tasks start.
+    """
+    from ..motions import load_motion
+
+    seconds: dict[str, float] = {}
+    for t in tasks:
+        spec = t.motion.spec
+        if spec not in seconds:
+            try:
+                seconds[spec] = float(load_motion(spec).duration)
+            except Exception:  # the task reports it in its rows
+                seconds[spec] = 0.0
+    return seconds
+
+
+class _Proc:
+    """The parent's view of one lane worker process."""
+
+    def __init__(self, ctx, wid: int, warm: int):
+        rows_in, rows_out = ctx.Pipe(duplex=False)
+        tasks_in, tasks_out = ctx.Pipe(duplex=False)
+        self.wid = wid
+        self.process = ctx.Process(
+            target=_lane_worker,
+            args=(wid, warm, tasks_in, rows_out, os.getpid()),
+            name=f"rths-lanes-{wid}",
+            daemon=True,
+        )
+        self.process.start()
+        # the parent keeps only its ends: the worker's exit is an end-of-file here
+        rows_out.close()
+        tasks_in.close()
+        self.rows = rows_in
+        self.tasks = tasks_out
+        self.inflight: dict[int, Task] = {}  # key -> task sent, rows not yet back
+        self.group: int | None = None  # the pass (dt group) its tasks go to
+        self.ended = False  # told that no task will come
+        self.failure: str | None = None  # what the worker reported before it ended
+
+    def send(self, message) -> None:
+        # a dead worker's pipe is broken: its end-of-file says so to the loop
+        with contextlib.suppress(OSError):
+            self.tasks.send(message)
+
+    def kill(self) -> None:
+        with contextlib.suppress(Exception):
+            self.process.kill()
+        with contextlib.suppress(Exception):
+            self.process.join(timeout=5)
+
+
+def _lane_processes(
+    tasks: Sequence[Task], lanes: int, procs: int
+) -> Iterator[tuple[Task, list[dict[str, Any]]]]:
+    """Run lane ``tasks`` on ``procs`` worker processes, a lane pool each; yield (task, rows).
+
+    The tasks of each dt (one pool pass each) are sent longest record first,
+    dealt in turn to the processes at the start and then to whichever process
+    finished a task, so that each keeps its pool's lanes + :data:`_SPARE_TASKS`
+    tasks, no more, in flight until the end. A process that dies takes its
+    tasks in flight with it: they get error rows, the others go to the
+    processes left.
+    """
+    from multiprocessing.connection import wait as wait_ready
+
+    seconds = _record_seconds(tasks)
+    by_dt: dict[float, list[Task]] = {}
+    for t in tasks:
+        by_dt.setdefault(t.dt, []).append(t)
+    groups = [
+        sorted(g, key=lambda t: -seconds[t.motion.spec] / t.dt)  # stable: task order
+        for g in by_dt.values()
+    ]
+    pool_lanes = [lane_plan(lanes, len(g), procs)[1] for g in groups]
+    queue = deque((gi, t) for gi, g in enumerate(groups) for t in g)
+    keys = itertools.count()
+    ctx = multiprocessing.get_context("spawn")
+    workers: list[_Proc] = []
+    live: dict[Any, _Proc] = {}
+    failures: list[str] = []
+    finished = False
+    try:
+        for wid in range(procs):
+            w = _Proc(ctx, wid, pool_lanes[0])
+            workers.append(w)
+            live[w.rows] = w
+        # each process loads its FMUs and compiles its lane loops (at the same time):
+        # one that cannot is one clear error before any task is sent
+        for w in workers:
+            try:
+                message = w.rows.recv()
+            except (EOFError, OSError):
+                w.process.join(timeout=_JOIN_S)
+                raise RthsInputError(
+                    f"the fmu engine cannot run with {pool_lanes[0]} lanes: its lane worker "
+                    f"process {w.process.pid} died as it started (exit code "
+                    f"{w.process.exitcode}); use --workers 1, --lanes 1 or --engine native"
+                ) from None
+            if message[0] != "ready":
+                raise RthsInputError(f"{message[1]} (in lane worker process {w.process.pid})")
+
+        def feed() -> None:
+            # one task per process in turn: the longest records are shared out
+            moved = True
+            while queue and moved:
+                moved = False
+                for w in list(live.values()):
+                    if not queue:
+                        break
+                    gi, task = queue[0]
+                    if len(w.inflight) >= pool_lanes[gi] + _SPARE_TASKS:
+                        continue
+                    queue.popleft()
+                    if w.group != gi:
+                        if w.group is not None:
+                            w.send(("close",))
+                        w.send(("pass", pool_lanes[gi]))
+                        w.group = gi
+                    key = next(keys)
+                    w.inflight[key] = task
+                    w.send(("task", key, task))
+                    moved = True
+            if not queue:
+                for w in live.values():
+                    if not w.ended:
+                        w.ended = True
+                        w.send(None)
+
+        def dead(w: _Proc) -> Iterator[tuple[Task, list[dict[str, Any]]]]:
+            del live[w.rows]
+            w.process.join(timeout=_JOIN_S)
+            if not w.inflight:
+                return
+            why = w.failure or (
+                f"the fmu engine's lane worker process {w.process.pid} died "
+                f"(exit code {w.process.exitcode})"
+            )
+            failures.append(why)
+            for key in sorted(w.inflight):
+                task = w.inflight[key]
+                yield task, _tasks.error_rows(task, f"{why} while this task ran in it")
+            w.inflight.clear()
+
+        feed()
+        while live and (queue or any(w.inflight for w in live.values())):
+            for conn in wait_ready(list(live)):
+                w = live[conn]
+                try:
+                    message = conn.recv()
+                except (EOFError, OSError):
+                    yield from dead(w)
+                    continue
+                if message[0] == "rows":
+                    _, key, rows = message
+                    yield w.inflight.pop(key), rows
+                elif message[0] == "failed":
+                    w.failure = f"the fmu engine's lane worker process failed: {message[1]}"
+            feed()
+        if queue:
+            raise RthsInputError(
+                f"the fmu engine's lane worker processes ended with {len(queue)} task(s) "
+                f"left to run ({'; '.join(failures) or 'no reason given'}); the finished "
+                "tasks are kept: run the study again to resume, or use --workers 1"
+            )
+        finished = True
+    finally:
+        for w in workers:
+            if finished:
+                w.process.join(timeout=_JOIN_S)
+            w.kill()  # (no-op once it exited)
+            for conn in (w.rows, w.tasks):
+                with contextlib.suppress(Exception):
+                    conn.close()
+
+
+def _lane_worker(wid: int, warm_lanes: int, tasks_conn, rows_conn, parent_pid: int) -> None:
+    """A lane worker process: run the tasks the parent sends through this process's pools.
+
+    It first makes a tiny run with ``warm_lanes`` lanes (:func:`lane_preflight`:
+    FMUs loaded, lane loops compiled) and says ``("ready",)`` (or ``("failed",
+    message)`` and exits). Messages from the parent: ``("pass", L)`` starts a pool pass of L lanes,
+    ``("task", key, task)`` adds a task to the last pass, ``("close",)`` ends
+    it, ``None`` ends the worker (once its passes are done). To the parent:
+    ``("rows", key, rows)`` as each task ends, ``("failed", message)`` before
+    an exit for any other failure.
     """
     from ..fmi.lanes import get_lane_system  # lazy: fmpy only with FMUs
+    from .local import _exit_with_parent
 
-    capable = [t for t in tasks if lane_capable(t)]
-    by_dt: dict[float, list[Task]] = {}
-    for t in capable:
-        by_dt.setdefault(t.dt, []).append(t)
-    for group in by_dt.values():
-        # a task has one run in flight at a time: more lanes than tasks would idle
-        # (and every lane costs its share of each FMI call)
-        n = min(lanes, len(group))
-        yield from _pass(get_lane_system(n), group, n)
-    for t in tasks:
-        if not lane_capable(t):
-            yield t, _tasks.run_task(t)
+    _exit_with_parent(parent_pid)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
+    cond = threading.Condition()
+    passes: deque[tuple[int, _Feed]] = deque()
+    keys: dict[int, int] = {}  # id(task) -> the parent's key
+    stopped = threading.Event()
+
+    def receive() -> None:
+        current = None
+        try:
+            while (message := tasks_conn.recv()) is not None:
+                with cond:
+                    if message[0] == "pass":
+                        current = _Feed((), closed=False, cond=cond)
+                        passes.append((message[1], current))
+                    elif message[0] == "task":
+                        keys[id(message[2])] = message[1]
+                        current.tasks.append(message[2])
+                    elif message[0] == "close":
+                        current.closed = True
+                    cond.notify_all()
+        except (EOFError, OSError):
+            pass  # the parent is gone (the parent watch ends this process)
+        finally:
+            with cond:
+                if current is not None:
+                    current.closed = True
+                stopped.set()
+                cond.notify_all()
+
+    die = dict(item.split(":") for item in os.environ.get(_TEST_DIE_ENV, "").split(",") if item)
+    die_after = int(die.get(str(wid), -1))
+    sent = 0
+    warm: set[int] = set()
+    try:
+        # FMUs loaded, lane loops compiled before the first task's clock starts
+        lane_preflight(warm_lanes)
+        warm.add(warm_lanes)
+        rows_conn.send(("ready",))
+        threading.Thread(target=receive, name="rths-lanes-receive", daemon=True).start()
+        while True:
+            with cond:
+                while not passes and not stopped.is_set():
+                    cond.wait()
+                if not passes:
+                    break
+                n, feed = passes.popleft()
+            if die_after == 0:
+                os.kill(os.getpid(), signal.SIGKILL)
+            if n not in warm:
+                lane_preflight(n)
+                warm.add(n)
+            for task, rows in _pass(get_lane_system(n), feed, n):
+                with cond:
+                    key = keys.pop(id(task))
+                rows_conn.send(("rows", key, rows))
+                sent += 1
+                if sent == die_after:
+                    os.kill(os.getpid(), signal.SIGKILL)
+    except Exception as exc:
+        with contextlib.suppress(Exception):
+            rows_conn.send(("failed", str(exc) if isinstance(exc, RthsInputError) else repr(exc)))
+        os._exit(1)
 
 
 def resolve_lanes(study_lanes: int | None, option: int | None, engine: str) -> int:

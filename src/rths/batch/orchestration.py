@@ -45,6 +45,13 @@ Execution
   checked (``tcp://HOST:PORT``) before anything runs, and connecting, the
   handshake included, has a deadline (:data:`DASK_CONNECT_TIMEOUT_S`;
   :mod:`rths.batch.cluster`).
+* ``engine = "fmu"`` with lanes L > 1 (no ``scheduler``): the tasks' runs go
+  through lane pools (:mod:`rths.batch.lanes`): one in this process with
+  ``workers == 1`` or tasks that fit in one pool, else one in each of up to
+  ``workers`` spawn processes (:func:`~rths.batch.lanes.lane_plan`), fed tasks
+  longest record first as they finish theirs (at most L + 2 each in flight).
+  A lane worker that dies gives its tasks in flight error rows; the others
+  run on the processes left (an error if none is left).
 
 With the ``fmu`` engine, this process first builds and loads the FMUs and makes
 a tiny run (:func:`rths.batch.tasks.preflight`): an FMU set that cannot be built or loaded is
@@ -87,7 +94,7 @@ from .cluster import (
     _dask_client,
     check_scheduler_address,
 )
-from .lanes import lane_capable, lane_preflight, resolve_lanes, run_tasks_lanes
+from .lanes import lane_capable, lane_plan, lane_preflight, resolve_lanes, run_tasks_lanes
 from .local import _pool, _serial
 from .schema import results_schema
 from .store import (
@@ -209,9 +216,12 @@ def run_study(
     lanes : int, optional
         Systems per lane FMU call on the ``fmu`` engine (overrides the study's
         ``lanes``; :func:`rths.batch.lanes.resolve_lanes`). With L > 1 and no
-        ``scheduler``, the tasks run through one lane pool in this process
-        (:mod:`rths.batch.lanes`; ``workers`` does not apply); 1 runs them one
-        by one on the single-system FMUs. Dask workers run tasks one by one.
+        ``scheduler``, the tasks run through lane pools (:mod:`rths.batch.lanes`):
+        one in this process with ``workers == 1`` or tasks that fit in one pool,
+        else one in each of up to ``workers`` processes
+        (:func:`rths.batch.lanes.lane_plan`);
+        1 runs them one by one on the single-system FMUs. Dask workers run
+        tasks one by one on the single-system FMUs.
 
     Returns
     -------
@@ -268,7 +278,10 @@ def run_study(
             preflight(engine)
             n_capable = sum(1 for t in todo if lane_capable(t))
             if n_lanes > 1 and scheduler is None and n_capable:
-                lane_preflight(min(n_lanes, n_capable))
+                # the pool size of each process, so that worker processes find their
+                # FMUs built (and make the tiny run themselves, at the same time)
+                procs, pool_lanes = lane_plan(n_lanes, n_capable, workers)
+                lane_preflight(pool_lanes, run=procs == 1)
             if scheduler is not None:
                 client = _dask_client(scheduler, connect_timeout_s)
                 cleanup.callback(_close_client, client)  # also if nothing ever runs
@@ -318,7 +331,7 @@ def run_study(
         if client is not None:
             results = _dask(todo, client)
         elif n_lanes > 1:
-            results = run_tasks_lanes(todo, n_lanes)
+            results = run_tasks_lanes(todo, n_lanes, workers)
         elif workers == 1 or len(todo) <= 1:
             results = _serial(todo, engine)
         else:

@@ -45,7 +45,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         metavar="L",
         help="with --engine fmu: systems per lane FMU call, the studies' runs kept in a lane "
-        "pool in one process (default 64; 1: the single-system FMUs, task by task)",
+        "pool per worker process (up to --workers, when a study's tasks fill more than one "
+        "pool) (default 64; 1: the single-system FMUs, "
+        "task by task)",
     )
     p.add_argument(
         "--studies",

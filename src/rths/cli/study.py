@@ -57,15 +57,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="L",
         type=int,
         help="with the fmu engine: systems per lane FMU call; the tasks' runs are kept in a "
-        "lane pool in this process (default: the study file's lanes, else 64; 1: the "
-        "single-system FMUs, task by task on --workers)",
+        "lane pool per worker process (up to --workers, when the tasks fill more than one "
+        "pool; else in this process) "
+        "(default: the study file's lanes, else 64; 1: the single-system FMUs, task by task "
+        "on --workers)",
     )
     where = p.add_mutually_exclusive_group()
     where.add_argument(
         "--workers",
         metavar="N",
         type=int,
-        help="local worker processes (default: number of CPUs; 1 runs in this process)",
+        help="local worker processes, each with its own lane pool with --engine fmu "
+        "(default: number of CPUs; 1 runs in this process)",
     )
     where.add_argument(
         "--scheduler",

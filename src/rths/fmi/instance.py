@@ -197,8 +197,35 @@ def _root_dir() -> str:
     return root
 
 
+def _shared_extraction(path: Path, st: os.stat_result) -> Path | None:
+    """Where an FMU of rths's own cache is extracted once for every process, else None.
+
+    rths's FMUs (in :func:`rths.fmi.build.cache_root`) bundle numba kernels with an
+    on-disk cache next to their sources: extracted to a fresh directory in every
+    process, each process would compile them again (seconds per FMU set, paid by
+    every lane worker process of a study); extracted once, to a directory named
+    after the file's version, the second process loads them compiled. Other FMUs
+    (users') are extracted per process, as nothing may be written next to them.
+    """
+    from .build import cache_root  # lazy: build imports much more
+
+    try:
+        root = cache_root().resolve()
+        path.relative_to(root)
+    except (OSError, ValueError):
+        return None
+    import hashlib
+
+    version = hashlib.sha256(f"{path}|{st.st_mtime_ns}|{st.st_size}".encode()).hexdigest()[:16]
+    return root / "extracted" / f"{path.stem}-{version}"
+
+
 def extract_fmu(path: str | os.PathLike) -> str:
-    """Extract an FMU once per process (per file version); returns the directory."""
+    """Extract an FMU once per process (per file version); returns the directory.
+
+    FMUs of rths's cache are extracted once for all processes
+    (:func:`_shared_extraction`); if that directory cannot be written, per process.
+    """
     import fmpy  # lazy: as above
 
     path = Path(path).resolve()
@@ -207,6 +234,23 @@ def extract_fmu(path: str | os.PathLike) -> str:
     found = _EXTRACTED.get(key)
     if found is not None and os.path.isdir(found):
         return found
+    shared = _shared_extraction(path, st)
+    if shared is not None:
+        try:
+            if not shared.is_dir():
+                # extracted aside and renamed: another process never sees half of it
+                shared.parent.mkdir(parents=True, exist_ok=True)
+                aside = tempfile.mkdtemp(prefix=shared.name + ".tmp-", dir=shared.parent)
+                fmpy.extract(str(path), unzipdir=aside)
+                try:
+                    os.replace(aside, shared)
+                except OSError:  # another process renamed its copy first
+                    shutil.rmtree(aside, ignore_errors=True)
+            if shared.is_dir():
+                _EXTRACTED[key] = str(shared)
+                return str(shared)
+        except OSError:
+            pass  # an unwritable cache: extract for this process only
     target = tempfile.mkdtemp(prefix=path.stem + "-", dir=_root_dir())
     fmpy.extract(str(path), unzipdir=target)
     _EXTRACTED[key] = target
