@@ -414,7 +414,8 @@ def test_kill_9_of_a_study_leaves_no_worker_or_resource_tracker(tmp_path):
     study = _write_study(tmp_path, LONG)  # 48 tasks: far from done at the kill
     out = tmp_path / "out"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "rths", "study", str(study), "--out", str(out), "--workers", "2"],
+        [sys.executable, "-m", "rths", "study", str(study), "--out", str(out), "--workers", "2"]
+        + ["--engine", "native"],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         start_new_session=True,  # its own process group: every process it starts

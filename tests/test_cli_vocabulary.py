@@ -74,8 +74,8 @@ def test_engine_defaults_are_the_documented_ones():
         "rths simulate": "fmu",
         "rths critical-delay": "native",
         "rths delay-sweep": "native",
-        "rths study": None,
-        "rths reproduce": "native",
+        "rths study": None,  # the study file's engine, else fmu (native with --scheduler)
+        "rths reproduce": "fmu",
     }
 
 

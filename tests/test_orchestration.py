@@ -106,9 +106,9 @@ def tiny_study(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def tiny_reference(tiny_study, tmp_path_factory) -> pd.DataFrame:
-    """The tiny study run in this process (workers = 1)."""
+    """The tiny study run in this process (workers = 1) on the native engine."""
     out = tmp_path_factory.mktemp("tiny_ref") / "out"
-    assert _run(str(tiny_study), "--out", str(out), "--workers", "1") == 0
+    assert _run(str(tiny_study), "--out", str(out), "--workers", "1", "--engine", "native") == 0
     return _results(out)
 
 
@@ -195,7 +195,7 @@ def test_smoke_study_end_to_end_with_two_workers(tmp_path):
 
 def test_one_vs_two_workers_identical(tiny_study, tiny_reference, tmp_path):
     out = tmp_path / "two"
-    assert _run(str(tiny_study), "--out", str(out), "--workers", "2") == 0
+    assert _run(str(tiny_study), "--out", str(out), "--workers", "2", "--engine", "native") == 0
     _same_numbers(tiny_reference, _results(out))
     assert len(tiny_reference) == 8 * 2 // 2 * 2  # 8 tasks x 2 targets
     assert list(tiny_reference["target_pct"][:2]) == [5.0, 10.0]
@@ -203,7 +203,20 @@ def test_one_vs_two_workers_identical(tiny_study, tiny_reference, tmp_path):
 
 def test_resume_skips_finished_tasks(tiny_study, tiny_reference, tmp_path, capsys):
     out = tmp_path / "resume"
-    assert _run(str(tiny_study), "--out", str(out), "--workers", "1", "--limit", "3") == 0
+    assert (
+        _run(
+            str(tiny_study),
+            "--out",
+            str(out),
+            "--engine",
+            "native",
+            "--workers",
+            "1",
+            "--limit",
+            "3",
+        )
+        == 0
+    )
     first = {p.name: p.stat().st_mtime_ns for p in _task_files(out)}
     assert len(first) == 3
     manifest = json.loads((out / "manifest.json").read_text())
@@ -211,14 +224,14 @@ def test_resume_skips_finished_tasks(tiny_study, tiny_reference, tmp_path, capsy
     assert manifest["pending"] == 5
     assert len(_results(out)) == 6  # partial results are consolidated too
     capsys.readouterr()
-    assert _run(str(tiny_study), "--out", str(out), "--workers", "2") == 0
+    assert _run(str(tiny_study), "--out", str(out), "--engine", "native", "--workers", "2") == 0
     assert "3 already done, 5 run" in capsys.readouterr().out
     files = {p.name: p.stat().st_mtime_ns for p in _task_files(out)}
     assert len(files) == 8
     assert all(files[name] == mtime for name, mtime in first.items())  # not rewritten
     _same_numbers(tiny_reference, _results(out))
     # a third run has nothing to do and changes nothing
-    assert _run(str(tiny_study), "--out", str(out)) == 0
+    assert _run(str(tiny_study), "--out", str(out), "--engine", "native") == 0
     assert "8 already done, 0 run" in capsys.readouterr().out
     _same_numbers(tiny_reference, _results(out))
     manifest = json.loads((out / "manifest.json").read_text())
@@ -319,9 +332,11 @@ def test_a_task_that_kills_its_worker_is_isolated_and_recorded(tiny_study, tiny_
 
 def test_resuming_with_another_engine_is_refused(tiny_study, tmp_path, capsys):
     out = tmp_path / "eng"
+    # the file says no engine: rths study's default, the FMUs (through a lane pool)
     assert _run(str(tiny_study), "--out", str(out), "--workers", "1", "--limit", "1") == 0
-    assert _run(str(tiny_study), "--out", str(out), "--engine", "fmu") == 2
-    assert "native engine" in capsys.readouterr().err
+    assert json.loads((out / "manifest.json").read_text())["engine"] == "fmu"
+    assert _run(str(tiny_study), "--out", str(out), "--engine", "native") == 2
+    assert "fmu engine" in capsys.readouterr().err
 
 
 def test_a_locked_directory_is_refused(tiny_study, tmp_path, capsys):
@@ -431,6 +446,8 @@ def test_dask_local_cluster_gives_the_local_results(tiny_study, tiny_reference, 
     _same_numbers(tiny_reference, _results(out))
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["runs"][-1]["scheduler"] == cluster.scheduler_address
+    # with --scheduler the default engine is native (Dask workers have no lane pools)
+    assert manifest["engine"] == "native"
 
 
 def test_unreachable_scheduler(tiny_study, tmp_path, capsys, monkeypatch):
@@ -565,4 +582,5 @@ def test_fmus_that_cannot_be_loaded_stop_the_study_before_any_task(tmp_path, cap
     assert f"the FMUs in {tmp_path / 'broken'} do not load or run" in err
     _assert_nothing_run(out)
     # the native engine needs no preflight and the directory is still usable
-    assert _run(str(study), "--out", str(out), "--workers", "1", "--limit", "1") == 0
+    argv = ["--workers", "1", "--limit", "1", "--engine", "native"]
+    assert _run(str(study), "--out", str(out), *argv) == 0

@@ -540,6 +540,9 @@ class Study:
     #: systems per lane FMU call on the fmu engine (None: the default,
     #: :func:`rths.batch.lanes.resolve_lanes`); 1 = the single-system FMUs
     lanes: int | None = None
+    #: whether the file says ``engine`` (else :attr:`engine` is the API's default,
+    #: native, and ``rths study`` chooses its own: :data:`rths.cli.study.DEFAULT_ENGINE`)
+    engine_given: bool = field(default=True, compare=False)
     _tasks: list[Task] = field(default_factory=list, repr=False, compare=False)
 
     @property
@@ -1145,6 +1148,7 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
         mass=mass,
         fmus=fmus,
         lanes=lanes,
+        engine_given="engine" in doc or bool(fmus),
     )
 
 

@@ -34,7 +34,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--quick", action="store_true", help="reduced version: 8 records, fewer cases")
     add_engine_argument(
-        p, "native", "the same numbers as fmu (REPRODUCTION.md), in a fraction of the time"
+        p,
+        "fmu",
+        "the product's co-simulation, through lane FMUs, about 2.5x native's time; native "
+        "gives the same numbers (REPRODUCTION.md) faster",
     )
     p.add_argument(
         "--workers", type=int, default=None, metavar="N", help="worker processes per study"

@@ -49,8 +49,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--engine",
         choices=list(ENGINES),
-        help="native (compiled, fast) or fmu (the FMI co-simulation) (default: the study "
-        "file's engine, else native)",
+        help="native (compiled, fast) or fmu (the FMI co-simulation through lane FMUs, "
+        "about 2.5-4x native's time, the same rows) (default: the study file's engine, "
+        "else fmu; native with --scheduler, whose workers have no lane pools)",
     )
     p.add_argument(
         "--lanes",
@@ -132,6 +133,12 @@ def _check_size(study, args: argparse.Namespace) -> None:
     )
 
 
+#: ``rths study``'s engine when neither --engine nor the study file says: the
+#: co-simulation of the FMUs (lane pools, within ~3x of native on a study), except
+#: with --scheduler (a Dask worker runs tasks one by one on single-system FMUs).
+DEFAULT_ENGINE = "fmu"
+
+
 def _with_user_fmus(study, args: argparse.Namespace):
     """The study with the ``--*-fmu`` options over its ``[fmus.*]`` tables."""
     existing = {u.role: u for u in study.fmus}
@@ -165,6 +172,8 @@ def run(args: argparse.Namespace) -> int:
         orchestration.check_scheduler_address(args.scheduler)
     study = load_study(args.file)
     study = _with_user_fmus(study, args)
+    if args.engine is None and not study.engine_given:
+        args.engine = "native" if args.scheduler is not None else DEFAULT_ENGINE
     _check_size(study, args)
     tasks = study.tasks(args.engine)
     if args.dry_run:
