@@ -28,6 +28,11 @@ layers and the FMUs' own Python (the physics kernels in plain Python). The
 per-FMU table times each FMU's ``fmi2SetReal``/``fmi2DoStep``/``fmi2GetReal``
 in isolation with the inputs of a real run replayed.
 
+Lanes: with ``--lanes 1,8,64`` (the default) a last table gives the design
+batches run through (``bench_lanes.py``): us per run-step of the lane FMUs at
+each L against native, with the master's share, and the C FMUs through the
+compiled master.
+
 Target (from the project plan): 44 records x ~15 runs x 30 s at 1024 Hz,
 about 20 M steps, through the FMU engine in 10 min on 2 cores, i.e. at most
 60 us per step per process with 2 processes.
@@ -167,6 +172,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--duration", type=float, default=30.0, help="motion duration [s]")
     parser.add_argument("--reps", type=int, default=3, help="best of REPS timings")
+    parser.add_argument(
+        "--lanes",
+        default="1,8,64",
+        help="lane counts L of the lane-FMU table (bench_lanes.py; empty: skip it)",
+    )
     args = parser.parse_args()
     ag = motion(args.duration)
     n = ag.size
@@ -208,6 +218,34 @@ def main() -> None:
         f"{TARGET_SECONDS / 60:g} min needs <= {TARGET_SECONDS * PROCESSES / TARGET_STEPS * 1e6:.0f} us/step; "
         f"slowest case here {worst:.1f} us/step -> {minutes:.1f} min"
     )
+    if args.lanes:
+        lane_table([int(v) for v in args.lanes.split(",")], min(args.duration, 10.0), args.reps)
+
+
+def lane_table(lane_counts, duration: float, reps: int) -> None:
+    """The design studies run through: lane FMUs (L systems per FMU call, the
+    compiled lane master, the FMI bridge's fast paths), and the C FMUs through the
+    compiled master; figures from ``bench_lanes.py``'s functions, in this run."""
+    import bench_lanes
+
+    rows = bench_lanes.lane_figures(lane_counts, duration, reps)
+    print(f"\nlane FMUs, us per run-step ({duration:g} s Bouc-Wen runs), against native:")
+    print(f"{'L':>4} {'native':>8} {'lanes':>8} {'ratio':>7} {'master':>8} {'share':>6}")
+    for L, row in rows.items():
+        master = row.get("master_us", float("nan"))
+        print(
+            f"{L:>4} {row['native_us']:8.3f} {row['lanes_us']:8.3f} "
+            f"{row['lanes_us'] / row['native_us']:6.1f}x {master:8.3f} "
+            f"{100 * master / row['lanes_us']:5.0f}%"
+        )
+    c_rows = bench_lanes.c_fmu_figures(duration, reps)
+    if c_rows:
+        print("\nC FMUs (single system, compiled master), us per step, against native:")
+        for r in c_rows:
+            print(
+                f"  {r['case']:<28}{r['native_us']:8.3f}{r['c_us']:8.3f}"
+                f"{r['c_us'] / r['native_us']:6.2f}x  master {r['master_us']:.3f}"
+            )
 
 
 if __name__ == "__main__":
