@@ -19,27 +19,13 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from test_lanes_study import _record
 
 from rths.batch import lanes as batch_lanes
 from rths.cli import main
 
 # columns that differ between engines or runs of the same study
 _VOLATILE = ["elapsed_s", "engine"]
-
-
-def _record(tmp_path: Path, seconds: float, name: str, record: str) -> Path:
-    """The first ``seconds`` of a far-field record as a record file."""
-    from rths.motions import G, load_motion
-
-    m = load_motion(record)
-    n = int(seconds / m.dt) + 1
-    path = tmp_path / f"{name}.txt"
-    path.write_text(
-        "".join(
-            f"{t:.6f} {a / G:.9g}\n" for t, a in zip(m.time[:n], m.acceleration[:n], strict=True)
-        )
-    )
-    return path
 
 
 def _rows(out: Path) -> pd.DataFrame:
