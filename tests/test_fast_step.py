@@ -230,7 +230,18 @@ def test_a_raising_lane_step_reports_status_2_and_fails_the_fmu(lane_cache):
         if lanes > 0:
             raise ZeroDivisionError("lane")
 
-    step = fss.compile_fast_step(raising)
+    # the shape of a lane slave's _compile_fast_step, around the raising loop
+    @numba.cfunc(fss.SIGNATURE, nopython=True)
+    def step(address, t, h):
+        ctx, store, taken = fss.begin(address, t, h)
+        if not taken:
+            return fss.DECLINE
+        try:
+            raising(ctx, store, ctx[fss.C_LANES])
+        except Exception:  # noqa: BLE001
+            return fss.RAISED
+        return fss.DONE
+
     module = sys.modules["rths_lanes_structure_l2_fmu"]
     slave = module.Structure(instance_name="s", resources="", logger=None, visible=False)
     for name in ("step_size_0", "step_size_1"):

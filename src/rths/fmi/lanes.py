@@ -44,6 +44,7 @@ from ..errors import RthsInputError
 from ..physics._kernel import kernel
 from ..simulation.engine import SUMMARY_FIELDS, RawRun
 from ..simulation.system import System
+from . import compiled as _compiled
 from .engine import fmu_parameters
 from .instance import CosimError, FmuInstance
 from .lanes_build import ensure_lane_fmus, require_lanes
@@ -153,31 +154,29 @@ _SET, _STEP, _GET = range(3)
 def _compiled_default() -> bool:
     """Whether :class:`LaneCosim` steps with the compiled loop unless told otherwise."""
     from ..physics import _kernel
-    from . import compiled
 
-    return compiled.AVAILABLE and not _kernel.PURE_PYTHON
-
-
-_lane_steps = None
+    return _compiled.AVAILABLE and not _kernel.PURE_PYTHON
 
 
 def _get_lane_steps():
     """The compiled step loop (compiled on first use, cached on disk)."""
-    global _lane_steps
     if _lane_steps is None:
-        _lane_steps = _make_lane_steps()
+        raise ImportError("numba is not available")
     return _lane_steps
 
 
-def _make_lane_steps():
+_lane_steps = None
+if _compiled.AVAILABLE:
+    # module-level functions: numba's on-disk cache finds them in every process
+    # (a closure would be compiled again by each)
     from numba import njit
 
     from .compiled import _fmi2_do_step, _fmi2_real
 
-    attend_get = _fmi2_real
-
     @njit(cache=True)
-    def attend(acc, energy, lengths, starts, i, fin, nfin, gS, cS, gP, cP, vr_acc, vr_en, out):
+    def _attend_compiled(
+        acc, energy, lengths, starts, i, fin, nfin, gS, cS, gP, cP, vr_acc, vr_en, out
+    ):
         """:meth:`LaneCosim._attend` compiled; returns the new ``nfin`` or -1 - status."""
         p_out = out.ctypes.data
         for lane in range(acc.shape[0]):
@@ -187,7 +186,7 @@ def _make_lane_steps():
             acc[lane, _FLAG] = 0.0
             local = i - int(starts[lane])
             if flag == _NAN_X:
-                s = attend_get(gS, cS, vr_acc.ctypes.data + 4 * lane, 1, p_out)
+                s = _fmi2_real(gS, cS, vr_acc.ctypes.data + 4 * lane, 1, p_out)
                 if s > 1:
                     out[1] = 0.0  # the structure failed
                     return -1 - s
@@ -202,7 +201,7 @@ def _make_lane_steps():
                         acc[lane, _ACTIVE] = 0.0
                     else:
                         continue
-            s = attend_get(gP, cP, vr_en.ctypes.data + 4 * lane, 1, p_out)
+            s = _fmi2_real(gP, cP, vr_en.ctypes.data + 4 * lane, 1, p_out)
             if s > 1:
                 out[1] = 2.0  # the specimen failed
                 return -1 - s
@@ -212,11 +211,11 @@ def _make_lane_steps():
         return nfin
 
     @njit(cache=True)
-    def lane_steps(
+    def _lane_steps(
         fn, comp, vr, nvr, buf, flags, acc, energy, lengths, starts, compare, lim,
         AG, EX, REC, base, i, h, restarting, fin, res, vr_acc, vr_en, out, lanes,
     ):  # fmt: skip
-        """Steps i + 1, i + 2, ... of :meth:`LaneCosim._loop`, until a block is used up,
+        """Steps i + 1, i + 2, ... of :meth:`LaneCosim._loop_python`, until a block is used up,
         runs ended at a step, or an FMI call failed (see :func:`_loop_compiled`).
 
         fn[3, 3] int64   set/doStep/get addresses of Structure, Actuator, Specimen
@@ -253,7 +252,7 @@ def _make_lane_steps():
                 role, func, status = 0, _GET, s
                 break
             if _after_structure(buf, acc, lengths, starts, REC, i - base, i, L):
-                nfin = attend(acc, energy, lengths, starts, i, fin, nfin, gS, cS, gP, cP,
+                nfin = _attend_compiled(acc, energy, lengths, starts, i, fin, nfin, gS, cS, gP, cP,
                               vr_acc, vr_en, out)  # fmt: skip
                 if nfin < 0:
                     role, func, status = int(out[1]), _GET, -1 - nfin
@@ -294,7 +293,7 @@ def _make_lane_steps():
                     break
                 restarting = False
             if _after_specimen(buf, acc, EX, i - base, compare, lim, starts, i, L):
-                nfin = attend(acc, energy, lengths, starts, i, fin, nfin, gS, cS, gP, cP,
+                nfin = _attend_compiled(acc, energy, lengths, starts, i, fin, nfin, gS, cS, gP, cP,
                               vr_acc, vr_en, out)  # fmt: skip
                 if nfin < 0:
                     role, func, status = int(out[1]), _GET, -1 - nfin
@@ -316,8 +315,6 @@ def _make_lane_steps():
             return _STOP_FINISHED
         return _STOP_BLOCK
 
-    return lane_steps
-
 
 class LaneCosim:
     """The RTHS loop of lane FMU instances (L systems), configured and run by the master.
@@ -330,7 +327,7 @@ class LaneCosim:
         L of these FMUs.
     """
 
-    #: True: step with the numba-compiled loop (:func:`_make_lane_steps`) when the
+    #: True: step with the numba-compiled loop (:func:`_lane_steps`) when the
     #: instances' FMI functions are C functions; False: the Python loop; None: the
     #: compiled loop when numba is there (and ``RTHS_PURE_PYTHON`` is not set)
     compiled: bool | None = None
@@ -633,7 +630,7 @@ class LaneCosim:
         return steps, fn, vr, nvr
 
     def _loop_compiled(self, next_job, outbox, plan):
-        """:meth:`_loop_python` with its steps compiled (:func:`_make_lane_steps`).
+        """:meth:`_loop_python` with its steps compiled (:func:`_lane_steps`).
 
         The compiled function makes the steps, with the same calls, bookkeeping
         and attention to flagged lanes in the same order, until runs end at a

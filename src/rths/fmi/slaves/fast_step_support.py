@@ -136,10 +136,11 @@ class FastStep:
 
     A slave declares :attr:`fast_arrays` (its attributes the lane loop needs, in
     the order of its compiled call) and :attr:`fast_offsets` (variables whose
-    lane-0 value reference the call needs), and implements the class method
-    ``_compile_fast_lanes()`` -> an njit function ``(ctx, store, lanes)`` that
-    runs its lane loop once over the arrays of ``ctx`` (:func:`vector`,
-    :func:`table`, :func:`offset`).
+    lane-0 value reference the call needs), a module-level njit function
+    ``_fast_lanes(ctx, store, lanes)`` that runs its lane loop once over the
+    arrays of ``ctx`` (:func:`vector`, :func:`table`, :func:`offset`), and the
+    class method ``_compile_fast_step()`` -> the ``cfunc`` that calls
+    :func:`begin`, then it (both cached on disk: no closures).
     """
 
     fast_arrays: tuple[str, ...] = ()
@@ -150,7 +151,7 @@ class FastStep:
     _fast_cfunc = None
 
     @classmethod
-    def _compile_fast_lanes(cls):  # pragma: no cover - every lane slave implements it
+    def _compile_fast_step(cls):  # pragma: no cover - every lane slave implements it
         return None
 
     def fmi_fast_step(self):
@@ -165,7 +166,7 @@ class FastStep:
         cls = type(self)
         if cls.__dict__.get("_fast_cfunc") is None:
             try:
-                cls._fast_cfunc = compile_fast_step(cls._compile_fast_lanes())
+                cls._fast_cfunc = cls._compile_fast_step()
             except Exception as exc:  # noqa: BLE001 - the Python path still works
                 cls._fast_cfunc = False
                 try:
@@ -247,7 +248,7 @@ class FastStep:
 
 if COMPILED:
     from llvmlite import ir
-    from numba import carray, cfunc, njit, types
+    from numba import carray, cfunc, njit, types  # noqa: F401 - cfunc: the slaves'
     from numba.extending import intrinsic
 
     #: C signature of the fast step.
@@ -331,24 +332,18 @@ if COMPILED:
         clock[K_STEPS] += 1.0
         return DONE
 
-    def compile_fast_step(lanes_step):
-        """The fast step's ``cfunc`` around ``lanes_step(ctx, store, lanes)``."""
-
-        @cfunc(SIGNATURE, nopython=True)
-        def fast_step(address, t, h):
-            ctx = context(address)
-            store = store_of(ctx)
-            if admit(ctx, store, t, h) != DONE:
-                return DECLINE
-            try:
-                lanes_step(ctx, store, ctx[C_LANES])
-            except Exception:  # noqa: BLE001 - numba reports no more than that
-                return RAISED
-            return DONE
-
-        return fast_step
+    @njit
+    def begin(address, t, h):
+        """The fast step's start: (context, store, True) when the step is taken (the
+        clock advanced, :func:`admit`), else (.., .., False). A slave's ``cfunc``
+        (its ``_compile_fast_step``) then calls its module-level lane step directly:
+        with no closure and no function argument, numba's on-disk cache finds the
+        compiled step in every process (else seconds per FMU and process)."""
+        ctx = context(address)
+        store = store_of(ctx)
+        return ctx, store, admit(ctx, store, t, h) == DONE
 
 else:
 
-    def compile_fast_step(lanes_step):  # pragma: no cover - not called without numba
+    def begin(address, t, h):  # pragma: no cover - not called without numba
         raise RuntimeError("the fast step needs numba")

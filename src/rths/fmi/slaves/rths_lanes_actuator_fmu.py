@@ -29,6 +29,18 @@ _lane = _lanes.actuator_lane
 _all_lanes = _lanes.actuator_lanes
 
 
+if _fss.COMPILED:
+
+    @_fss.njit(cache=True)
+    def _fast_lanes(ctx, store, lanes):
+        """One step of every lane over the arrays of the fast step's context."""
+        _all_lanes(
+            _fss.table(ctx, 0), _fss.table(ctx, 1), _fss.table(ctx, 2), _fss.vector(ctx, 3),
+            _fss.table(ctx, 4), _fss.vector(ctx, 5), store, _fss.offset(ctx, 0),
+            _fss.offset(ctx, 1), lanes, 1,
+        )  # fmt: skip
+
+
 class Actuator(_ls.LaneSlave):
     """L delayed actuators of real-time hybrid simulations (rths), stepped together."""
 
@@ -76,17 +88,21 @@ class Actuator(_ls.LaneSlave):
     fast_offsets = ("command", "measured_displacement")
 
     @classmethod
-    def _compile_fast_lanes(cls):
-        all_lanes, vector, table, offset = _all_lanes, _fss.vector, _fss.table, _fss.offset
+    def _compile_fast_step(cls):
+        """The compiled doStep (fast_step_support), cached on disk beside this module."""
 
-        @_fss.njit
-        def lanes_step(ctx, store, lanes):
-            all_lanes(
-                table(ctx, 0), table(ctx, 1), table(ctx, 2), vector(ctx, 3), table(ctx, 4),
-                vector(ctx, 5), store, offset(ctx, 0), offset(ctx, 1), lanes, 1,
-            )  # fmt: skip
+        @_fss.cfunc(_fss.SIGNATURE, nopython=True, cache=True)
+        def fast_step(address, t, h):
+            ctx, store, taken = _fss.begin(address, t, h)
+            if not taken:
+                return _fss.DECLINE
+            try:
+                _fast_lanes(ctx, store, ctx[_fss.C_LANES])
+            except Exception:  # noqa: BLE001 - numba reports no more than that
+                return _fss.RAISED
+            return _fss.DONE
 
-        return lanes_step
+        return fast_step
 
     def _pack(self, lane):
         tau_c = self.lane("compensation_delay", lane)

@@ -30,6 +30,18 @@ _all_lanes = _lanes.specimen_lanes
 _KIND, _SUBSTEP, _SCALE = _boucwen.P_KIND, _boucwen.P_SUBSTEP, _boucwen.P_SCALE
 
 
+if _fss.COMPILED:
+
+    @_fss.njit(cache=True)
+    def _fast_lanes(ctx, store, lanes):
+        """One step of every lane over the arrays of the fast step's context."""
+        _all_lanes(
+            _fss.table(ctx, 0), _fss.vector(ctx, 1), _fss.vector(ctx, 2), _fss.vector(ctx, 3),
+            _fss.vector(ctx, 4), store, _fss.offset(ctx, 0), _fss.offset(ctx, 1),
+            _fss.offset(ctx, 2), lanes, _KIND, _SUBSTEP, _SCALE,
+        )  # fmt: skip
+
+
 class Specimen(_ls.LaneSlave):
     """L generalized Bouc-Wen specimens of real-time hybrid simulations (rths)."""
 
@@ -89,19 +101,21 @@ class Specimen(_ls.LaneSlave):
     fast_offsets = ("displacement", "restoring_force", "hysteretic_state")
 
     @classmethod
-    def _compile_fast_lanes(cls):
-        all_lanes, vector, table, offset = _all_lanes, _fss.vector, _fss.table, _fss.offset
-        kind, substep, scale = _KIND, _SUBSTEP, _SCALE
+    def _compile_fast_step(cls):
+        """The compiled doStep (fast_step_support), cached on disk beside this module."""
 
-        @_fss.njit
-        def lanes_step(ctx, store, lanes):
-            all_lanes(
-                table(ctx, 0), vector(ctx, 1), vector(ctx, 2), vector(ctx, 3), vector(ctx, 4),
-                store, offset(ctx, 0), offset(ctx, 1), offset(ctx, 2), lanes, kind, substep,
-                scale,
-            )  # fmt: skip
+        @_fss.cfunc(_fss.SIGNATURE, nopython=True, cache=True)
+        def fast_step(address, t, h):
+            ctx, store, taken = _fss.begin(address, t, h)
+            if not taken:
+                return _fss.DECLINE
+            try:
+                _fast_lanes(ctx, store, ctx[_fss.C_LANES])
+            except Exception:  # noqa: BLE001 - numba reports no more than that
+                return _fss.RAISED
+            return _fss.DONE
 
-        return lanes_step
+        return fast_step
 
     def _pack(self, lane):
         overrides = {}

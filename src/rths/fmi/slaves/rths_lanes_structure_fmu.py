@@ -33,6 +33,18 @@ _lane = _lanes.structure_lane
 _all_lanes = _lanes.structure_lanes
 
 
+if _fss.COMPILED:
+
+    @_fss.njit(cache=True)
+    def _fast_lanes(ctx, store, lanes):
+        """One step of every lane over the arrays of the fast step's context."""
+        _all_lanes(
+            _fss.table(ctx, 0), _fss.table(ctx, 1), _fss.vector(ctx, 2), store,
+            _fss.vector(ctx, 3), _fss.offset(ctx, 0), _fss.offset(ctx, 1),
+            _fss.offset(ctx, 2), lanes, 1,
+        )  # fmt: skip
+
+
 class Structure(_ls.LaneSlave):
     """L SDOF structures of real-time hybrid simulations (rths), stepped together."""
 
@@ -105,17 +117,21 @@ class Structure(_ls.LaneSlave):
     fast_offsets = ("ground_acceleration", "restoring_force", "displacement")
 
     @classmethod
-    def _compile_fast_lanes(cls):
-        all_lanes, vector, table, offset = _all_lanes, _fss.vector, _fss.table, _fss.offset
+    def _compile_fast_step(cls):
+        """The compiled doStep (fast_step_support), cached on disk beside this module."""
 
-        @_fss.njit
-        def lanes_step(ctx, store, lanes):
-            all_lanes(
-                table(ctx, 0), table(ctx, 1), vector(ctx, 2), store, vector(ctx, 3),
-                offset(ctx, 0), offset(ctx, 1), offset(ctx, 2), lanes, 1,
-            )  # fmt: skip
+        @_fss.cfunc(_fss.SIGNATURE, nopython=True, cache=True)
+        def fast_step(address, t, h):
+            ctx, store, taken = _fss.begin(address, t, h)
+            if not taken:
+                return _fss.DECLINE
+            try:
+                _fast_lanes(ctx, store, ctx[_fss.C_LANES])
+            except Exception:  # noqa: BLE001 - numba reports no more than that
+                return _fss.RAISED
+            return _fss.DONE
 
-        return lanes_step
+        return fast_step
 
     def _pack(self, lane):
         return _integrators.pack(
