@@ -36,7 +36,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_engine_argument(
         p,
         "fmu",
-        "the product's co-simulation, through lane FMUs, about 2.5x native's time; native "
+        "the product's co-simulation, through lane FMUs, about 1.5-2x native's time; native "
         "gives the same numbers (REPRODUCTION.md) faster",
     )
     p.add_argument(

@@ -50,7 +50,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--engine",
         choices=list(ENGINES),
         help="native (compiled, fast) or fmu (the FMI co-simulation through lane FMUs, "
-        "about 2.5-4x native's time, the same rows) (default: the study file's engine, "
+        "about 1.5-4x native's time, the same rows) (default: the study file's engine, "
         "else fmu; native with --scheduler, whose workers have no lane pools)",
     )
     p.add_argument(
