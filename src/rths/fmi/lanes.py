@@ -629,6 +629,26 @@ class LaneCosim:
         nvr = np.array([size.value for _, size in refs], np.int64)
         return steps, fn, vr, nvr
 
+    def _start(self):
+        """What both loops do first: refuse failed instances, read the outputs after
+        initialisation (t_0), load the first motion block and a_g(t_0).
+
+        Returns the block's ``(AG, EX, base)``.
+        """
+        if any(inst.failed for inst in self.instances):
+            raise CosimError("configure() the lanes again after a failure")
+        self._finished.clear()
+        for inst, (vrs, n), slot in (
+            (self.structure, self._vr_s_x, 3),
+            (self.actuator, self._vr_a_out, 4),
+            (self.specimen, self._vr_p_out, 1),
+        ):
+            if (s := inst.get_real(inst.component, vrs, n, self._ptr[slot])) > 1:
+                raise inst.fail("fmi2GetReal", s, 0.0)
+        AG, EX, base = self._state[-1].fill(0)
+        self.buffer[: self.lanes] = AG[:, 0]
+        return AG, EX, base
+
     def _loop_compiled(self, next_job, outbox, plan):
         """:meth:`_loop_python` with its steps compiled (:func:`_lane_steps`).
 
@@ -638,37 +658,19 @@ class LaneCosim:
         Python loop does), a motion block is used up, or an FMI call fails.
         """
         lane_steps, fn, vr, nvr = plan
-        S, A, P = self.structure, self.actuator, self.specimen
-        if any(inst.failed for inst in self.instances):
-            raise CosimError("configure() the lanes again after a failure")
         L = self.lanes
         buf = self.buffer
         lengths, starts, compare, lim, acc, energy, blocks = self._state
-        p1, p3, p4 = self._ptr[1], self._ptr[3], self._ptr[4]
-        vSx, nSx = self._vr_s_x
-        vAout, nAout = self._vr_a_out
-        vPout, nPout = self._vr_p_out
-        restarts = [(inst, *self._vr_restart[k]) for k, inst in enumerate(self.instances)]
-        flags, p_flags = self._flags, self._p_flags
+        flags = self._flags
         h = self.dt
         finished = self._finished
-        finished.clear()
+        AG, EX, base = self._start()
+        REC = blocks.rec
         comp = np.array([int(inst.component.value or 0) for inst in self.instances], np.int64)
         fin = np.zeros(L, np.int64)
         res = np.zeros(6, np.int64)
         out = np.zeros(2)
-
-        # t_0: the outputs after initialisation
-        if (s := S.get_real(S.component, vSx, nSx, p3)) > 1:
-            raise S.fail("fmi2GetReal", s, 0.0)
-        if (s := A.get_real(A.component, vAout, nAout, p4)) > 1:
-            raise A.fail("fmi2GetReal", s, 0.0)
-        if (s := P.get_real(P.component, vPout, nPout, p1)) > 1:
-            raise P.fail("fmi2GetReal", s, 0.0)
         ag_slot = buf[:L]
-        AG, EX, base = blocks.fill(0)
-        REC = blocks.rec
-        ag_slot[:] = AG[:, 0]
         restarting = False
         i = 0
         while True:
@@ -686,12 +688,7 @@ class LaneCosim:
                 AG, EX, base = blocks.fill(i + 1)
                 continue
             finished.extend(int(lane) for lane in fin[: int(res[_R_NFIN])])
-            t = (i - 1) * h
             restarting = self._next_runs(next_job, i, base)
-            if restarting:
-                for inst, vrs, n in restarts:
-                    if (s := inst.set_real(inst.component, vrs, n, p_flags)) > 1:
-                        raise inst.fail("fmi2SetReal", s, t)
             while outbox:
                 yield outbox.pop(0)
             if not restarting and not acc[:, _ACTIVE].any():
@@ -701,8 +698,6 @@ class LaneCosim:
 
     def _loop_python(self, next_job, outbox):
         S, A, P = self.structure, self.actuator, self.specimen
-        if any(inst.failed for inst in self.instances):
-            raise CosimError("configure() the lanes again after a failure")
         L = self.lanes
         buf = self.buffer
         lengths, starts, compare, lim, acc, energy, blocks = self._state
@@ -722,19 +717,9 @@ class LaneCosim:
         h = self.dt
         after_structure, after_specimen = _after_structure, _after_specimen
         finished = self._finished
-        finished.clear()
-
-        # t_0: the outputs after initialisation
-        if (s := gS(cS, vSx, nSx, p3)) > 1:
-            raise S.fail("fmi2GetReal", s, 0.0)
-        if (s := gA(cA, vAout, nAout, p4)) > 1:
-            raise A.fail("fmi2GetReal", s, 0.0)
-        if (s := gP(cP, vPout, nPout, p1)) > 1:
-            raise P.fail("fmi2GetReal", s, 0.0)
-        ag_slot = buf[:L]
-        AG, EX, base = blocks.fill(0)
+        AG, EX, base = self._start()
         REC = blocks.rec
-        ag_slot[:] = AG[:, 0]
+        ag_slot = buf[:L]
         size = blocks.size
         restarting = False
         i = 0
@@ -774,10 +759,6 @@ class LaneCosim:
                 self._attend(acc, energy, lengths, starts, i)
             if finished:
                 restarting = self._next_runs(next_job, i, base)
-                if restarting:
-                    for inst, vr, n in restarts:
-                        if (s := inst.set_real(inst.component, vr, n, p_flags)) > 1:
-                            raise inst.fail("fmi2SetReal", s, t)
                 while outbox:
                     yield outbox.pop(0)
                 if not restarting and not acc[:, _ACTIVE].any():
@@ -788,7 +769,8 @@ class LaneCosim:
     def _next_runs(self, next_job, i, base) -> bool:
         """Hand the runs finished at global step ``i`` back; restart their lanes with new jobs.
 
-        Returns True when a lane restarts at the next step (``restart_<l>`` set).
+        Returns True when a lane restarts at the next step (``restart_<l>`` of every
+        FMU set to the flags, 1 for those lanes).
         """
         lengths, starts, compare, lim, acc, energy, blocks = self._state
         L = self.lanes
@@ -822,6 +804,11 @@ class LaneCosim:
             buf[2 * L + lane] = 0.0
             flags[lane] = 1.0
             restarting = True
+        if restarting:
+            t = (i - 1) * self.dt
+            for inst, (vrs, n) in zip(self.instances, self._vr_restart, strict=True):
+                if (s := inst.set_real(inst.component, vrs, n, self._p_flags)) > 1:
+                    raise inst.fail("fmi2SetReal", s, t)
         return restarting
 
     def _attend(self, acc, energy, lengths, starts, i) -> None:
