@@ -278,17 +278,39 @@ print(json.dumps(events))
 """
 
 
-def _build_probe(tmp_path, name, module, extra=""):
-    script = tmp_path / f"{module}.py"
-    script.write_text(PROBE.format(name=name, extra=textwrap.indent(extra, "")), encoding="utf-8")
+def build_pythonfmu(script: Path, source: str, name: str) -> Path:
+    """``source`` written to ``script``, built by pythonfmu into ``name``.fmu beside it."""
+    script.write_text(source, encoding="utf-8")
+    folder = script.parent
     proc = subprocess.run(
-        [sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d", str(tmp_path)],
+        [sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d", str(folder)],
         capture_output=True,
         text=True,
-        cwd=tmp_path,
+        cwd=folder,
     )
     assert proc.returncode == 0, proc.stderr
-    return tmp_path / f"{name}.fmu"
+    return folder / f"{name}.fmu"
+
+
+def _build_probe(tmp_path, name, module, extra=""):
+    source = PROBE.format(name=name, extra=textwrap.indent(extra, ""))
+    return build_pythonfmu(tmp_path / f"{module}.py", source, name)
+
+
+def _stock_and_bridged(tmp_path, library, stock, report):
+    """The driver's calls on ``stock`` and on its bridged copy, each in a process of
+    its own, ending with ``report`` (which prints JSON) instead of the events alone."""
+    bridged = bridge.with_bridge(stock, tmp_path / "b" / stock.name, library)
+    script = tmp_path / f"report-{stock.stem}.py"
+    script.write_text(DRIVER.replace("print(json.dumps(events))", report), encoding="utf-8")
+    runs = []
+    for path in (stock, bridged):
+        proc = subprocess.run(
+            [sys.executable, str(script), str(path), "off"], capture_output=True, text=True
+        )
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        runs.append(json.loads(proc.stdout))
+    return runs
 
 
 def _drive(tmp_path, fmu, rest="off"):
@@ -365,24 +387,12 @@ def test_buffer_methods_take_consecutive_ranges_as_memoryviews(tmp_path, library
     references and the calls of a slave without the methods take the list protocol,
     with the same values; a view the slave kept is released after the call."""
     stock = _build_probe(tmp_path, "BridgeBuffers", "rths_test_bridge_buffers", BUFFERS)
-    bridged = bridge.with_bridge(stock, tmp_path / "b" / "BridgeBuffers.fmu", library)
-    script = tmp_path / "calls.py"
-    script.write_text(
-        DRIVER.replace(
-            "print(json.dumps(events))",
-            "import rths_test_bridge_buffers as m\n"
-            "print(json.dumps([events, getattr(m.BridgeBuffers, 'calls', [])]))",
-        ),
-        encoding="utf-8",
+    report = (
+        "import rths_test_bridge_buffers as m\n"
+        "print(json.dumps([events, getattr(m.BridgeBuffers, 'calls', [])]))"
     )
-    runs = {}
-    for label, path in (("stock", stock), ("bridged", bridged)):
-        proc = subprocess.run(
-            [sys.executable, str(script), str(path), "off"], capture_output=True, text=True
-        )
-        assert proc.returncode == 0, proc.stderr[-3000:]
-        runs[label] = json.loads(proc.stdout)
-    (stock_events, stock_calls), (events, calls) = runs["stock"], runs["bridged"]
+    runs = _stock_and_bridged(tmp_path, library, stock, report)
+    (stock_events, stock_calls), (events, calls) = runs
     assert stock_calls == []  # pythonfmu's binary never calls them
     assert [e for e in events if e[0] != "log"] == [e for e in stock_events if e[0] != "log"]
     assert calls[:4] == [
@@ -495,24 +505,13 @@ def test_direct_store_copies_consecutive_ranges_without_python(tmp_path, library
     (no set_real/get_real call), the others through the list protocol; the store is
     taken again after fmi2Reset; every value as with pythonfmu's binary."""
     stock = _build_probe(tmp_path, "BridgeStore", "rths_test_bridge_store", STORE)
-    bridged = bridge.with_bridge(stock, tmp_path / "b" / "BridgeStore.fmu", library)
-    script = tmp_path / "store.py"
-    script.write_text(
-        DRIVER.replace(
-            "print(json.dumps(events))",
-            "import rths_test_bridge_store as m\n"
-            "print(json.dumps([events, m.BridgeStore.lists, m.BridgeStore.stores]))",
-        ),
-        encoding="utf-8",
+    report = (
+        "import rths_test_bridge_store as m\n"
+        "print(json.dumps([events, m.BridgeStore.lists, m.BridgeStore.stores]))"
     )
-    runs = {}
-    for label, path in (("stock", stock), ("bridged", bridged)):
-        proc = subprocess.run(
-            [sys.executable, str(script), str(path), "off"], capture_output=True, text=True
-        )
-        assert proc.returncode == 0, proc.stderr[-3000:]
-        runs[label] = json.loads(proc.stdout)
-    (want, stock_lists, stock_stores), (got, lists, stores) = runs["stock"], runs["bridged"]
+    (want, stock_lists, stock_stores), (got, lists, stores) = _stock_and_bridged(
+        tmp_path, library, stock, report
+    )
     assert got == want
     assert stock_stores == 0 and stores == 2  # construction, then fmi2Reset
     # the bridge calls set_real/get_real only for what the tables exclude

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pytest
 from conftest import synthetic_motion
+from test_bridge import build_pythonfmu
 from test_lanes import DT, mixed_systems, native_runs, restart_systems, system
 
 from rths.fmi import bridge
@@ -362,16 +363,9 @@ def test_bridge_trusts_only_statuses_0_and_1(tmp_path, handler):
     for the instance, and fmi_fast_step_failed reports it (fmi2Discard) or, without it,
     fmi2Error and every later step refused."""
     library = bridge.compile_bridge(tmp_path / "lib")
-    script = tmp_path / "rths_test_fast_probe.py"
-    script.write_text(PROBE.format(extra=FAILED if handler else ""), encoding="utf-8")
-    proc = subprocess.run(
-        [sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d", str(tmp_path)],
-        capture_output=True,
-        text=True,
-        cwd=tmp_path,
-    )
-    assert proc.returncode == 0, proc.stderr
-    fmu = bridge.with_bridge(tmp_path / "FastProbe.fmu", tmp_path / "b" / "FastProbe.fmu", library)
+    source = PROBE.format(extra=FAILED if handler else "")
+    stock = build_pythonfmu(tmp_path / "rths_test_fast_probe.py", source, "FastProbe")
+    fmu = bridge.with_bridge(stock, tmp_path / "b" / "FastProbe.fmu", library)
     driver = tmp_path / "driver.py"
     driver.write_text(DRIVER, encoding="utf-8")
     done = subprocess.run(
