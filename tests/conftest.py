@@ -77,3 +77,16 @@ def edit_fmu(src: Path, dst: Path, edit) -> Path:
                 data = edit(data.decode("utf-8")).encode("utf-8")
             zo.writestr(item, data)
     return dst
+
+
+def refused_in_one_line(capsys, argv: list[str], *parts: str) -> str:
+    """``rths argv`` exits 2 with no traceback; its last stderr line holds every part."""
+    from rths.cli import main
+
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    line = err.strip().splitlines()[-1]
+    for part in parts:
+        assert part in line, (part, line)
+    return line

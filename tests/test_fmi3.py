@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import edit_fmu, synthetic_motion
+from conftest import refused_in_one_line as _refused
 
 from rths.cli import main
 from rths.errors import RthsInputError
@@ -42,16 +43,6 @@ def edit_variable(text: str, name: str, old: str, new: str) -> str:
     block = pattern.search(text).group(0)
     assert old in block, (name, old)
     return text.replace(block, block.replace(old, new))
-
-
-def _refused(capsys, argv, *parts) -> str:
-    assert main(argv) == 2
-    err = capsys.readouterr().err
-    assert "Traceback" not in err
-    line = err.strip().splitlines()[-1]
-    for part in parts:
-        assert part in line, (part, line)
-    return line
 
 
 def test_fmi3_plant_is_valid_and_has_the_fmi2_plants_variables(plants):

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import edit_fmu, synthetic_motion
+from conftest import refused_in_one_line as _refused
 
 from rths.batch.study import load_study
 from rths.cli import main
@@ -336,16 +337,6 @@ def test_a_specimen_without_hysteretic_outputs_reports_none(fmus, tmp_path):
 # Refusals: one line naming the file, the variable and the problem; exit 2
 # --------------------------------------------------------------------------
 SIM = ["simulate", "--motion", "farfield/2/a", "--freq", "2"]
-
-
-def _refused(capsys, argv, *parts):
-    assert main(argv) == 2
-    err = capsys.readouterr().err
-    assert "Traceback" not in err
-    line = err.strip().splitlines()[-1]
-    for part in parts:
-        assert part in line, (part, line)
-    return line
 
 
 @pytest.mark.parametrize(
