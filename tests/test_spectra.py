@@ -82,6 +82,33 @@ def test_step_load_closed_form():
     assert sa == pytest.approx(sa_exact, rel=2e-3)
 
 
+def _solve_ivp_response(acc, dt, w, damping, rtol, fine=40):
+    """u at the samples and on a grid ``fine`` times finer, by DOP853 one sample step at a time.
+
+    The forcing is linear inside a step and kinks at every sample, so each step
+    is its own smooth initial-value problem: no solver step straddles a kink, and
+    the error is the solver's tolerance, not where its steps happened to fall
+    (which moves with the CPU's floating-point paths).
+    """
+    x = np.zeros(2)
+    u = np.zeros(acc.size)
+    between = [0.0]
+    for k in range(acc.size - 1):
+        t0, p0, slope = k * dt, -acc[k], (acc[k] - acc[k + 1]) / dt
+
+        def rhs(tt, y, t0=t0, p0=p0, slope=slope):
+            return [y[1], p0 + slope * (tt - t0) - 2 * damping * w * y[1] - w * w * y[0]]
+
+        sol = solve_ivp(
+            rhs, (t0, t0 + dt), x, method="DOP853", rtol=rtol, atol=1e-15, dense_output=True
+        )
+        assert sol.success
+        x = sol.y[:, -1]
+        u[k + 1] = x[0]
+        between.extend(sol.sol(t0 + dt * np.arange(1, fine + 1) / fine)[0])
+    return u, np.asarray(between)
+
+
 @pytest.mark.parametrize(
     ("period", "damping"),
     [(0.04, 0.05), (0.1, 0.05), (0.3, 0.05), (1.0, 0.02), (3.0, 0.05)],
@@ -89,38 +116,21 @@ def test_step_load_closed_form():
 def test_against_solve_ivp(period, damping):
     dt = 0.01
     acc = _record(n=300, dt=dt)
-    t = np.arange(acc.size) * dt
     w = 2 * math.pi / period
-    a = acc.tolist()
-    last = acc.size - 2
-
-    def rhs(tt, x):
-        # -a_g(t), linear between samples (plain floats: np.interp per call is slow)
-        k = min(int(tt / dt), last)
-        f = tt / dt - k
-        p = -(a[k] + f * (a[k + 1] - a[k]))
-        return [x[1], p - 2 * damping * w * x[1] - w * w * x[0]]
-
-    sol = solve_ivp(
-        rhs,
-        (0.0, t[-1]),
-        [0.0, 0.0],
-        method="DOP853",
-        rtol=1e-9,
-        atol=1e-12,
-        max_step=dt,  # the forcing has a kink at every sample
-        dense_output=True,
-    )
-    assert sol.success
+    ref, ref_fine = _solve_ivp_response(acc, dt, w, damping, rtol=1e-12)
+    peak = np.max(np.abs(ref))
+    # The reference's own error, bounded by its distance from a run 100x looser
+    # (measured: at most 7e-10 of the peak, at T = 0.04 s).
+    coarse, _ = _solve_ivp_response(acc, dt, w, damping, rtol=1e-10, fine=1)
+    assert np.max(np.abs(coarse - ref)) < 1e-8 * peak
     # The continuous peak, read on a grid 40x finer than the record.
-    fine = np.linspace(0.0, t[-1], 40 * acc.size)
-    sa_ref = w * w * np.max(np.abs(sol.sol(fine)[0])) / G
+    sa_ref = w * w * np.max(np.abs(ref_fine)) / G
     sa = response_spectrum(acc, dt, [period], damping)[0]
     assert sa == pytest.approx(sa_ref, rel=5e-3)
-    # The sample values themselves agree far more tightly.
+    # The sample values themselves agree far more tightly: measured at most
+    # 1e-12 of the peak, asserted at 1e-8 (the reference's own bound).
     u = sdof_displacement(acc, dt, period, damping)
-    ref = sol.sol(t)[0]
-    assert np.max(np.abs(u - ref)) < 1e-6 * np.max(np.abs(ref))
+    assert np.max(np.abs(u - ref)) < 1e-8 * peak
 
 
 def test_short_periods_see_peaks_between_samples():
