@@ -191,3 +191,37 @@ def test_argparse_conflict_exits_2(fitted, tmp_path):
     with pytest.raises(SystemExit) as exc:
         main(["assess", "--fit", str(fitted), "--delay", "4ms", "--experiment", "x.csv"])
     assert exc.value.code == 2
+
+
+def test_fit_warns_of_a_poor_fit_once_per_group(tmp_path, capsys):
+    """A group whose delays are two clusters far apart fails the GoF test: one stderr line.
+
+    Preset ``two`` has half its delays at 1 ms and half at 30 ms (tiny jitter): a
+    lognormal law cannot fit two such clusters, so its Anderson-Darling p-value is
+    near 0; preset ``one`` is drawn from a lognormal and passes. The report's fit
+    table marks the same groups "poor fit".
+    """
+    df = stats.make_synthetic_results(presets=("one", "two"), seed=3)
+    two = (df["preset"] == "two").to_numpy()
+    rng = np.random.default_rng(0)
+    clusters = np.where(np.arange(two.sum()) % 2 == 0, 1e-3, 3e-2)
+    df.loc[two, "critical_delay_s"] = clusters * np.exp(rng.normal(0, 0.01, two.sum()))
+    d = tmp_path / "study"
+    d.mkdir()
+    df.to_parquet(d / "results.parquet")
+    assert main(["fit", str(d), "--by", "preset", *FAST]) == 0
+    err = capsys.readouterr().err
+    warnings = [line for line in err.splitlines() if "poor lognormal fit" in line]
+    doc = stats.read_fits(d / "fits.json")
+    poor = [g.label for g in doc.groups if stats.poor_fit(g.gof)]
+    assert "preset=two" in poor and "preset=one" not in poor
+    assert len(warnings) == len(poor), err
+    assert all(w.startswith("warning: ") and "< 0.05" in w for w in warnings)
+    assert not any("preset=one" in w for w in warnings)
+
+    from rths.report import fit_table
+
+    table = fit_table(doc).to_markdown()
+    marked = [line for line in table.splitlines() if "(poor fit)" in line]
+    assert len(marked) == len(poor)
+    assert all("one" not in line.split("|")[1] for line in marked)

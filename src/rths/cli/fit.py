@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from pathlib import Path
 
 # rths.stats loads its modules on first use: pandas only when a fit runs, not at `rths` start-up
@@ -162,7 +163,20 @@ def run(args: argparse.Namespace) -> int:
     with writing(out, out_option):
         doc.write(out)
     _print_summary(doc, out)
+    _warn_poor_fits(doc)
     return 0
+
+
+def _warn_poor_fits(doc: FitsDocument) -> None:
+    """One stderr line per group whose goodness-of-fit p-value is below the test's level."""
+    for g in doc.groups:
+        if stats.poor_fit(g.gof):
+            test = str(g.gof.get("test", "")).split(" on ")[0] or "goodness of fit"
+            print(
+                f"warning: {g.label}: poor lognormal fit ({test} p-value "
+                f"{g.gof['pvalue']:.3g} < {stats.GOF_LEVEL:g})",
+                file=sys.stderr,
+            )
 
 
 def _print_summary(doc: FitsDocument, out: Path) -> None:

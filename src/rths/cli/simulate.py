@@ -93,14 +93,20 @@ def run(args: argparse.Namespace) -> int:
             for row in zip(*cols, strict=True):
                 w.writerow(f"{v:.10g}" for v in row)
     if args.plot:
+        from ..report.labels import value_label
         from ..report.runplots import save_run_figure  # lazy: matplotlib (~0.4 s)
 
+        strength = (
+            f", {value_label('strength_ratio', specimen.strength_ratio)}"
+            if specimen.strength_ratio is not None
+            else ""
+        )
         title = (
-            f"{motion.id}, f = {structure.natural_frequency:g} Hz, {specimen.preset}, "
+            f"{motion.id}, f = {structure.natural_frequency:g} Hz, {specimen.preset}{strength}, "
             f"delay {actuator.delay * 1e3:g} ms"
         )
         with writing(args.plot, "--plot"):
-            save_run_figure(args.plot, result.history, s, title)
+            save_run_figure(args.plot, result.history, s, title, mass_kg=structure.mass)
     out = {
         "motion": motion.id,
         "engine": args.engine,
@@ -114,6 +120,8 @@ def run(args: argparse.Namespace) -> int:
         "exact_peak_displacement": _json_number(s.exact_peak_displacement),
         "yield_displacement": _json_number(s.yield_displacement),
         "strength_ratio": specimen.strength_ratio,
+        # the energy (and the --history file's restoring_force, N) are for this mass
+        "mass_kg": structure.mass,
         "hysteretic_energy": _json_number(s.hysteretic_energy),
         "stable": s.stable,
     }
@@ -123,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"motion                 {motion.id}")
     print(
         f"structure              f = {structure.natural_frequency:g} Hz, "
-        f"zeta = {structure.damping_ratio:g}, specimen {specimen.preset}"
+        f"zeta = {structure.damping_ratio:g}, m = {structure.mass:g} kg, specimen {specimen.preset}"
     )
     if s.yield_displacement is not None:
         how = (

@@ -12,7 +12,7 @@ import pandas as pd
 
 from ..motions import fema_normalized, load_motion, resolve_suite
 from ..report import probe_columns
-from ..report.labels import motion_label
+from ..report.labels import motion_label, value_label
 from ..report.runplots import save_delay_sweep_figure, save_hysteresis_figure, save_run_figure
 from ..simulation.engines import get_engine
 from ..simulation.run import Actuator, RunCase, Specimen, Structure, simulate, simulate_many
@@ -84,7 +84,7 @@ def fig1(
         record = motion_label(m.metadata, c["motion"])
         record += ", FEMA P695 normalised" if c["fema_normalized"] else ""
         title = f"{record}\nf = 2 Hz, damping 2 %, linear, actuator delay 2 ms"
-        save_run_figure(p, res.history, res.summary, title)
+        save_run_figure(p, res.history, res.summary, title, mass_kg=structure.mass)
         figures.append(str(p.relative_to(out.parent)))
     doc = {
         "paper": paper,
@@ -122,11 +122,10 @@ def fig2(out: Path, engine: str = "native") -> dict[str, Any]:
     eng = get_engine(engine)
     motion = load_motion(_FIG6_MOTION)
     loops, panels = {}, {}
+    structure = Structure(1.0, 0.02)
     for label, preset, ov in FIG2_SPECIMENS:
         spec = Specimen(preset, overrides=dict(ov), strength_ratio=_FIG2_R)
-        res = simulate(
-            motion, Structure(1.0, 0.02), spec, Actuator(), dt=_FIG1_DT, engine=eng, history=True
-        )
+        res = simulate(motion, structure, spec, Actuator(), dt=_FIG1_DT, engine=eng, history=True)
         s = res.summary
         loops[label] = (res.history, s.yield_displacement)
         panels[label] = {
@@ -138,10 +137,21 @@ def fig2(out: Path, engine: str = "native") -> dict[str, Any]:
             "peak_restoring_force_N": _r(float(np.abs(res.history["restoring_force"]).max()), 4),
         }
     path = out / "fig2_hysteresis.png"
+    r_text = value_label("strength_ratio", _FIG2_R)
     save_hysteresis_figure(
-        path, loops, f"{_FIG6_MOTION}, 1 Hz, 2 % damping, R = {_FIG2_R:g}: exact runs (no delay)"
+        path,
+        loops,
+        f"{_FIG6_MOTION}, 1 Hz, 2 % damping, {r_text}: exact runs (no delay)",
+        mass_kg=structure.mass,
     )
-    doc = {"motion": _FIG6_MOTION, "panels": panels, "figure": str(path.relative_to(out.parent))}
+    doc = {
+        "motion": _FIG6_MOTION,
+        # the forces and energies of the panels are for this mass (they scale with it)
+        "mass_kg": structure.mass,
+        "strength_ratio": _FIG2_R,
+        "panels": panels,
+        "figure": str(path.relative_to(out.parent)),
+    }
     (out / "fig2.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
     return doc
 
@@ -160,7 +170,9 @@ def _fig6_numbers(rows: pd.DataFrame, out: Path) -> dict[str, Any]:
             continue
         p = out / f"fig6_farfield-2-{comp}.png"
         record = motion_label(load_motion(f"farfield/2/{comp}").metadata, f"farfield/2/{comp}")
-        title = f"{record}\ndamping 2 %, Bouc-Wen none (no degradation), R = 4"
+        # the study's R (paper-fig6-sweep.toml), as its rows have it
+        r_text = ", ".join(value_label("strength_ratio", r) for r in sub["strength_ratio"].unique())
+        title = f"{record}\ndamping 2 %, Bouc-Wen none (no degradation), {r_text}"
         save_delay_sweep_figure(p, curves, title)
         delays_ms = [round(1e3 * d, 6) for d in probes]
         errs = {f"{f:g}": [_r(e, 2) for _, e, _, _ in pts] for f, pts in curves.items()}

@@ -55,6 +55,7 @@ from ..errors import RthsInputError
 from ..report import build_report
 from ..simulation.engines import check_engine
 from ..stats import ductility_bin_range, fit_results, load_results, write_fits
+from ..stats.gof import poor_fit
 from .experiments import EXPERIMENTS, QUICK_MOTIONS, _r, _study_numbers, load_experiment_study
 from .figures import FIG2_SPECIMENS, _fig6_numbers, fig1, fig2
 from .table4 import (
@@ -152,7 +153,7 @@ def _checks(res: dict[str, Any]) -> dict[str, Any]:
     if pv:
         chk["lognormal_gof_pass_5pct"] = {
             "groups": len(pv),
-            "passing": int(sum(p >= 0.05 for p in pv)),
+            "passing": int(sum(not poor_fit({"pvalue": p}) for p in pv)),
             "min_pvalue": _r(min(pv), 3),
         }
     f2 = res.get("fig2", {}).get("panels")

@@ -49,11 +49,13 @@ def _example_run_figures(
         record += f", scaled to PGA {labels.format_value(task.scale_to_pga_g)} g"
     elif task.scale is not None and task.scale != 1.0:
         record += f", × {labels.format_value(task.scale)}"
+    strength = task.specimen.strength_ratio
     structure = ", ".join(
         [
             labels.value_label("natural_frequency", task.natural_frequency),
             labels.value_label("damping_ratio", task.damping_ratio),
             labels.value_label("preset", task.preset),
+            *([labels.value_label("strength_ratio", strength)] if strength is not None else []),
         ]
     )
     what = f"{record}\n{structure}, actuator delay {tau_c * _MS:.3g} ms (critical delay)"
@@ -64,7 +66,7 @@ def _example_run_figures(
             "exact vs delayed "
             f"displacement at the critical delay (MAX error {summary.max_error_pct:.1f} %, "
             "seed Fig. 1) and the specimen's hysteresis (Fig. 2).",
-            distributions.figure_png(run_figure(history, summary, title=what)),
+            distributions.figure_png(run_figure(history, summary, what, task.mass)),
         )
     ]
     delays = np.linspace(0.0, 2.0 * tau_c, 17)

@@ -28,6 +28,7 @@ __all__ = [
     "DASH",
     "cell_text",
     "column_label",
+    "force_label",
     "format_probability",
     "format_value",
     "group_label",
@@ -62,7 +63,8 @@ _QUANTITIES: dict[str, _Quantity] = {
     "ductility": _Quantity("ductility demand D", "-", short="ductility demand", equals=False),
     "scale": _Quantity("ground-motion scale factor", "-", short="scale", equals=False),
     "scale_to_pga_g": _Quantity("scaled to PGA", "g", short="PGA"),
-    "strength_ratio": _Quantity("strength ratio R", "-", short="R"),
+    # "strength ratio R = 8", not a bare "R = 8": R alone means nothing to a reader
+    "strength_ratio": _Quantity("strength ratio R", "-", short="strength ratio R"),
     "yield_displacement": _Quantity("yield displacement u_y", "mm", short="u_y", factor=1e3),
     "mass": _Quantity("mass m", "kg", short="m"),
     "target_pct": _Quantity("MAX-error target", "%", short="target", equals=False),
@@ -96,6 +98,15 @@ def column_label(column: str) -> str:
     """
     q = _quantity(column)
     return f"{q.name} [{q.unit}]" if q.unit else q.name
+
+
+def force_label(mass_kg: float) -> str:
+    """Axis label of a restoring force, with the mass it is for: ``"restoring force [N], m = 1 kg"``.
+
+    The force of an SDOF run scales with its mass m (k = m ω², F_y = k u_y),
+    and rths's mass defaults to 1 kg, so a force in N is read with its mass.
+    """
+    return f"restoring force [N], for m = {format_value(mass_kg, sig=4)} kg"
 
 
 def quantity_name(column: str) -> str:

@@ -12,13 +12,17 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from .labels import force_label
+
 
 def _save(fig: Figure, path: str | os.PathLike) -> None:
     FigureCanvasAgg(fig)
     fig.savefig(path, dpi=130)
 
 
-def run_figure(history: dict[str, np.ndarray], summary, title: str = "") -> Figure:
+def run_figure(
+    history: dict[str, np.ndarray], summary, title: str = "", mass_kg: float = 1.0
+) -> Figure:
     """Exact vs delayed displacement (seed Fig. 1) and the hysteresis loop (Fig. 2).
 
     Parameters
@@ -27,6 +31,10 @@ def run_figure(history: dict[str, np.ndarray], summary, title: str = "") -> Figu
         Columns of :class:`rths.simulation.run.RunResult.history` (SI units).
     summary : RunSummary
         Its summary, quoted in the legend.
+    title : str
+        Figure title.
+    mass_kg : float
+        The structure's mass [kg], named on the force axis (the force scales with it).
     """
     fig = Figure(figsize=(11, 4.2), layout="constrained")
     ax1, ax2 = fig.subplots(1, 2, width_ratios=[1.8, 1])
@@ -50,7 +58,7 @@ def run_figure(history: dict[str, np.ndarray], summary, title: str = "") -> Figu
         history["measured_displacement"] * mm, history["restoring_force"], color="tab:blue", lw=0.8
     )
     ax2.set_xlabel("measured displacement [mm]")
-    ax2.set_ylabel("restoring force [N]")
+    ax2.set_ylabel(force_label(mass_kg))
     ax2.grid(alpha=0.3)
     label = "hysteresis of the specimen"
     if summary.ductility is not None:
@@ -61,13 +69,15 @@ def run_figure(history: dict[str, np.ndarray], summary, title: str = "") -> Figu
     return fig
 
 
-def save_run_figure(path: str | os.PathLike, history, summary, title: str = "") -> None:
+def save_run_figure(
+    path: str | os.PathLike, history, summary, title: str = "", mass_kg: float = 1.0
+) -> None:
     """Write :func:`run_figure` to ``path`` (PNG, or any format matplotlib knows)."""
-    _save(run_figure(history, summary, title), path)
+    _save(run_figure(history, summary, title, mass_kg), path)
 
 
 def hysteresis_figure(
-    loops: dict[str, tuple[dict[str, np.ndarray], float]], title: str = ""
+    loops: dict[str, tuple[dict[str, np.ndarray], float]], title: str = "", mass_kg: float = 1.0
 ) -> Figure:
     """Restoring force against displacement for several specimens (seed Fig. 2).
 
@@ -76,6 +86,10 @@ def hysteresis_figure(
     loops : dict
         Panel title -> (history columns of a run in SI units, yield
         displacement u_y [m]); the displacement axis is drawn in units of u_y.
+    title : str
+        Figure title.
+    mass_kg : float
+        The structures' mass [kg], named on the force axis.
     """
     n = len(loops)
     cols = 2 if n > 1 else 1
@@ -90,7 +104,7 @@ def hysteresis_figure(
             lw=0.7,
         )
         ax.set_xlabel("displacement / u_y")
-        ax.set_ylabel("restoring force [N]")
+        ax.set_ylabel(force_label(mass_kg))
         ax.grid(alpha=0.3)
         ax.set_title(label, fontsize=10)
     for ax in axes[n:]:
@@ -102,9 +116,11 @@ def hysteresis_figure(
     return fig
 
 
-def save_hysteresis_figure(path: str | os.PathLike, loops, title: str = "") -> None:
+def save_hysteresis_figure(
+    path: str | os.PathLike, loops, title: str = "", mass_kg: float = 1.0
+) -> None:
     """Write :func:`hysteresis_figure` to ``path``."""
-    _save(hysteresis_figure(loops, title), path)
+    _save(hysteresis_figure(loops, title, mass_kg), path)
 
 
 def delay_sweep_figure(curves: dict, title: str = "") -> Figure:

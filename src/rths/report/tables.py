@@ -21,6 +21,7 @@ import pandas as pd
 from ..errors import RthsInputError
 from ..stats import reliability
 from ..stats.fits import FitsDocument, GroupEntry
+from ..stats.gof import GOF_LEVEL, poor_fit
 from . import labels
 
 __all__ = [
@@ -254,6 +255,15 @@ def _csv_frame(t: Table) -> pd.DataFrame:
     return t.data[[c for c in t.data.columns if not str(c).startswith("_")]]
 
 
+_POOR_FIT = "poor fit"
+
+
+def _gof_text(r: pd.Series) -> str:
+    """The GoF p-value, with "(poor fit)" below the test's level (:data:`GOF_LEVEL`)."""
+    text = labels.format_probability(r["gof_pvalue"])
+    return f"{text} ({_POOR_FIT})" if poor_fit({"pvalue": r["gof_pvalue"]}) else text
+
+
 def fit_table(doc: FitsDocument | dict[str, Any]) -> Table:
     """Table of the lognormal fits of every group of a fits document.
 
@@ -306,16 +316,18 @@ def fit_table(doc: FitsDocument | dict[str, Any]) -> Table:
             f"{tex_escape(ctext)} CI of the median [ms]",
             ci_text,
         ),
-        Column(
-            "GoF p-value", "GoF $p$-value", lambda r: labels.format_probability(r["gof_pvalue"])
-        ),
+        Column("GoF p-value", "GoF $p$-value", _gof_text),
     ]
     gof = next((g.gof["test"] for g in groups if g.gof), None)
     note = (
         "μ, σ: mean and standard deviation of ln(τc / 1 s), maximum likelihood "
         "(censored runs through the survival function); median = exp(μ). "
         + (f"CI: cluster bootstrap over records ({ctext}). " if ctext else "")
-        + (f"GoF: {gof}." if gof else "")
+        + (
+            f'GoF: {gof}; "{_POOR_FIT}": p-value below the test\'s level {GOF_LEVEL:g}.'
+            if gof
+            else ""
+        )
     )
     return Table(
         "fits",

@@ -67,6 +67,8 @@ _NAMES = {
     "BootstrapSummary": "bootstrap",
     "cluster_bootstrap": "bootstrap",
     "lognormal_gof": "gof",
+    "GOF_LEVEL": "gof",
+    "poor_fit": "gof",
     "qq_data": "gof",
     "cluster_keys": "results",
     "ductility_bin_labels": "results",

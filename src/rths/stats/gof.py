@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -10,9 +12,30 @@ from scipy import stats as sps
 from ..errors import RthsInputError
 from .lognormal import _as_delays, fit_lognormal
 
-__all__ = ["lognormal_gof", "qq_data"]
+__all__ = ["GOF_LEVEL", "lognormal_gof", "poor_fit", "qq_data"]
 
 _GOF_MC_SAMPLES = 999
+
+#: Level of the goodness-of-fit test: a p-value below it is a poor fit (the report's
+#: tables say so, ``rths fit`` warns, the reproduction counts the groups that pass).
+GOF_LEVEL = 0.05
+
+
+def poor_fit(gof: Mapping[str, Any] | None, level: float = GOF_LEVEL) -> bool:
+    """Whether a goodness-of-fit result rejects the lognormal law at ``level``.
+
+    Parameters
+    ----------
+    gof : mapping or None
+        A :func:`lognormal_gof` result (``{"pvalue": ...}``); None (no test, e.g. a
+        censored group) is not a poor fit, only an untested one.
+    level : float
+        Level of the test (default :data:`GOF_LEVEL`).
+    """
+    if not gof or gof.get("pvalue") is None:
+        return False
+    p = float(gof["pvalue"])
+    return math.isfinite(p) and p < level
 
 
 def lognormal_gof(
