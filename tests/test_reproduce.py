@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import html
 import json
 import math
 import re
@@ -51,7 +52,75 @@ def quick_run(tmp_path_factory: pytest.TempPathFactory) -> dict:
     assert (out / "table4.csv").is_file() and (out / "table4.md").is_file()
     assert (out / "fig6_farfield-2-b.png").is_file()
     assert (out / "fig2" / "fig2_hysteresis.png").is_file()
-    return json.loads((out / "reproduction.json").read_text(encoding="utf-8"))
+    # the last line names the index, which links every report and figure written
+    assert proc.stdout.rstrip().splitlines()[-1].startswith(f"open {out / 'index.html'}")
+    doc = json.loads((out / "reproduction.json").read_text(encoding="utf-8"))
+    _assert_index_links_resolve(out, doc)
+    assert {"fig1", "fig2", "fig6", "table4", "table4_structure"} <= {
+        o["step"] for o in doc["outputs"]
+    }
+    reports = [o["path"] for o in doc["outputs"] if o["path"].endswith("report.html")]
+    assert len(reports) == sum(e.report for e in EXPERIMENTS)
+    assert "unstable" in (out / "table4.md").read_text(encoding="utf-8").split("|")[0]
+    return doc
+
+
+_MD_LINK = re.compile(r"\]\(([^)]+)\)")
+_HTML_LINK = re.compile(r'href="([^"]+)"')
+
+
+def _assert_index_links_resolve(out: Path, doc: dict) -> None:
+    """index.md and index.html link each file of ``outputs`` once, and every link resolves."""
+    written = [o["path"] for o in doc["outputs"]]
+    md = (out / "index.md").read_text(encoding="utf-8")
+    page = (out / "index.html").read_text(encoding="utf-8")
+    for links in (_MD_LINK.findall(md), [html.unescape(x) for x in _HTML_LINK.findall(page)]):
+        assert links == written
+        missing = [x for x in links if not (out / x).is_file()]
+        assert not missing, missing
+
+
+def test_index_links_every_output_with_its_verdict(tmp_path: Path) -> None:
+    from rths.paper.index import STEPS, record, write_index
+
+    files = {
+        "fig6": ["fig6_farfield-2-b.png"],
+        "figs7_10": ["paper-x/report/report.html", "paper-x/report/figures/pdf & q.png"],
+        "table4": ["table4.md", "table4.csv"],
+        "reproduction": ["reproduction.json"],
+    }
+    res: dict = {"outputs": [], "variant": "quick", "engine": "native"}
+    for step, paths in files.items():
+        for p in paths:
+            (tmp_path / p).parent.mkdir(parents=True, exist_ok=True)
+            (tmp_path / p).write_text("x", encoding="utf-8")
+        # absolute paths under root and paths relative to it give the same entries
+        record(res["outputs"], step, tmp_path, [tmp_path / paths[0], *paths[1:]])
+    res["checks"] = {
+        "fig6_max_error_grows_with_frequency": {
+            "monotone_at_every_delay": False,
+            "fraction_of_adjacent_pairs_growing": 0.75,
+            "highest_over_lowest_at_every_delay": True,
+        },
+        "table4_ductility_rises_with_scale": True,
+        "lognormal_gof_pass_5pct": {"groups": 19, "passing": 15, "min_pvalue": 0.01},
+    }
+    res["table4"] = {
+        "within": {"ductility": 5, "max_error_pct": 0, "p_exceedance_pct": 4},
+        "compared": {"ductility": 12, "max_error_pct": 12, "p_exceedance_pct": 12},
+    }
+    assert write_index(tmp_path, res) == tmp_path / "index.html"
+    _assert_index_links_resolve(tmp_path, res)
+    md = (tmp_path / "index.md").read_text(encoding="utf-8")
+    # one section per step that wrote something, in reading order, none for the others
+    titles = [line[3:] for line in md.splitlines() if line.startswith("## ")]
+    assert titles == [STEPS[k].title for k in STEPS if k in files]
+    assert "monotone at every delay no; highest over lowest at every delay yes" in md
+    assert "9 of 36 cells within tolerance" in md
+    assert "table4 ductility rises with scale: yes" in md
+    assert "15 of 19" in md
+    with pytest.raises(KeyError):
+        record(res["outputs"], "fig99", tmp_path, ["x.png"])
 
 
 @pytest.mark.slow

@@ -6,7 +6,7 @@ through :func:`rths.batch.orchestration.run_study` (so a re-run resumes), fits t
 (:func:`rths.report.build_report`) and adds what is not a study:
 
 * Fig. 1: one exact-vs-delayed linear run (2 Hz, 2 ms), with a ranking of the
-  44 far-field components, unscaled and FEMA-normalised, by closeness to the
+  far-field components (22 records x 2 = 44), unscaled and FEMA-normalised, by closeness to the
   seed's 45.5 mm / 54.1 %;
 * Fig. 2: hysteresis loops of the Bouc-Wen specimen (no degradation,
   stiffness and strength degradation, pinching) under the Fig. 6 record;
@@ -30,10 +30,13 @@ Output directory::
     DIR/conventions.csv, .md  the convention sweep of Table 4
     DIR/table4_structure.csv, .md  Table 4 at 4 rad/s, 1-4 Hz and 10/20 %
                               damping, with the linear stability limit
-    DIR/reproduction.json     the key numbers per figure/table, checks, timings
+    DIR/reproduction.json     the key numbers per figure/table, checks, timings, and
+                              ``outputs``: every report, figure and table written
+    DIR/index.html, .md       links to each of them, with what it shows and its
+                              verdict (:mod:`rths.paper.index`)
 
-The quick variant (``quick=True``) uses 8 far-field components (records 1-4)
-instead of 44, three frequencies in Fig. 11, five probe delays in Fig. 6 and
+The quick variant (``quick=True``) uses far-field records 1-4 (8 components)
+instead of all 22 (44 components), three frequencies in Fig. 11, five probe delays in Fig. 6 and
 fewer bootstrap resamples; the study names get a ``-quick`` suffix.
 """
 
@@ -58,6 +61,7 @@ from ..stats import ductility_bin_range, fit_results, load_results, write_fits
 from ..stats.gof import poor_fit
 from .experiments import EXPERIMENTS, QUICK_MOTIONS, _r, _study_numbers, load_experiment_study
 from .figures import FIG2_SPECIMENS, _fig6_numbers, fig1, fig2
+from .index import record, write_index
 from .table4 import (
     _T4_DELAYS_S,
     _T4_SCALES,
@@ -268,7 +272,10 @@ def reproduce(
         "rths_version": __version__,
         "timings_s": {},
         "studies": {},
+        # every report, figure and table written, by step: the index is built from it
+        "outputs": [],
     }
+    outputs: list[dict[str, str]] = res["outputs"]
     fits: dict[str, dict[str, Any]] = {}
     rows_of: dict[str, pd.DataFrame] = {}
     for exp in EXPERIMENTS:
@@ -306,13 +313,18 @@ def reproduce(
             fits[exp.key] = doc
             res[exp.key] = _study_numbers(exp, rows, doc)
             if exp.report:
-                build_report(sd, formats=report_formats, n_resamples=n_resamples)
+                report = build_report(sd, formats=report_formats, n_resamples=n_resamples)
                 entry["report"] = f"{study.name}/report/report.md"
+                record(outputs, exp.key, root, _report_files(report.files))
             if exp.key == "fig6":
-                res["fig6"]["curves"] = _fig6_numbers(pd.read_parquet(sd / "results.parquet"), root)
+                curves = _fig6_numbers(pd.read_parquet(sd / "results.parquet"), root)
+                res["fig6"]["curves"] = curves
+                record(outputs, "fig6", root, [c["figure"] for c in curves.values()])
         else:
             raw = pd.read_parquet(sd / "results.parquet")
-            res["table4"] = _table4(raw, fits["fig12"], root)
+            written: list[Path] = []
+            res["table4"] = _table4(raw, fits["fig12"], root, written)
+            record(outputs, "table4", root, written)
         entry["elapsed_s"] = _r(time.perf_counter() - t0, 1)
         res["studies"][exp.key] = entry
         res["timings_s"][exp.key] = entry["elapsed_s"]
@@ -324,27 +336,43 @@ def reproduce(
     if "fig1" in wanted:
         t0 = time.perf_counter()
         res["fig1"] = fig1(root / "fig1", engine, QUICK_MOTIONS if quick else "farfield", lanes)
+        record(outputs, "fig1", root, [*res["fig1"]["figures"], "fig1/fig1.json"])
         res["timings_s"]["fig1"] = _r(time.perf_counter() - t0, 1)
         log(f"fig1: {res['timings_s']['fig1']:.1f} s")
     if "fig2" in wanted:
         t0 = time.perf_counter()
         res["fig2"] = fig2(root / "fig2", engine)
+        record(outputs, "fig2", root, [res["fig2"]["figure"], "fig2/fig2.json"])
         res["timings_s"]["fig2"] = _r(time.perf_counter() - t0, 1)
         log(f"fig2: {res['timings_s']['fig2']:.1f} s")
     if "conventions" in wanted:
         t0 = time.perf_counter()
-        res["conventions"] = _convention_sweep(root, quick)
+        written = []
+        res["conventions"] = _convention_sweep(root, quick, written)
+        record(outputs, "conventions", root, written)
         res["timings_s"]["conventions"] = _r(time.perf_counter() - t0, 1)
         log(f"convention sweep: {res['timings_s']['conventions']:.1f} s")
         t0 = time.perf_counter()
-        res["table4_structure"] = _structure_scan(root)
+        written = []
+        res["table4_structure"] = _structure_scan(root, written)
+        record(outputs, "table4_structure", root, written)
         res["timings_s"]["table4_structure"] = _r(time.perf_counter() - t0, 1)
         log(f"Table 4 structure scan: {res['timings_s']['table4_structure']:.1f} s")
     res["checks"] = _checks(res)
+    record(outputs, "reproduction", root, ["reproduction.json"])
     res["timings_s"]["total"] = _r(time.perf_counter() - t_all, 1)
     (root / "reproduction.json").write_text(json.dumps(res, indent=2) + "\n", encoding="utf-8")
+    index = write_index(root, res)
     log(f"total: {res['timings_s']['total']:.1f} s -> {root / 'reproduction.json'}")
+    log(f"open {index} (or index.md beside it): every report and figure, with its verdict")
     return res
+
+
+def _report_files(files: Sequence[Path]) -> list[Path]:
+    """What the index links of a study's report: the report itself and its figures."""
+    return [f for f in files if f.stem == "report" and f.suffix in (".html", ".md")] + [
+        f for f in files if f.suffix == ".png"
+    ]
 
 
 def quick_numbers(doc: dict[str, Any]) -> dict[str, Any]:

@@ -124,13 +124,15 @@ _T4_DELAYS_S = (0.002, 0.004, 0.008)
 _T4_SCALES = (1.0, 2.0, 3.0, 4.0)
 
 
-def _convention_sweep(out: Path, quick: bool) -> list[dict[str, Any]]:
+def _convention_sweep(
+    out: Path, quick: bool, files: list[Path] | None = None
+) -> list[dict[str, Any]]:
     """Table 4 under other conventions, each with u_y re-solved for ductility 1.111.
 
     Measures how far each choice moves our Table 4 towards the seed's (its
     36 cells, :data:`PAPER`): the energy normalisation of eq. (3), the
     damping, the delay model, the record's duration and component, and the
-    stiffness degradation level.
+    stiffness degradation level. ``files`` is appended with the tables written.
     """
     base = {"energy_normalisation": "model", "damping": 0.02, "actuator": "pure-delay"}
     configs: list[dict[str, Any]] = []
@@ -168,7 +170,7 @@ def _convention_sweep(out: Path, quick: bool) -> list[dict[str, Any]]:
                 **cells,
             }
         )
-    _write_table(
+    written = _write_table(
         out,
         "conventions",
         [
@@ -188,6 +190,8 @@ def _convention_sweep(out: Path, quick: bool) -> list[dict[str, Any]]:
         "stiffness degradation unless a column says otherwise)",
         note=_TABLE4_SCAN_NOTE,
     )
+    if files is not None:
+        files += written
     return rows
 
 
@@ -229,22 +233,24 @@ def _write_table(
     title: str = "",
     note: str = "",
     label_columns: Sequence[str] = (),
-) -> None:
-    """``out/<stem>.csv`` and ``out/<stem>.md`` (with a title and a note) of the same records.
+) -> list[Path]:
+    """``out/<stem>.md`` and ``out/<stem>.csv`` (with a title and a note) of the same records.
 
     The CSV has every column; the Markdown splits the per-scale columns
     (``"<quantity>, scale <s>[, <what>]"``) into a second table with one row
     per case and scale, so that neither table is ~30 columns wide. Cases are
-    numbered in both, and ``label_columns`` are repeated in the second.
+    numbered in both, and ``label_columns`` are repeated in the second. Returns the
+    two paths.
     """
     df = pd.DataFrame(records)
-    df.to_csv(out / f"{stem}.csv", index=False)
+    written = [out / f"{stem}.md", out / f"{stem}.csv"]
+    df.to_csv(written[1], index=False)
     head = f"# {title}\n\n" if title else ""
     tail = f"\n{note}\n" if note else ""
     per_scale = {c: m for c in df.columns if (m := _SCALE_COLUMN.match(str(c)))}
     if not per_scale:
-        (out / f"{stem}.md").write_text(head + _md_table(df) + tail, encoding="utf-8")
-        return
+        written[0].write_text(head + _md_table(df) + tail, encoding="utf-8")
+        return written
     cases = pd.Series(range(1, len(df) + 1), index=df.index, name="case")
     main = pd.concat([cases, df.drop(columns=list(per_scale))], axis=1)
     long = []
@@ -265,7 +271,8 @@ def _write_table(
         + "\n## Per ground-motion scale, case by case\n\n"
         + _md_table(pd.DataFrame(long))
     )
-    (out / f"{stem}.md").write_text(head + body + tail, encoding="utf-8")
+    written[0].write_text(head + body + tail, encoding="utf-8")
+    return written
 
 
 _SCALE_COLUMN = re.compile(r"^(?P<quantity>.+?), scale (?P<scale>[0-9.]+)(?:, (?P<what>.+))?$")
@@ -362,13 +369,13 @@ def _structure_label(row: dict[str, Any]) -> str:
     return f"{row['natural_frequency_hz']:g} Hz, {100 * row['damping']:g} %"
 
 
-def _structure_scan(out: Path) -> list[dict[str, Any]]:
+def _structure_scan(out: Path, files: list[Path] | None = None) -> list[dict[str, Any]]:
     """Table 4 for other structures (f, zeta), with the linear stability limit.
 
     The seed's Table 4 errors (a few %, about doubling with the delay) need a
     delayed elastic range that is stable or nearly so; at 2 % damping a pure
     delay destabilises a 4 Hz SDOF from 1.59 ms. The scan shows which
-    structures give the seed's pattern.
+    structures give the seed's pattern. ``files`` is appended with the tables written.
     """
     rows = []
     for f, zeta in T4_SCAN:
@@ -382,7 +389,7 @@ def _structure_scan(out: Path) -> list[dict[str, Any]]:
                 **cells,
             }
         )
-    _write_table(
+    written = _write_table(
         out,
         "table4_structure",
         [
@@ -402,6 +409,8 @@ def _structure_scan(out: Path) -> list[dict[str, Any]]:
         "frequency and damping loses stability (rths.simulation.criticaldelay.stability_limit_delay). "
         + _TABLE4_SCAN_NOTE,
     )
+    if files is not None:
+        files += written
     return rows
 
 
@@ -421,11 +430,14 @@ def _cell(v: Any) -> str:
     return str(v)
 
 
-def _table4(rows: pd.DataFrame, fits_doc: dict[str, Any], out: Path) -> dict[str, Any]:
+def _table4(
+    rows: pd.DataFrame, fits_doc: dict[str, Any], out: Path, files: list[Path] | None = None
+) -> dict[str, Any]:
     """Our Table 4 from the Gazli study, cell by cell against the seed's.
 
-    Writes ``table4.csv`` (ours) and ``table4.md`` (ours, then the 36 cells
-    beside the seed's with the count within :data:`TABLE4_TOLERANCE`).
+    Writes ``table4.csv`` (ours) and ``table4.md`` (ours, why its errors are so
+    large, then the 36 cells beside the seed's with the count within
+    :data:`TABLE4_TOLERANCE`); ``files`` is appended with both.
     """
     t4 = table4(rows, fits_doc, list(_T4_DELAYS_S))
     t4.to_csv(out / "table4.csv", index=False)
@@ -453,11 +465,44 @@ def _table4(rows: pd.DataFrame, fits_doc: dict[str, Any], out: Path) -> dict[str
     doc["within"] = agreement["within"]
     doc["compared"] = agreement["compared"]
     doc["paper"] = PAPER["table4"]
-    (out / "table4.md").write_text(
-        f"# {tab.title}\n\n{tab.to_markdown()}\n{tab.note}\n\n" + _table4_side_by_side(agreement),
+    why = _table4_why(rows, doc["cells"])
+    path = out / "table4.md"
+    path.write_text(
+        f"# {tab.title}\n\n{why}\n\n{tab.to_markdown()}\n{tab.note}\n\n"
+        + _table4_side_by_side(agreement),
         encoding="utf-8",
     )
+    if files is not None:
+        files += [path, out / "table4.csv"]
     return doc
+
+
+def _table4_why(rows: pd.DataFrame, cells: dict[str, dict[str, Any]]) -> str:
+    """One sentence on why the cells' MAX errors and probabilities are so large.
+
+    The structure the seed states is unstable under every delay of the table:
+    its stability limit tau* (:func:`stability_limit_delay`) lies below the
+    smallest delay, so each delayed run grows away from the exact one.
+    """
+    f = float(rows["natural_frequency"].iloc[0])
+    zeta = float(rows["damping_ratio"].iloc[0])
+    tau_ms = 1e3 * stability_limit_delay(f, zeta)
+    errors = [c["max_error_pct"] for c in cells.values() if c.get("max_error_pct") is not None]
+    worst = f" (up to {format_value(max(errors), sig=3)} %)" if errors else ""
+    unstable = tau_ms < 1e3 * min(_T4_DELAYS_S)
+    return (
+        f"**Why the MAX errors are so large{worst} and P is near 1:** the structure the seed "
+        f"states ({f:g} Hz, {100 * zeta:g} % damping) loses stability under a pure delay of "
+        f"τ* = {tau_ms:.3g} ms, "
+        + (
+            "below every delay of this table, so every delayed run grows away from the exact one."
+            if unstable
+            else "within the delays of this table."
+        )
+        + " [table4_structure.md](table4_structure.md) gives the same table for structures with "
+        'a delay margin beside their τ*, and REPRODUCTION.md ("Table 4, cell by cell", in the '
+        "rths repository) sets out the argument."
+    )
 
 
 def _table4_side_by_side(agreement: dict[str, Any]) -> str:
