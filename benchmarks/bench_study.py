@@ -1,4 +1,4 @@
-"""Benchmark of a whole study: the 44-record critical-delay distribution.
+"""Benchmark of a whole study: the critical-delay distribution over 44 far-field components.
 
 One configuration (f = 1 Hz, zeta = 0.02, specimen ``none``, u_y = elastic
 peak / 4, pure delay without compensation, CR, dt = 1/1024 s, 10 % target,

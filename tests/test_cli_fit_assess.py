@@ -225,3 +225,36 @@ def test_fit_warns_of_a_poor_fit_once_per_group(tmp_path, capsys):
     marked = [line for line in table.splitlines() if "(poor fit)" in line]
     assert len(marked) == len(poor)
     assert all("one" not in line.split("|")[1] for line in marked)
+
+
+def _sample_experiment_script():
+    """orchestration/examples/make_experiment.py, imported from the checkout."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "orchestration/examples/make_experiment.py"
+    spec = importlib.util.spec_from_file_location("make_experiment", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module, path.with_name("experiment-6ms.csv")
+
+
+def test_the_sample_experiment_gives_the_delay_it_was_made_with(fitted, capsys, tmp_path):
+    """The README's sample test record: accepted by assess, its delay found again.
+
+    The record is a simulated run with a pure delay of 6 ms sampled at 256 Hz; the
+    least-squares estimate was measured 7e-6 ms from it (cross-correlation 6e-4 ms),
+    so 0.05 ms is a margin of several thousand and still under a tenth of a sample.
+    """
+    script, shipped = _sample_experiment_script()
+    r = _assess_json(capsys, "--fit", str(fitted), "--experiment", str(shipped))
+    d = r["experiment"]["delay"]
+    assert abs(d["delay_s"] - script.DELAY_S) < 0.05e-3
+    assert abs(d["xcorr_delay_s"] - script.DELAY_S) < 0.05e-3
+    assert d["warnings"] == [] and 0 < r["probability_of_exceedance"] < 1
+    # the shipped file is what the script writes (6 significant digits each)
+    fresh = tmp_path / "fresh.csv"
+    script.write(fresh)
+    a, b = (np.loadtxt(p, delimiter=",", skiprows=1) for p in (shipped, fresh))
+    assert a.shape == b.shape and a.shape[0] > 2000
+    np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-10)

@@ -75,7 +75,7 @@ def _assert_index_links_resolve(out: Path, doc: dict) -> None:
     md = (out / "index.md").read_text(encoding="utf-8")
     page = (out / "index.html").read_text(encoding="utf-8")
     for links in (_MD_LINK.findall(md), [html.unescape(x) for x in _HTML_LINK.findall(page)]):
-        assert links == written
+        assert sorted(links) == sorted(written) and len(set(written)) == len(written)
         missing = [x for x in links if not (out / x).is_file()]
         assert not missing, missing
 
@@ -96,6 +96,7 @@ def test_index_links_every_output_with_its_verdict(tmp_path: Path) -> None:
             (tmp_path / p).write_text("x", encoding="utf-8")
         # absolute paths under root and paths relative to it give the same entries
         record(res["outputs"], step, tmp_path, [tmp_path / paths[0], *paths[1:]])
+    record(res["outputs"], "fig6", tmp_path, ["fig6_farfield-2-b.png"])  # not twice
     res["checks"] = {
         "fig6_max_error_grows_with_frequency": {
             "monotone_at_every_delay": False,
@@ -115,7 +116,8 @@ def test_index_links_every_output_with_its_verdict(tmp_path: Path) -> None:
     # one section per step that wrote something, in reading order, none for the others
     titles = [line[3:] for line in md.splitlines() if line.startswith("## ")]
     assert titles == [STEPS[k].title for k in STEPS if k in files]
-    assert "monotone at every delay no; highest over lowest at every delay yes" in md
+    assert "- verdict: monotone at every delay: no\n" in md
+    assert "- verdict: highest over lowest at every delay: yes\n" in md
     assert "9 of 36 cells within tolerance" in md
     assert "table4 ductility rises with scale: yes" in md
     assert "15 of 19" in md

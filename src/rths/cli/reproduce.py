@@ -23,7 +23,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "Run every study of the seed paper (Figs. 1-12, Table 4), fit and report "
             "them, and write DIR/reproduction.json with the key numbers, DIR/table4.csv/.md "
             "and a convention sweep. Re-running into the same DIR resumes the studies. "
-            "--quick runs a reduced version (8 records); README.md states how long each takes."
+            "--quick runs a reduced version (far-field records 1-4, 8 components, instead of "
+            "22 records x 2 = 44); README.md states how long each takes."
         ),
     )
     p.add_argument(
@@ -32,7 +33,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="output directory (default runs/reproduce, or runs/reproduce-quick with --quick)",
     )
-    p.add_argument("--quick", action="store_true", help="reduced version: 8 records, fewer cases")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="reduced version: far-field records 1-4 (8 components), fewer cases",
+    )
     add_engine_argument(
         p,
         "fmu",

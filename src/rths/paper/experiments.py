@@ -35,7 +35,7 @@ __all__ = [
 ]
 
 
-#: Quick variant: 8 far-field components instead of 44.
+#: Quick variant: far-field records 1-4 (8 components) instead of all 22 (44 components).
 QUICK_MOTIONS = "farfield/1,farfield/2,farfield/3,farfield/4"
 
 

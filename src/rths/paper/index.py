@@ -101,8 +101,8 @@ STEPS: dict[str, Step] = {
     ),
     "reproduction": Step(
         "Key numbers",
-        "Every figure's and table's numbers, the checks below and the timings (REPRODUCTION.md "
-        "quotes them).",
+        "Every figure's and table's numbers, the checks behind the verdicts here and the timings "
+        "(REPRODUCTION.md quotes them).",
         ("lognormal_gof_pass_5pct",),
     ),
 }
@@ -121,16 +121,20 @@ def record(outputs: list[dict[str, str]], step: str, root: Path, paths: Iterable
     root : Path
         The reproduction's ``--out``.
     paths : iterable of str or Path
-        The files written: under ``root`` (as ``root`` is spelled) or relative to it.
+        The files written: under ``root`` (as ``root`` is spelled) or relative to it;
+        a file already in ``outputs`` is not added again.
     """
     if step not in STEPS:
         raise KeyError(f"no index entry for step {step!r}")  # a new step needs its line
+    seen = {o["path"] for o in outputs}
     for p in map(Path, paths):
         try:  # a path under root, as root was given (absolute or not)
-            rel = p.relative_to(root)
+            rel = p.relative_to(root).as_posix()
         except ValueError:  # already relative to root
-            rel = p
-        outputs.append({"step": step, "path": rel.as_posix()})
+            rel = p.as_posix()
+        if rel not in seen:  # Fig. 1's best match may be the record it also draws
+            seen.add(rel)
+            outputs.append({"step": step, "path": rel})
 
 
 def _words(key: str) -> str:
@@ -150,12 +154,12 @@ def _verdict(step: Step, res: dict[str, Any]) -> list[str]:
                 f"lognormal fits passing the goodness-of-fit test at 5 %: "
                 f"{chk['passing']} of {chk['groups']}"
             )
-        elif isinstance(chk, dict):
-            answers = [
-                f"{_words(k)} {'yes' if v else 'no'}" for k, v in chk.items() if isinstance(v, bool)
+        elif isinstance(chk, dict):  # the step's title names what is checked
+            lines += [
+                f"{_words(k)}: {'yes' if v else 'no'}"
+                for k, v in chk.items()
+                if isinstance(v, bool)
             ]
-            if answers:
-                lines.append(f"{_words(key)}: " + "; ".join(answers))
     t4 = res.get("table4")
     if step is STEPS["table4"] and isinstance(t4, dict) and "within" in t4:
         w, c = t4["within"], t4["compared"]
@@ -184,12 +188,20 @@ def _header(res: dict[str, Any]) -> str:
     )
 
 
+def _split(paths: list[str]) -> tuple[list[str], list[str]]:
+    """(reports, tables and data; figures): figures go on one line, by file name."""
+    return [p for p in paths if not p.endswith(".png")], [p for p in paths if p.endswith(".png")]
+
+
 def _markdown(res: dict[str, Any]) -> str:
     out = ["# Reproduction: what to open", "", _header(res), ""]
     for step, verdict, paths in _sections(res):
+        files, figures = _split(paths)
         out += [f"## {step.title}", "", step.shows, ""]
         out += [f"- verdict: {v}" for v in verdict]
-        out += [f"- [{p}]({p})" for p in paths]
+        out += [f"- [{p}]({p})" for p in files]
+        if figures:
+            out.append("- figures: " + ", ".join(f"[{Path(p).name}]({p})" for p in figures))
         out.append("")
     return "\n".join(out)
 
@@ -205,9 +217,13 @@ def _html(res: dict[str, Any]) -> str:
         f"<p>{e(_header(res))}</p>",
     ]
     for step, verdict, paths in _sections(res):
+        files, figures = _split(paths)
         out += [f"<h2>{e(step.title)}</h2>", f"<p>{e(step.shows)}</p>", "<ul>"]
         out += [f'<li class="verdict">verdict: {e(v)}</li>' for v in verdict]
-        out += [f'<li><a href="{e(p, quote=True)}">{e(p)}</a></li>' for p in paths]
+        out += [f'<li><a href="{e(p, quote=True)}">{e(p)}</a></li>' for p in files]
+        if figures:
+            links = (f'<a href="{e(p, quote=True)}">{e(Path(p).name)}</a>' for p in figures)
+            out.append("<li>figures: " + ", ".join(links) + "</li>")
         out.append("</ul>")
     out.append("</body></html>")
     return "\n".join(out) + "\n"
