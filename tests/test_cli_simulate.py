@@ -27,6 +27,7 @@ def test_json_keys_and_values(capsys):
         assert key in doc
     assert doc["max_error_pct"] > 5 and doc["stable"] is True
     assert doc["ductility"] is None  # linear without a yield displacement
+    assert doc["mass_kg"] == 1.0  # the force of --history and the energy are for it
 
 
 def test_delay_spellings_agree(capsys):

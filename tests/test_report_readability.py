@@ -354,3 +354,24 @@ def test_reproduce_markdown_tables_split_per_scale_columns(tmp_path):
     assert len(tables[1]) == 2 + 2 * 4  # header, rule, a row per case and scale
     assert "MAX error [%] at 8 ms" in tables[1][0]
     assert "1.6e+04" not in md and "16000" in md  # no scientific notation for 4 * 4 ms * 1e3
+
+
+def test_forces_name_their_mass_and_figures_say_what_r_is():
+    """A force axis says the mass it is for; a strength ratio is named, not a bare "R"."""
+    from rths.motions import load_motion
+    from rths.report.runplots import hysteresis_figure, run_figure
+    from rths.simulation.run import Actuator, Specimen, Structure, simulate
+
+    assert labels.value_label("strength_ratio", 8.0) == "strength ratio R = 8"
+    assert labels.force_label(2.5) == "restoring force [N], for m = 2.5 kg"
+    res = simulate(
+        load_motion("farfield/2/b"),
+        Structure(2.0, 0.02, 2.5),
+        Specimen("none", strength_ratio=4.0),
+        Actuator(delay=0.002),
+        history=True,
+    )
+    fig = run_figure(res.history, res.summary, mass_kg=2.5)
+    assert fig.axes[1].get_ylabel() == labels.force_label(2.5)
+    fig = hysteresis_figure({"none": (res.history, res.summary.yield_displacement)}, mass_kg=2.5)
+    assert fig.axes[0].get_ylabel() == labels.force_label(2.5)

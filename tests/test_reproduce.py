@@ -61,7 +61,8 @@ def quick_run(tmp_path_factory: pytest.TempPathFactory) -> dict:
     }
     reports = [o["path"] for o in doc["outputs"] if o["path"].endswith("report.html")]
     assert len(reports) == sum(e.report for e in EXPERIMENTS)
-    assert "unstable" in (out / "table4.md").read_text(encoding="utf-8").split("|")[0]
+    why = (out / "table4.md").read_text(encoding="utf-8").split("|")[0]
+    assert "below every delay of this table" in why and "(table4_structure.md)" in why
     return doc
 
 
@@ -232,3 +233,21 @@ def test_the_shipped_paper_studies_are_the_checkouts() -> None:
         assert shipped[name] == text, (
             f"copy orchestration/studies/{name} to src/rths/paper/studies/"
         )
+
+
+def test_table4_md_says_why_its_errors_are_so_large() -> None:
+    """The sentence above Table 4: the stated structure's stability limit, against the delays."""
+    import pandas as pd
+
+    from rths.paper.table4 import _table4_why
+    from rths.simulation.criticaldelay import stability_limit_delay
+
+    cells = {"1@2ms": {"max_error_pct": 40.0}, "4@8ms": {"max_error_pct": 311.4}}
+    stated = _table4_why(pd.DataFrame({"natural_frequency": [4.0], "damping_ratio": [0.02]}), cells)
+    tau_ms = 1e3 * stability_limit_delay(4.0, 0.02)
+    assert tau_ms < 2.0 and f"τ* = {tau_ms:.3g} ms" in stated
+    assert "up to 311 %" in stated and "below every delay of this table" in stated
+    assert "[table4_structure.md](table4_structure.md)" in stated and "REPRODUCTION.md" in stated
+    # a structure with a delay margin beyond 2 ms is not called unstable
+    margin = _table4_why(pd.DataFrame({"natural_frequency": [1.0], "damping_ratio": [0.2]}), cells)
+    assert "below every delay" not in margin
