@@ -33,7 +33,7 @@ batches run through (``bench_lanes.py``): us per run-step of the lane FMUs at
 each L against native, with the master's share, and the C FMUs through the
 compiled master.
 
-Target (from the project plan): 44 records x ~15 runs x 30 s at 1024 Hz,
+Target (from the project plan): 44 components x ~15 runs x 30 s at 1024 Hz,
 about 20 M steps, through the FMU engine in 10 min on 2 cores, i.e. at most
 60 us per step per process with 2 processes.
 

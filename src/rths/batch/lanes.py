@@ -212,7 +212,7 @@ class _LaneClient:
     its way). The search asks the same delays in the same order whatever ran
     them, so the results are the same (and ``n_runs`` counts the delays the
     search asked, as before); a speculative run the search never asks for is
-    lane time spent for nothing (a third more lane-steps on a 44-record study,
+    lane time spent for nothing (a third more lane-steps on a 44-component study,
     for a third fewer steps of the whole pool).
     """
 
