@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import html
 import json
 import math
 import re
@@ -51,7 +52,78 @@ def quick_run(tmp_path_factory: pytest.TempPathFactory) -> dict:
     assert (out / "table4.csv").is_file() and (out / "table4.md").is_file()
     assert (out / "fig6_farfield-2-b.png").is_file()
     assert (out / "fig2" / "fig2_hysteresis.png").is_file()
-    return json.loads((out / "reproduction.json").read_text(encoding="utf-8"))
+    # the last line names the index, which links every report and figure written
+    assert proc.stdout.rstrip().splitlines()[-1].startswith(f"open {out / 'index.html'}")
+    doc = json.loads((out / "reproduction.json").read_text(encoding="utf-8"))
+    _assert_index_links_resolve(out, doc)
+    assert {"fig1", "fig2", "fig6", "table4", "table4_structure"} <= {
+        o["step"] for o in doc["outputs"]
+    }
+    reports = [o["path"] for o in doc["outputs"] if o["path"].endswith("report.html")]
+    assert len(reports) == sum(e.report for e in EXPERIMENTS)
+    why = (out / "table4.md").read_text(encoding="utf-8").split("|")[0]
+    assert "below every delay of this table" in why and "(table4_structure.md)" in why
+    return doc
+
+
+_MD_LINK = re.compile(r"\]\(([^)]+)\)")
+_HTML_LINK = re.compile(r'href="([^"]+)"')
+
+
+def _assert_index_links_resolve(out: Path, doc: dict) -> None:
+    """index.md and index.html link each file of ``outputs`` once, and every link resolves."""
+    written = [o["path"] for o in doc["outputs"]]
+    md = (out / "index.md").read_text(encoding="utf-8")
+    page = (out / "index.html").read_text(encoding="utf-8")
+    for links in (_MD_LINK.findall(md), [html.unescape(x) for x in _HTML_LINK.findall(page)]):
+        assert sorted(links) == sorted(written) and len(set(written)) == len(written)
+        missing = [x for x in links if not (out / x).is_file()]
+        assert not missing, missing
+
+
+def test_index_links_every_output_with_its_verdict(tmp_path: Path) -> None:
+    from rths.paper.index import STEPS, record, write_index
+
+    files = {
+        "fig6": ["fig6_farfield-2-b.png"],
+        "figs7_10": ["paper-x/report/report.html", "paper-x/report/figures/pdf & q.png"],
+        "table4": ["table4.md", "table4.csv"],
+        "reproduction": ["reproduction.json"],
+    }
+    res: dict = {"outputs": [], "variant": "quick", "engine": "native"}
+    for step, paths in files.items():
+        for p in paths:
+            (tmp_path / p).parent.mkdir(parents=True, exist_ok=True)
+            (tmp_path / p).write_text("x", encoding="utf-8")
+        # absolute paths under root and paths relative to it give the same entries
+        record(res["outputs"], step, tmp_path, [tmp_path / paths[0], *paths[1:]])
+    record(res["outputs"], "fig6", tmp_path, ["fig6_farfield-2-b.png"])  # not twice
+    res["checks"] = {
+        "fig6_max_error_grows_with_frequency": {
+            "monotone_at_every_delay": False,
+            "fraction_of_adjacent_pairs_growing": 0.75,
+            "highest_over_lowest_at_every_delay": True,
+        },
+        "table4_ductility_rises_with_scale": True,
+        "lognormal_gof_pass_5pct": {"groups": 19, "passing": 15, "min_pvalue": 0.01},
+    }
+    res["table4"] = {
+        "within": {"ductility": 5, "max_error_pct": 0, "p_exceedance_pct": 4},
+        "compared": {"ductility": 12, "max_error_pct": 12, "p_exceedance_pct": 12},
+    }
+    assert write_index(tmp_path, res) == tmp_path / "index.html"
+    _assert_index_links_resolve(tmp_path, res)
+    md = (tmp_path / "index.md").read_text(encoding="utf-8")
+    # one section per step that wrote something, in reading order, none for the others
+    titles = [line[3:] for line in md.splitlines() if line.startswith("## ")]
+    assert titles == [STEPS[k].title for k in STEPS if k in files]
+    assert "- verdict: monotone at every delay: no\n" in md
+    assert "- verdict: highest over lowest at every delay: yes\n" in md
+    assert "9 of 36 cells within tolerance" in md
+    assert "table4 ductility rises with scale: yes" in md
+    assert "15 of 19" in md
+    with pytest.raises(KeyError):
+        record(res["outputs"], "fig99", tmp_path, ["x.png"])
 
 
 @pytest.mark.slow
@@ -161,3 +233,21 @@ def test_the_shipped_paper_studies_are_the_checkouts() -> None:
         assert shipped[name] == text, (
             f"copy orchestration/studies/{name} to src/rths/paper/studies/"
         )
+
+
+def test_table4_md_says_why_its_errors_are_so_large() -> None:
+    """The sentence above Table 4: the stated structure's stability limit, against the delays."""
+    import pandas as pd
+
+    from rths.paper.table4 import _table4_why
+    from rths.simulation.criticaldelay import stability_limit_delay
+
+    cells = {"1@2ms": {"max_error_pct": 40.0}, "4@8ms": {"max_error_pct": 311.4}}
+    stated = _table4_why(pd.DataFrame({"natural_frequency": [4.0], "damping_ratio": [0.02]}), cells)
+    tau_ms = 1e3 * stability_limit_delay(4.0, 0.02)
+    assert tau_ms < 2.0 and f"τ* = {tau_ms:.3g} ms" in stated
+    assert "up to 311 %" in stated and "below every delay of this table" in stated
+    assert "[table4_structure.md](table4_structure.md)" in stated and "REPRODUCTION.md" in stated
+    # a structure with a delay margin beyond 2 ms is not called unstable
+    margin = _table4_why(pd.DataFrame({"natural_frequency": [1.0], "damping_ratio": [0.2]}), cells)
+    assert "below every delay" not in margin
