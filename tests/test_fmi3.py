@@ -208,13 +208,12 @@ def test_checks_refuse_a_broken_fmi3_copy_in_one_line(plants, tmp_path, capsys, 
     _refused(capsys, SIM + ["--actuator-fmu", str(path)], *parts)
 
 
-def test_fmi3_parameter_values_are_checked_against_float64_and_string(plants, capsys):
+def test_fmi3_parameter_values_are_checked_against_their_types(plants, capsys):
     _refused(
         capsys,
         SIM + ["--actuator-fmu", str(plants[1]), "--actuator-fmu-param", "b1=fast"],
         "ServoHydraulic3.fmu",
-        "--actuator-fmu-param b1",
-        "type is Float64",
+        "--actuator-fmu-param b1 (Float64): 'fast' is not a number",
     )
     _refused(
         capsys,

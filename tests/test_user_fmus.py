@@ -364,8 +364,8 @@ SIM = ["simulate", "--motion", "farfield/2/a", "--freq", "2"]
         ),
         (
             "actuator",
-            ["--actuator-map", MAPS["actuator"], "--actuator-fmu-param", "model=1"],
-            ["--actuator-fmu-param model", "String"],
+            ["--actuator-map", MAPS["actuator"], "--actuator-fmu-param", "tau=fast"],
+            ["--actuator-fmu-param tau (Real): 'fast' is not a number"],
         ),
         (
             "actuator",
@@ -381,7 +381,7 @@ SIM = ["simulate", "--motion", "farfield/2/a", "--freq", "2"]
         (
             "actuator",
             ["--actuator-map", MAPS["actuator"], "--actuator-fmu-param", "tau=1.5.3"],
-            ["--actuator-fmu-param tau", "neither a number nor a plain string"],
+            ["--actuator-fmu-param tau (Real): '1.5.3' is not a number"],
         ),
         (
             "actuator",
@@ -426,12 +426,13 @@ def test_options_without_their_fmu_and_a_missing_file(capsys, tmp_path):
 
 
 def test_parsers():
-    assert parse_params(["a=1", "b=pure-delay", "c=-2e-3"], "--x") == {
-        "a": 1.0,
+    # the text stays text: its meaning is the FMU's type of the parameter (rths.fmi.values)
+    assert parse_params(["a=1", "b= pure-delay", "c=-2e-3"], "--x") == {
+        "a": "1",
         "b": "pure-delay",
-        "c": -0.002,
+        "c": "-2e-3",
     }
-    for bad in ("a", "=1", "a=", "a=nan", "a=1 2", "a='x'"):
+    for bad in ("a", "=1", "a=", "a= ", "1a=2"):
         with pytest.raises(RthsInputError, match="--x"):
             parse_params([bad], "--x")
     assert parse_map(" command = u ,delay=tau", "--m", "actuator") == {
@@ -528,7 +529,8 @@ def test_study_tables_are_validated(fmus, tmp_path):
     bad = {
         'map = { cmd = "u" }': "'cmd' is not an rths variable",
         'map = { command = "nothing" }': "nothing (rths command): missing",
-        "parameters = { tau = true }": "must be a number or a string",
+        "parameters = { tau = true }": "--actuator-fmu-param tau (Real): True is not a number",
+        "parameters = { tau = [1] }": "must be a number, a boolean or a string",
         "exact_parameters = 1": "must be a table",
         'colour = "red"': "unknown key",
     }

@@ -43,6 +43,7 @@ from functools import lru_cache
 from pathlib import Path
 
 from ..errors import RthsInputError
+from . import values as fmi_values
 
 _STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 #: What an FMI 3.0 instance's ``do_step`` returns when fmi3DoStep set
@@ -587,69 +588,69 @@ class FmuInstance:
             vrs.append(var.valueReference)
         return (_U32 * len(vrs))(*vrs), _SIZE(len(vrs))
 
-    def initialize(self, parameters: Mapping[str, float | str], start_time: float = 0.0) -> None:
-        """Reset (unless just instantiated), set ``parameters``, run initialisation."""
+    def initialize(self, parameters: Mapping[str, object], start_time: float = 0.0) -> None:
+        """Reset (unless just instantiated), set ``parameters``, run initialisation.
+
+        Each value is set with its variable's FMI type's fmpy setter
+        (:data:`rths.fmi.values.TYPES`: Real, Integer, Boolean, Enumeration,
+        String; FMI 3.0's Float32/64, Int8 ... UInt64 too), after that type's
+        parser has read it.
+        """
         if self.failed or self.component is None:
             self.replace()
-        reals, real_vrs, strings, string_vrs = [], [], [], []
-        for name, value in parameters.items():
-            var = self.variables.get(name)
-            if var is None or var.causality != "parameter":
-                raise CosimInputError(
-                    f"{self.model} FMU has no parameter {name!r}",
-                    fmu=self.model,
-                    instance=self.instance_name,
-                )
-            if var.type == "String":
-                string_vrs.append(var.valueReference)
-                strings.append(str(value))
-            else:
-                real_vrs.append(var.valueReference)
-                reals.append(float(value))
-        if self.fmi3:
-            self._initialize3(real_vrs, reals, string_vrs, strings, start_time)
-            return
-        function = "fmi2Reset"
+        groups = self._parameter_groups(parameters)
+        prefix = "fmi3" if self.fmi3 else "fmi2"
+        function = f"{prefix}Reset"
         try:
             if not self.fresh:
                 self.fmu.reset()
             self.fresh = False
-            function = "fmi2SetupExperiment"
-            self.fmu.setupExperiment(startTime=start_time)
-            function = "fmi2SetReal"
-            if real_vrs:
-                self.fmu.setReal(real_vrs, reals)
-            function = "fmi2SetString"
-            if string_vrs:
-                self.fmu.setString(string_vrs, strings)
-            function = "fmi2EnterInitializationMode"
-            self.fmu.enterInitializationMode()
-            function = "fmi2ExitInitializationMode"
+            if self.fmi3:
+                function = "fmi3EnterInitializationMode"
+                self.fmu.enterInitializationMode(startTime=start_time)
+            else:
+                function = "fmi2SetupExperiment"
+                self.fmu.setupExperiment(startTime=start_time)
+            for setter, (vrs, values) in groups.items():
+                function = prefix + setter[0].upper() + setter[1:]
+                getattr(self.fmu, setter)(vrs, values)
+            if not self.fmi3:
+                function = "fmi2EnterInitializationMode"
+                self.fmu.enterInitializationMode()
+            function = f"{prefix}ExitInitializationMode"
             self.fmu.exitInitializationMode()
         except Exception as exc:
             status = getattr(exc, "status", None)
             raise self._error(function, status, start_time, str(exc)) from None
 
-    def _initialize3(self, real_vrs, reals, string_vrs, strings, start_time: float) -> None:
-        """FMI 3.0: reset, enter initialisation at ``start_time``, set the parameters, exit."""
-        function = "fmi3Reset"
-        try:
-            if not self.fresh:
-                self.fmu.reset()
-            self.fresh = False
-            function = "fmi3EnterInitializationMode"
-            self.fmu.enterInitializationMode(startTime=start_time)
-            function = "fmi3SetFloat64"
-            if real_vrs:
-                self.fmu.setFloat64(real_vrs, reals)
-            function = "fmi3SetString"
-            if string_vrs:
-                self.fmu.setString(string_vrs, strings)
-            function = "fmi3ExitInitializationMode"
-            self.fmu.exitInitializationMode()
-        except Exception as exc:
-            status = getattr(exc, "status", None)
-            raise self._error(function, status, start_time, str(exc)) from None
+    def _parameter_groups(self, parameters: Mapping[str, object]) -> dict[str, tuple[list, list]]:
+        """``{fmpy setter: (value references, values)}``, in the table's order of types."""
+        groups: dict[str, tuple[list, list]] = {
+            setter: ([], [])
+            for entry in fmi_values.TYPES.values()
+            if (setter := entry.setter(self.fmi3)) is not None
+        }
+        for name, value in parameters.items():
+            var = self.variables.get(name)
+            if var is None or var.causality != "parameter":
+                raise CosimInputError(
+                    f"{self.label} has no parameter {name!r}",
+                    fmu=self.model,
+                    instance=self.instance_name,
+                )
+            try:
+                entry = fmi_values.fmi_type(var, self.fmi3)
+                typed = entry.parse(value, var)
+            except fmi_values.ValueRefused as exc:
+                raise CosimInputError(
+                    f"{self.label}: parameter {name} ({var.type}): {value!r} {exc}",
+                    fmu=self.model,
+                    instance=self.instance_name,
+                ) from None
+            vrs, values = groups[entry.setter(self.fmi3)]
+            vrs.append(var.valueReference)
+            values.append(typed)
+        return {setter: group for setter, group in groups.items() if group[0]}
 
     def get(self, *names: str) -> list[float]:
         """Read Real (FMI 3.0: Float64) variables (outside the hot loop)."""

@@ -209,6 +209,10 @@ def system_structure_xml(
                 par = SubElement(params, _q(_SSV, "Parameter"), {"name": pname})
                 if isinstance(value, str):
                     SubElement(par, _q(_SSV, "String"), {"value": value})
+                elif isinstance(value, bool):  # a user FMU's Boolean parameter
+                    SubElement(par, _q(_SSV, "Boolean"), {"value": "true" if value else "false"})
+                elif isinstance(value, int):  # a user FMU's integer or Enumeration (its number)
+                    SubElement(par, _q(_SSV, "Integer"), {"value": str(value)})
                 else:
                     if not math.isfinite(float(value)):
                         raise RthsInputError(f"{component}.{pname} = {value!r} is not finite")

@@ -47,15 +47,15 @@ are checked as for FMI 2.0.
 from __future__ import annotations
 
 import hashlib
-import math
 import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, lru_cache
 from pathlib import Path
 from typing import Any
 
 from ..errors import RthsInputError
+from . import values as fmi_values
 
 ROLES = ("structure", "actuator", "specimen")
 
@@ -182,7 +182,6 @@ VARIABLES: dict[str, dict[str, VariableSpec]] = {
 }
 
 _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_.\[\]]*$")
-_PLAIN_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_.+\-/]*$")
 
 
 def _check_role(role: str) -> str:
@@ -238,63 +237,62 @@ def check_map(mapping: Mapping[str, Any], option: str, role: str) -> dict[str, s
     return out
 
 
-def parse_value(text: str, option: str, name: str) -> float | str:
-    """One parameter value: a finite number as float, else a plain string.
+def parse_params(items: Iterable[str], option: str) -> dict[str, str]:
+    """``["delay=0.01", "model=pure-delay"]`` -> ``{"delay": "0.01", "model": "pure-delay"}``.
 
-    A plain string is a word such as ``CR``, ``pure-delay``, ``polynomial-2``
-    (letters, digits, ``_ . + - /``, starting with a letter or ``_``);
-    anything else (empty, ``nan``, ``1.5.3``, spaces, quotes) is an error
-    naming the option.
+    The values stay text: what they mean depends on the FMU's type of each
+    parameter, read by :class:`UserFmu` (:mod:`rths.fmi.values`).
     """
-    value = str(text).strip()
-    try:
-        x = float(value)
-    except ValueError:
-        x = None
-    if x is not None:
-        if not math.isfinite(x):
-            raise RthsInputError(f"{option} {name}: {text!r} is not a finite number")
-        return x
-    if not _PLAIN_RE.match(value) or value.lower() in ("nan", "inf", "infinity"):
-        raise RthsInputError(
-            f"{option} {name}: {text!r} is neither a number nor a plain string "
-            "(a word such as CR or pure-delay)"
-        )
-    return value
-
-
-def parse_params(items: Iterable[str], option: str) -> dict[str, float | str]:
-    """``["delay=0.01", "model=pure-delay"]`` -> ``{"delay": 0.01, "model": "pure-delay"}``."""
-    out: dict[str, float | str] = {}
+    out: dict[str, str] = {}
     for item in items:
         name, sep, value = item.partition("=")
         name = name.strip()
-        if not sep or not name:
+        if not sep or not name or not value.strip():
             raise RthsInputError(f"{option} expects NAME=VALUE, got {item!r}")
         if not _NAME_RE.match(name):
             raise RthsInputError(f"{option}: {name!r} is not a variable name")
-        out[name] = parse_value(value, option, name)
+        out[name] = value.strip()
     return out
 
 
-def check_params(mapping: Mapping[str, Any], option: str) -> dict[str, float | str]:
-    """A parameter table (TOML): numbers as float, strings as they are (see :func:`parse_value`)."""
-    out: dict[str, float | str] = {}
+def check_params(mapping: Mapping[str, Any], option: str) -> dict[str, Any]:
+    """A parameter table (TOML): numbers, booleans and strings, as they are.
+
+    What each value means is read against the FMU's type of the parameter by
+    :class:`UserFmu` (:mod:`rths.fmi.values`), as for ``--*-fmu-param``.
+    """
     for name, value in mapping.items():
-        if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+        if not isinstance(value, (bool, int, float, str)):
             raise RthsInputError(
-                f"{option}.{name}: must be a number or a string, got {type(value).__name__}"
+                f"{option}.{name}: must be a number, a boolean or a string, "
+                f"got {type(value).__name__}"
             )
-        if isinstance(value, str):
-            out[name] = parse_value(value, f"{option}.{name}", "")
-            if isinstance(out[name], float):  # a quoted number stays the string it is
-                out[name] = value
-        else:
-            x = float(value)
-            if not math.isfinite(x):
-                raise RthsInputError(f"{option}.{name}: {value!r} is not a finite number")
-            out[name] = x
-    return out
+    return dict(mapping)
+
+
+@lru_cache(maxsize=16)
+def _read_model_description(path: Path, sha256: str, label: str):
+    """fmpy's model description of an FMU file (cached by content: a user FMU
+    copied for the exact run, or made again in a worker, is not read again)."""
+    import zipfile
+    from xml.etree import ElementTree
+
+    from fmpy import read_model_description  # lazy: fmpy (~50 ms)
+
+    try:  # the version first: fmpy reads FMI 3.0 descriptions differently
+        with zipfile.ZipFile(path) as zf:
+            root = ElementTree.fromstring(zf.read("modelDescription.xml"))
+    except (OSError, KeyError, zipfile.BadZipFile, ElementTree.ParseError) as exc:
+        raise RthsInputError(f"{label}: not a readable FMU ({exc})") from None
+    version = root.get("fmiVersion", "")
+    if not version.startswith(("2", "3")):
+        raise RthsInputError(
+            f"{label}: FMI {version!r} is not supported (FMI 2.0 or 3.0 co-simulation only)"
+        )
+    try:
+        return read_model_description(str(path), validate=False)
+    except Exception as exc:  # a zip that is no FMU, an unreadable XML
+        raise RthsInputError(f"{label}: not a readable FMU ({exc})") from None
 
 
 def _sha256(path: Path) -> str:
@@ -316,12 +314,24 @@ class UserFmu:
         The ``.fmu`` file (resolved to an absolute path).
     map : tuple of (str, str)
         rths name -> the FMU's variable name (unmapped names are used as they are).
-    parameters : tuple of (str, float or str)
-        FMU parameter values, applied after rths's own.
-    exact_parameters : tuple of (str, float or str), optional
+    parameters : tuple of (str, value)
+        FMU parameter values, applied after rths's own: text (``"3"``,
+        ``"true"``, ``"fast"``) or TOML values (int, float, bool, str), read
+        against the FMU's type of each parameter when the object is made
+        (:mod:`rths.fmi.values`) and kept as that type's Python value: a float
+        for Real/Float32/Float64, an int for the integer types and
+        Enumeration (the item's number), a bool, a str.
+    exact_parameters : tuple of (str, value), optional
         Actuator only. None: the exact (reference) run uses rths's ideal
         actuator (pure delay 0) instead of this FMU. Given: the exact run uses
         this FMU with these values applied after ``parameters`` (e.g. ``delay=0``).
+
+    Raises
+    ------
+    RthsInputError
+        One line naming the FMU, the parameter, its type and the value, for a
+        value that does not fit its parameter's type, a parameter the FMU does
+        not have, or a variable that is not a parameter.
 
     Attributes
     ----------
@@ -332,8 +342,8 @@ class UserFmu:
     role: str
     path: Path
     map: tuple[tuple[str, str], ...] = ()
-    parameters: tuple[tuple[str, float | str], ...] = ()
-    exact_parameters: tuple[tuple[str, float | str], ...] | None = None
+    parameters: tuple[tuple[str, Any], ...] = ()
+    exact_parameters: tuple[tuple[str, Any], ...] | None = None
     sha256: str = field(default="", compare=True)
 
     def __post_init__(self):
@@ -360,6 +370,10 @@ class UserFmu:
                 raise RthsInputError(
                     f"--{self.role}-fmu: cannot read {path}: {exc.strerror}"
                 ) from None
+        # typed once, here: the task ids hash these values (a Real stays the float it was)
+        object.__setattr__(self, "parameters", self._typed(self.parameters))
+        if self.exact_parameters is not None:
+            object.__setattr__(self, "exact_parameters", self._typed(self.exact_parameters))
 
     def __getstate__(self) -> dict:
         # what a worker process needs; the parsed model description is read again there
@@ -408,26 +422,8 @@ class UserFmu:
     # -- the model description
     @cached_property
     def model_description(self):
-        """fmpy's model description of the file (read once)."""
-        import zipfile
-        from xml.etree import ElementTree
-
-        from fmpy import read_model_description  # lazy: fmpy (~50 ms)
-
-        try:  # the version first: fmpy reads FMI 3.0 descriptions differently
-            with zipfile.ZipFile(self.path) as zf:
-                root = ElementTree.fromstring(zf.read("modelDescription.xml"))
-        except (OSError, KeyError, zipfile.BadZipFile, ElementTree.ParseError) as exc:
-            raise RthsInputError(f"{self.label}: not a readable FMU ({exc})") from None
-        version = root.get("fmiVersion", "")
-        if not version.startswith(("2", "3")):
-            raise self.fail(
-                None, f"FMI {version!r} is not supported (FMI 2.0 or 3.0 co-simulation only)"
-            )
-        try:
-            return read_model_description(str(self.path), validate=False)
-        except Exception as exc:  # a zip that is no FMU, an unreadable XML
-            raise RthsInputError(f"{self.label}: not a readable FMU ({exc})") from None
+        """fmpy's model description of the file (read once per file content and process)."""
+        return _read_model_description(self.path, self.sha256, self.label)
 
     @cached_property
     def variables(self) -> dict[str, Any]:
@@ -504,32 +500,30 @@ class UserFmu:
                 raise self.fail(name, f"an array variable (Dimension), rths needs a scalar {want}")
             if spec.unit is not None:
                 self._check_unit(name, v, spec.unit)
-        for pname, value in self.parameters + (self.exact_parameters or ()):
-            v = self.variables.get(pname)
-            if v is None:
-                raise RthsInputError(
-                    f"{self.label}: --{self.role}-fmu-param {pname}: the FMU has no such variable"
-                )
-            if v.causality != "parameter":
-                raise RthsInputError(
-                    f"{self.label}: --{self.role}-fmu-param {pname}: not a parameter "
-                    f"(causality {v.causality})"
-                )
-            want = self._type("String" if isinstance(value, str) else "Real")
-            if v.type != want:
-                raise RthsInputError(
-                    f"{self.label}: --{self.role}-fmu-param {pname}: the FMU's type is {v.type}, "
-                    f"the value {value!r} is {'a string' if want == 'String' else 'a number'}"
-                )
-            if getattr(v, "dimensions", None):
-                raise RthsInputError(
-                    f"{self.label}: --{self.role}-fmu-param {pname}: an array variable "
-                    "(Dimension), rths sets scalars only"
-                )
         if dt is not None:
             self._check_step(float(dt))
         self.__dict__[key] = True
         return self
+
+    def _typed(self, parameters: tuple[tuple[str, Any], ...]) -> tuple[tuple[str, Any], ...]:
+        """``parameters`` read against the FMU's type of each (:func:`rths.fmi.values.parse`)."""
+        out = []
+        for pname, value in parameters:
+            head = f"{self.label}: --{self.role}-fmu-param {pname}"
+            v = self.variables.get(pname)
+            if v is None:
+                raise RthsInputError(f"{head}: the FMU has no such variable")
+            if v.causality != "parameter":
+                raise RthsInputError(f"{head}: not a parameter (causality {v.causality})")
+            if getattr(v, "dimensions", None):
+                raise RthsInputError(
+                    f"{head}: an array variable (Dimension), rths sets scalars only"
+                )
+            try:
+                out.append((pname, fmi_values.parse(value, v, self.fmi3)))
+            except fmi_values.ValueRefused as exc:
+                raise RthsInputError(f"{head} ({v.type}): {value!r} {exc}") from None
+        return tuple(out)
 
     def _check_unit(self, name: str, v, dimension: str) -> None:
         unit = v.unit
@@ -617,7 +611,6 @@ __all__ = [
     "check_params",
     "parse_map",
     "parse_params",
-    "parse_value",
     "user_fmus_inputs",
     "user_fmus_key",
 ]
