@@ -307,3 +307,68 @@ def test_a_study_file_sets_typed_values(typed, tmp_path):
     (fmu,) = task.fmus
     assert fmu.parameters == (("flip", True), ("i8", -3), ("mode", 2))
     assert task.inputs()["fmus"]["actuator"]["parameters"] == {"flip": True, "i8": -3, "mode": 2}
+
+
+# --------------------------------------------------------------------------
+# The typed values travel: worker processes, the exact run, an SSP package
+# --------------------------------------------------------------------------
+def test_typed_values_survive_pickling_and_the_exact_run(typed):
+    import pickle
+
+    u = UserFmu(
+        "actuator",
+        typed[3],
+        parameters={"i8": "-3", "flip": "true"},
+        exact_parameters={"flip": "0", "mode": "double"},
+    )
+    assert u.exact_parameters == (("flip", False), ("mode", 3))
+    back = pickle.loads(pickle.dumps(u))  # what a worker process gets
+    assert back.parameters == u.parameters and back.inputs() == u.inputs()
+    assert u.for_exact_run().parameters == (("flip", False), ("i8", -3), ("mode", 3))
+    with pytest.raises(RthsInputError, match=r"mode \(Enumeration\): 'triple' is not one"):
+        UserFmu("actuator", typed[3], exact_parameters={"mode": "triple"})
+
+
+def test_an_ssp_package_keeps_each_type(typed):
+    from xml.etree import ElementTree
+
+    from rths.fmi import ssp
+
+    u = UserFmu(
+        "actuator", typed[2], parameters={"i32": "3", "flip": "1", "mode": "half", "scale": "0.5"}
+    )
+    xml = ssp.system_structure_xml(
+        {"actuator": dict(u.parameters)}, DT, 1.0, user_fmus={"actuator": u}
+    )
+    found = {}
+    for par in ElementTree.fromstring(xml).iter(
+        "{http://ssp-standard.org/SSP1/SystemStructureParameterValues}Parameter"
+    ):
+        (value,) = list(par)
+        found[par.get("name")] = (value.tag.rsplit("}", 1)[1], value.get("value"))
+    assert found == {
+        "flip": ("Boolean", "true"),
+        "i32": ("Integer", "3"),
+        "mode": ("Enumeration", "half"),
+        "scale": ("Real", "0.5"),
+    }
+
+
+def test_cli_values_take_effect(typed, ground, tmp_path, capsys):
+    """Through ``rths simulate``: the options' text reaches the FMU (FMI 3.0: Int8 and an item)."""
+    from rths.cli import main
+
+    motion = tmp_path / "sine.txt"  # time [s], acceleration [g]
+    np.savetxt(motion, np.c_[np.arange(ground.size) * DT, ground / 9.80665])
+    history = tmp_path / "h.csv"
+    argv = ["simulate", "--motion", str(motion), "--freq", "2", "--preset", "linear"]
+    argv += ["--actuator-fmu", str(typed[3]), "--history", str(history)]
+    argv += ["--actuator-fmu-param", "i8=-3", "--actuator-fmu-param", "mode=half"]
+    assert main(argv) == 0
+    capsys.readouterr()
+    h = np.genfromtxt(history, delimiter=",", names=True)
+    assert np.count_nonzero(h["displacement"]) > h.size // 2
+    # the CSV holds 10 significant digits: measured rel. difference <= 6.7e-10, bound 150x
+    np.testing.assert_allclose(
+        h["measured_displacement"], -1.5 * h["displacement"], rtol=1e-7, atol=0
+    )

@@ -117,7 +117,9 @@ def add_user_fmu_arguments(parser: argparse.ArgumentParser) -> None:
             metavar="NAME=VALUE",
             action="append",
             default=[],
-            help=f"set a parameter of your {role} FMU (repeatable; applied after rths's own)",
+            help=f"set a parameter of your {role} FMU (repeatable; applied after rths's own), "
+            "read as its type: a number, an integer, true/false/1/0, an enumeration item's "
+            "name or number, a string",
         )
     g.add_argument(
         "--exact-actuator-fmu-param",

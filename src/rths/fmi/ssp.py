@@ -153,6 +153,28 @@ def _component_connectors(component: str, plant: bool, user) -> dict[str, tuple[
     return out
 
 
+def _ssv_value(where: str, value: float | int | bool | str, variable=None) -> tuple[str, str]:
+    """The SSV element and text of one parameter value: ``("Real", "0.5")``, ...
+
+    A user FMU's typed values (:mod:`rths.fmi.values`) keep their type: a
+    bool is ``Boolean``, an int ``Integer``, or ``Enumeration`` by item name
+    where ``variable`` (fmpy's) is an Enumeration.
+    """
+    if isinstance(value, str):
+        return "String", value
+    if isinstance(value, bool):
+        return "Boolean", "true" if value else "false"
+    if isinstance(value, int):
+        if getattr(variable, "type", None) == "Enumeration":
+            for item in getattr(variable.declaredType, "items", None) or ():
+                if int(item.value) == value:
+                    return "Enumeration", item.name
+        return "Integer", str(value)
+    if not math.isfinite(float(value)):
+        raise RthsInputError(f"{where} = {value!r} is not finite")
+    return "Real", repr(float(value))
+
+
 def system_structure_xml(
     parameters: Mapping[str, Mapping[str, float | str]],
     dt: float,
@@ -207,16 +229,9 @@ def system_structure_xml(
             params = SubElement(pset, _q(_SSV, "Parameters"))
             for pname, value in values.items():
                 par = SubElement(params, _q(_SSV, "Parameter"), {"name": pname})
-                if isinstance(value, str):
-                    SubElement(par, _q(_SSV, "String"), {"value": value})
-                elif isinstance(value, bool):  # a user FMU's Boolean parameter
-                    SubElement(par, _q(_SSV, "Boolean"), {"value": "true" if value else "false"})
-                elif isinstance(value, int):  # a user FMU's integer or Enumeration (its number)
-                    SubElement(par, _q(_SSV, "Integer"), {"value": str(value)})
-                else:
-                    if not math.isfinite(float(value)):
-                        raise RthsInputError(f"{component}.{pname} = {value!r} is not finite")
-                    SubElement(par, _q(_SSV, "Real"), {"value": repr(float(value))})
+                variable = None if user is None else user.variables.get(pname)
+                kind, text = _ssv_value(f"{component}.{pname}", value, variable)
+                SubElement(par, _q(_SSV, kind), {"value": text})
     connections = SubElement(system, _q(_SSD, "Connections"))
 
     def fmu_name(component: str, con: str) -> str:

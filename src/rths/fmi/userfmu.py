@@ -21,12 +21,19 @@ did not compute) and every parameter. rths's parameters
 parameter (after the map); the user's ``--*-fmu-param`` values are applied
 after them. A nonzero actuator delay needs a ``delay`` parameter.
 
+The user's parameters may be of any type FMI 2.0 or FMI 3.0 declares for a
+scalar (Real, Integer, Boolean, Enumeration, String; Float32/64, Int8 ...
+UInt64): each value, the CLI's text or a study file's TOML value, is read
+against the FMU's type of that parameter when the :class:`UserFmu` is made
+(:mod:`rths.fmi.values`, one table of parser and setter per type), and a value
+that does not fit is one line naming the FMU, the parameter, its type and the
+value (``... --actuator-fmu-param tau_steps (Integer): '3.5' is not an integer``).
+
 The checks (:meth:`UserFmu.check`), before the first step, each a one-line
 :class:`rths.errors.RthsInputError` naming the file, the variable and the
 problem: FMI version and kind, a missing required or mapped variable, wrong
 causality, wrong type, an incompatible declared unit, a communication step
-the FMU cannot take, a parameter value for a variable that is not a
-parameter, a map key that is not an rths name for the role.
+the FMU cannot take, a map key that is not an rths name for the role.
 
 Fixed step rule: rths steps every FMU at the constant dt. That is accepted
 when the FMU can handle variable communication steps, or has a ``step_size``
@@ -38,9 +45,10 @@ parameter (rths sets it to dt), or declares no ``DefaultExperiment``
 FMI 3.0
 -------
 Co-simulation only (model exchange or scheduled execution alone is refused).
-Where rths needs a Real, an FMI 3.0 FMU must have a scalar ``Float64``
-(``Float32``, integers or an array variable, one with ``<Dimension>``, are
-refused); strings are ``String``; causalities and units (``UnitDefinitions``)
+Where rths needs a Real (its own variables: ``command``, ``delay``, ...), an
+FMI 3.0 FMU must have a scalar ``Float64`` (``Float32``, integers or an array
+variable, one with ``<Dimension>``, are refused); strings are ``String``. The
+user's own parameters may be of any scalar type (above); causalities and units (``UnitDefinitions``)
 are checked as for FMI 2.0.
 """
 
