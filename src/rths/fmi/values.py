@@ -23,6 +23,7 @@ type's setter (rths's own Real and String values go through the same table).
 from __future__ import annotations
 
 import math
+import numbers
 import re
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -38,7 +39,8 @@ class ValueRefused(ValueError):
 
 
 def _number(value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+    # numbers.Real: also numpy's scalars, as rths's own values may be
+    if isinstance(value, bool) or not isinstance(value, (numbers.Real, str)):
         raise ValueRefused("is not a number")
     try:
         x = float(value)
@@ -63,8 +65,8 @@ def _float32(value: Any, variable: Any) -> float:
 def _whole(value: Any) -> int:
     if isinstance(value, bool):
         raise ValueRefused("is not an integer")
-    if isinstance(value, int):
-        return value
+    if isinstance(value, numbers.Integral):
+        return int(value)
     if isinstance(value, str) and _INTEGER_RE.match(value.strip()):
         return int(value.strip())
     raise ValueRefused("is not an integer")
