@@ -1,8 +1,19 @@
-"""Shared fixtures: synthetic earthquake-like motions (no record data needed)."""
+"""Shared fixtures (synthetic earthquake-like motions, the FMUs) and the test tiers.
+
+The tiers: a test that loads or builds an FMU is marked ``fmu``, one that starts
+a process ``procs``, one that compiles C ``cc``, a long one ``slow``
+(:data:`TIERS`). Every other test is marked ``quick`` here, and
+``python -m pytest -m quick`` runs just those: physics, stats, study parsing,
+units, CLI errors. A quick test that loads an FMU or starts a process fails
+with a message naming the marker it needs (:func:`_quick_stays_quick`), so the
+quick tier cannot slowly fill up with what it is meant to leave out.
+"""
 
 from __future__ import annotations
 
+import multiprocessing.process
 import os
+import subprocess
 import zipfile
 from pathlib import Path
 
@@ -10,6 +21,86 @@ import numpy as np
 import pytest
 
 G = 9.80665
+
+TIERS = {
+    "fmu": "loads or builds an FMU",
+    "procs": "starts worker processes or subprocesses",
+    "cc": "compiles C (a C compiler is needed)",
+    "slow": "long-running (still run in CI; deselect locally with -m 'not slow')",
+}
+
+# Fixtures whose use makes a test an FMU test (they build FMUs once per session,
+# before any function-scoped guard could see it).
+FMU_FIXTURES = {"fmu_paths"}
+
+
+def pytest_configure(config):
+    for name, what in TIERS.items():
+        config.addinivalue_line("markers", f"{name}: {what}")
+    config.addinivalue_line("markers", "quick: none of " + ", ".join(TIERS) + " (set by conftest)")
+
+
+@pytest.hookimpl(tryfirst=True)  # before -m deselects by marker
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if FMU_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker("fmu")
+        if not any(item.get_closest_marker(name) for name in TIERS):
+            item.add_marker("quick")
+
+
+def _refuse(marker: str, what: str):
+    def refuse(*args, **kwargs):
+        pytest.fail(f"a quick test {what}: mark it {marker} (tests/conftest.py TIERS)", False)
+
+    return refuse
+
+
+# Programs whose start makes a test a `procs` test: Python (workers, the CLI in a
+# subprocess) and the tools that run it. Libraries start others on their own
+# (ctypes.util.find_library runs ldconfig or gcc), which a quick test may do.
+_PROCESS_PROGRAMS = ("python", "rths", "valgrind", "setsid", "timeout")
+
+
+def _guarded_popen(original):
+    def popen(self, args, *rest, **kwargs):
+        argv = [args] if isinstance(args, (str, bytes, os.PathLike)) else list(args)
+        program = os.path.basename(os.fsdecode(argv[0]).split()[0]) if argv else ""
+        if program.startswith(_PROCESS_PROGRAMS):
+            _refuse("procs", f"starts {program}")()
+        return original(self, args, *rest, **kwargs)
+
+    return popen
+
+
+@pytest.fixture(autouse=True)
+def _quick_stays_quick(request):
+    """In a ``quick`` test, loading an FMU or starting a process fails the test.
+
+    Function scope: what a module- or session-scoped fixture does before the
+    test is not seen (hence :data:`FMU_FIXTURES`).
+    """
+    if request.node.get_closest_marker("quick") is None:
+        yield
+        return
+    from pythonfmu.builder import FmuBuilder
+
+    from rths.fmi.instance import FmuInstance
+
+    patches = [
+        (FmuInstance, "__init__", _refuse("fmu", "loads an FMU")),
+        (FmuBuilder, "build_FMU", _refuse("fmu", "builds an FMU")),
+        (subprocess.Popen, "__init__", _guarded_popen(subprocess.Popen.__init__)),
+        (multiprocessing.process.BaseProcess, "start", _refuse("procs", "starts a process")),
+    ]
+    saved = [(owner, name, owner.__dict__[name]) for owner, name, _ in patches]
+    for owner, name, refuse in patches:
+        setattr(owner, name, refuse)
+    try:
+        yield
+    finally:
+        for owner, name, original in saved:
+            setattr(owner, name, original)
 
 
 def synthetic_motion(

@@ -34,6 +34,8 @@ from rths.physics.boucwen import PRESETS
 from rths.simulation.engine import NativeEngine
 from rths.simulation.system import ResolvedSpecimen, Structure, System
 
+pytestmark = [pytest.mark.fmu, pytest.mark.cc]  # test tiers: tests/conftest.py
+
 DT = 1.0 / 1024.0
 MODELS = ("Structure", "Actuator", "Specimen")
 
@@ -677,6 +679,7 @@ fmus = dict(zip(("Structure", "Actuator", "Specimen"), sys.argv[3:6]))
 engine = LaneEngine(4, fmus=fmus)
 engine.system()  # instantiated: the slave modules are loaded
 import rths_lanes_structure_l4_physics.lanes_support as ls
+
 counts = {"set": 0, "get": 0}
 if sys.argv[2] == "methods":  # no direct store: the memoryview methods
     ls.LaneSlave.fmi_real_store = None

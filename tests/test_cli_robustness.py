@@ -198,6 +198,7 @@ def _snapshot(d: Path) -> dict[str, str]:
     }
 
 
+@pytest.mark.fmu
 def test_read_only_study_directory(tmp_path, results_dir, capsys):
     study = _write_study(tmp_path / "def")
     out = tmp_path / "out"
@@ -219,6 +220,7 @@ def test_read_only_study_directory(tmp_path, results_dir, capsys):
     assert "2 already done, 6 run" in capsys.readouterr().out
 
 
+@pytest.mark.fmu
 def test_a_commit_that_fails_mid_study_keeps_every_finished_task(tmp_path, capsys, monkeypatch):
     """The disk fills (or the directory turns read-only) after some tasks."""
     study = _write_study(tmp_path / "def")
@@ -409,6 +411,7 @@ strength_ratios = [4.0]
 """
 
 
+@pytest.mark.procs
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
 def test_kill_9_of_a_study_leaves_no_worker_or_resource_tracker(tmp_path):
     study = _write_study(tmp_path, LONG)  # 48 tasks: far from done at the kill

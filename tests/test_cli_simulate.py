@@ -12,6 +12,7 @@ from rths.cli import main
 BASE = ["simulate", "--motion", "farfield/2/a", "--freq", "2"]
 
 
+@pytest.mark.fmu
 def test_json_keys_and_values(capsys):
     assert main(BASE + ["--preset", "linear", "--delay", "2ms", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
@@ -30,6 +31,7 @@ def test_json_keys_and_values(capsys):
     assert doc["mass_kg"] == 1.0  # the force of --history and the energy are for it
 
 
+@pytest.mark.fmu
 def test_delay_spellings_agree(capsys):
     outs = []
     for spelling in ("2ms", "0.002", "0.002s"):
@@ -38,6 +40,7 @@ def test_delay_spellings_agree(capsys):
     assert outs[0] == outs[1] == outs[2]
 
 
+@pytest.mark.fmu
 def test_history_and_plot(tmp_path, capsys):
     hist, png = tmp_path / "h.csv", tmp_path / "f.png"
     args = BASE + [
@@ -122,6 +125,7 @@ def test_missing_motion_file(capsys):
     assert "/no/such/file.txt" in capsys.readouterr().err
 
 
+@pytest.mark.fmu
 def test_coarse_step_is_noted_not_silent(capsys):
     assert main(BASE + ["--preset", "linear", "--dt", "0.02", "--json"]) == 0
     err = capsys.readouterr().err

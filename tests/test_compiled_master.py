@@ -31,7 +31,11 @@ from rths.simulation.system import ResolvedSpecimen, Structure, System
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import c_fmus  # noqa: E402
 
-pytestmark = pytest.mark.skipif(not compiled.AVAILABLE, reason="numba is not importable")
+pytestmark = [
+    pytest.mark.fmu,
+    pytest.mark.cc,
+    pytest.mark.skipif(not compiled.AVAILABLE, reason="numba is not importable"),
+]
 
 DT = 1.0 / 1024.0
 ROWS = ("displacement", "measured_displacement", "restoring_force", "velocity", "acceleration")

@@ -29,6 +29,8 @@ from rths.simulation.engines import get_engine
 from rths.simulation.run import Specimen, Structure, prepare, simulate_acceleration
 from rths.simulation.system import ResolvedSpecimen, System
 
+pytestmark = [pytest.mark.fmu]  # test tiers: tests/conftest.py
+
 DT = 1.0 / 1024.0
 ROWS = ("displacement", "measured_displacement", "restoring_force", "velocity", "acceleration")
 
@@ -446,6 +448,7 @@ _EXIT_SCRIPT = """
 import atexit, sys
 from rths.fmi import instance as cosim
 from rths.fmi.build import ensure_fmus
+
 if sys.argv[1] == "unfixed":
     atexit.unregister(cosim._release_pythonfmu_states)
 paths = ensure_fmus()

@@ -31,7 +31,11 @@ from rths.simulation.engine import NativeEngine
 
 MODELS = ("structure", "actuator", "specimen")
 
-pytestmark = pytest.mark.skipif(_kernel.PURE_PYTHON, reason="the fast step needs numba")
+pytestmark = [
+    pytest.mark.fmu,
+    pytest.mark.cc,
+    pytest.mark.skipif(_kernel.PURE_PYTHON, reason="the fast step needs numba"),
+]
 
 
 @pytest.fixture(scope="module")

@@ -25,6 +25,8 @@ from rths.fmi.userfmu import UserFmu
 from rths.physics.actuators import Actuator
 from rths.simulation.run import Specimen, Structure, prepare
 
+pytestmark = [pytest.mark.fmu, pytest.mark.cc]  # test tiers: tests/conftest.py
+
 DT = 1.0 / 1024.0
 SIM = ["simulate", "--motion", "farfield/2/a", "--freq", "2"]
 

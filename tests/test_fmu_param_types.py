@@ -27,6 +27,8 @@ from rths.fmi.values import FLOAT32_MAX, TYPES, ValueRefused, parse
 from rths.physics.actuators import Actuator
 from rths.simulation.run import Specimen, Structure, prepare
 
+pytestmark = [pytest.mark.fmu, pytest.mark.cc]  # test tiers: tests/conftest.py
+
 DT = 1.0 / 1024.0
 SOURCES = Path(__file__).resolve().parent / "data" / "typedparams"
 # (modelIdentifier, model description, extra compiler flags) by FMI version

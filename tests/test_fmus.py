@@ -21,6 +21,8 @@ from rths.cli import main as cli_main
 from rths.fmi import build as fmus
 from rths.fmi.instance import CosimError, FmuInstance
 
+pytestmark = [pytest.mark.fmu]  # test tiers: tests/conftest.py
+
 DT = 1.0 / 1024.0
 
 
@@ -309,6 +311,7 @@ import fmpy
 # pythonfmu 0.7's exit-time double reset corrupts the heap at random (glibc abort
 # after the output is written); rths's atexit release avoids it (test_cosim, exit)
 import rths.fmi.instance
+
 inputs = {inputs!r}
 signals = None
 if inputs:

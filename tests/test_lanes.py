@@ -39,6 +39,8 @@ from rths.simulation.engine import NativeEngine
 from rths.simulation.run import Specimen, Structure, prepare
 from rths.simulation.system import ResolvedSpecimen, System
 
+pytestmark = [pytest.mark.fmu]  # test tiers: tests/conftest.py
+
 DT = 1.0 / 1024.0
 INTEGRATORS = ("CR", "Newmark-explicit", "central-difference")
 ACTUATORS = (

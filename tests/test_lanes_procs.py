@@ -24,6 +24,8 @@ from test_lanes_study import _record
 from rths.batch import lanes as batch_lanes
 from rths.cli import main
 
+pytestmark = [pytest.mark.fmu, pytest.mark.procs]  # test tiers: tests/conftest.py
+
 # columns that differ between engines or runs of the same study
 _VOLATILE = ["elapsed_s", "engine"]
 

@@ -19,6 +19,8 @@ from rths.batch.study import load_study
 from rths.cli import main
 from rths.errors import RthsInputError
 
+pytestmark = [pytest.mark.fmu, pytest.mark.procs]  # test tiers: tests/conftest.py
+
 # columns that differ between engines or runs of the same study
 _VOLATILE = ["elapsed_s", "engine"]
 

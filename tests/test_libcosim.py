@@ -26,6 +26,8 @@ from rths.fmi.engine import get_system
 from rths.physics.actuators import Actuator
 from rths.simulation.run import Specimen, Structure, simulate_acceleration
 
+pytestmark = [pytest.mark.fmu]  # test tiers: tests/conftest.py
+
 pytest.importorskip("libcosimpy")
 
 G = 9.80665

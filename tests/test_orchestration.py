@@ -164,6 +164,7 @@ def test_censored_rows_carry_the_bound(tmp_path):
 # --------------------------------------------------------------------------
 # End to end
 # --------------------------------------------------------------------------
+@pytest.mark.procs
 def test_smoke_study_end_to_end_with_two_workers(tmp_path):
     out = tmp_path / "smoke"
     t0 = time.perf_counter()
@@ -193,6 +194,7 @@ def test_smoke_study_end_to_end_with_two_workers(tmp_path):
     assert not list((out / "tasks").glob("*.tmp-*"))
 
 
+@pytest.mark.procs
 def test_one_vs_two_workers_identical(tiny_study, tiny_reference, tmp_path):
     out = tmp_path / "two"
     assert _run(str(tiny_study), "--out", str(out), "--workers", "2", "--engine", "native") == 0
@@ -201,6 +203,7 @@ def test_one_vs_two_workers_identical(tiny_study, tiny_reference, tmp_path):
     assert list(tiny_reference["target_pct"][:2]) == [5.0, 10.0]
 
 
+@pytest.mark.procs
 def test_resume_skips_finished_tasks(tiny_study, tiny_reference, tmp_path, capsys):
     out = tmp_path / "resume"
     assert (
@@ -238,6 +241,7 @@ def test_resume_skips_finished_tasks(tiny_study, tiny_reference, tmp_path, capsy
     assert [r["tasks_run"] for r in manifest["runs"]] == [3, 5, 0]
 
 
+@pytest.mark.fmu
 def test_extending_a_study_reuses_its_finished_tasks(tiny_study, tmp_path, capsys):
     out = tmp_path / "grow"
     small = _write(tmp_path, TINY.replace('["none", "strength-moderate"]', '["none"]'), "a.toml")
@@ -258,6 +262,7 @@ def test_dry_run(tiny_study, tmp_path, capsys):
 # --------------------------------------------------------------------------
 # Failures
 # --------------------------------------------------------------------------
+@pytest.mark.fmu
 def test_a_failing_task_is_recorded_and_the_study_goes_on(tmp_path, capsys):
     (tmp_path / "bad.txt").write_text("0.0, 0.1\n0.01, 0.2\n0.02, not-a-number\n")
     study = _write(
@@ -292,6 +297,7 @@ def test_a_failing_task_is_recorded_and_the_study_goes_on(tmp_path, capsys):
     assert list(_results(out)["status"]) == ["ok", "ok", "ok"]
 
 
+@pytest.mark.fmu
 def test_errored_tasks_are_retried(tmp_path, capsys):
     # A strength ratio on a zero motion cannot be resolved: a deterministic error.
     (tmp_path / "zero.txt").write_text("0.0, 0.0\n0.01, 0.0\n0.02, 0.0\n")
@@ -319,6 +325,7 @@ def _crash_in_task_2(task):
     return orchestration.run_task(task)
 
 
+@pytest.mark.procs
 def test_a_task_that_kills_its_worker_is_isolated_and_recorded(tiny_study, tiny_reference):
     tasks = load_study(tiny_study).tasks()
     got = {t.index: rows for t, rows in orchestration._pool(tasks, "native", 2, _crash_in_task_2)}
@@ -330,6 +337,7 @@ def test_a_task_that_kills_its_worker_is_isolated_and_recorded(tiny_study, tiny_
     _same_numbers(ref, ok[list(ref.columns)].astype(ref.dtypes.to_dict()))
 
 
+@pytest.mark.fmu
 def test_resuming_with_another_engine_is_refused(tiny_study, tmp_path, capsys):
     out = tmp_path / "eng"
     # the file says no engine: rths study's default, the FMUs (through a lane pool)
@@ -339,6 +347,7 @@ def test_resuming_with_another_engine_is_refused(tiny_study, tmp_path, capsys):
     assert "fmu engine" in capsys.readouterr().err
 
 
+@pytest.mark.fmu
 def test_a_locked_directory_is_refused(tiny_study, tmp_path, capsys):
     out = tmp_path / "locked"
     out.mkdir()
@@ -386,6 +395,7 @@ def _check_task_files(out: Path) -> None:
         assert table.num_rows == 1 and table.column("task_id")[0].as_py() == p.stem
 
 
+@pytest.mark.procs
 def test_sigkill_mid_study_loses_no_finished_task(kill_reference, tmp_path):
     study, reference = kill_reference
     out = tmp_path / "out"
@@ -411,6 +421,7 @@ def test_sigkill_mid_study_loses_no_finished_task(kill_reference, tmp_path):
     assert json.loads((out / "manifest.json").read_text())["status"] == "complete"
 
 
+@pytest.mark.procs
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_interrupt_stops_cleanly_and_keeps_finished_tasks(kill_reference, tmp_path, signum):
     study, reference = kill_reference
@@ -435,6 +446,7 @@ def test_interrupt_stops_cleanly_and_keeps_finished_tasks(kill_reference, tmp_pa
 # --------------------------------------------------------------------------
 # Dask distributed
 # --------------------------------------------------------------------------
+@pytest.mark.procs
 def test_dask_local_cluster_gives_the_local_results(tiny_study, tiny_reference, tmp_path):
     distributed = pytest.importorskip("distributed")
     out = tmp_path / "dask"
@@ -460,6 +472,7 @@ def test_unreachable_scheduler(tiny_study, tmp_path, capsys, monkeypatch):
 # --------------------------------------------------------------------------
 # Engines
 # --------------------------------------------------------------------------
+@pytest.mark.fmu
 def test_fmu_engine_gives_the_native_numbers(tmp_path):
     pytest.importorskip("rths.fmi.engine")
     from rths.motions import G, load_motion
@@ -502,6 +515,7 @@ def test_fmu_engine_gives_the_native_numbers(tmp_path):
 # --------------------------------------------------------------------------
 # Bouc-Wen overrides and the mass
 # --------------------------------------------------------------------------
+@pytest.mark.fmu
 def test_params_and_mass_reach_the_specimen_and_the_structure(tmp_path):
     from rths.motions import load_motion
     from rths.simulation.criticaldelay import find_critical_delays
@@ -565,6 +579,7 @@ def test_fmus_that_cannot_be_built_stop_the_study_before_any_task(tmp_path, caps
     _assert_nothing_run(out)
 
 
+@pytest.mark.fmu
 def test_fmus_that_cannot_be_loaded_stop_the_study_before_any_task(tmp_path, capsys, monkeypatch):
     pytest.importorskip("rths.fmi.engine")
     from rths.fmi import build as fmus

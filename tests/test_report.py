@@ -269,6 +269,7 @@ def test_bad_input(tmp_path, study, capsys):
     _fails(capsys, ["report", str(study), "--fit", str(tmp_path / "x.json")], "fits file not found")
 
 
+@pytest.mark.fmu
 def test_report_of_a_real_study_redraws_an_example_run(tmp_path):
     """Figs. 1, 2 and 6 come from re-running the task nearest the median critical delay."""
     study = tmp_path / "tiny.toml"
@@ -292,6 +293,7 @@ def test_report_of_a_real_study_redraws_an_example_run(tmp_path):
     assert "f = 1 Hz, damping 2 %, none (no degradation)" in caption
 
 
+@pytest.mark.fmu
 def test_the_example_run_of_a_study_with_params_and_mass_is_its_task(tmp_path):
     """The re-run behind Figs. 1, 2 and 6 is the task of the results: overrides and mass included."""
     study = tmp_path / "pm.toml"

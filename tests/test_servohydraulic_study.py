@@ -173,6 +173,7 @@ def small_report(tmp_path_factory):
     return out
 
 
+@pytest.mark.fmu  # small_report runs a study through the FMUs
 def test_report_has_the_servo_hydraulic_table(small_report):
     rep = small_report / "report"
     md = (rep / "report.md").read_text(encoding="utf-8")
@@ -218,6 +219,7 @@ def test_no_servo_hydraulic_rows_no_table(tmp_path, one_record):
     assert servo_hydraulic_table(raw.drop(columns=["actuator_model"]), 10.0) is None
 
 
+@pytest.mark.fmu
 def test_report_of_a_study_without_the_plant_has_no_such_section(tmp_path):
     d = tmp_path / "pure"
     text = (

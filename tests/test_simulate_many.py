@@ -32,6 +32,8 @@ from rths.simulation.run import (
     simulate_many,
 )
 
+pytestmark = [pytest.mark.fmu]  # test tiers: tests/conftest.py
+
 DT = 1.0 / 1024.0
 #: fewer lanes than cases: lanes restart with the next case's runs
 LANES = 3

@@ -28,6 +28,8 @@ from rths.physics.actuators import Actuator
 from rths.simulation.criticaldelay import find_critical_delays
 from rths.simulation.run import Specimen, Structure, prepare
 
+pytestmark = [pytest.mark.fmu]  # test tiers: tests/conftest.py
+
 DT = 1.0 / 1024.0
 
 # rths's FMUs with renamed variables: the binary uses value references only
