@@ -88,6 +88,48 @@ def require_delay(name: str, value: float, *, positive: bool = False) -> float:
     return x
 
 
+#: Most lane systems per lane FMU call (``rths study --lanes``, ``rths fmus build
+#: --lanes``, a study file's ``lanes``). The default pool is 64 lanes;
+#: a lane FMU of a billion lanes would build code and state for a billion systems.
+MAX_LANES = 4096
+
+#: Most local worker processes (``--workers``): each is a Python process with
+#: its own numba and FMU state (~150 MB); more than this is a typo.
+MAX_WORKERS = 1024
+
+
+#: Why a count above :data:`MAX_LANES` is refused, for the message.
+LANES_WHY = "lane pools of 64 (the default) to a few hundred systems are what pays"
+
+
+#: Why a count above :data:`MAX_WORKERS` is refused, for the message.
+WORKERS_WHY = "each worker is a process of its own; use about one per CPU"
+
+
+def require_count(name: str, value, maximum: int, why: str = "") -> int:
+    """Return ``value`` as an int in [1, ``maximum``], or raise naming ``name``.
+
+    The one check of a count the user chooses (``--lanes``, ``--workers``).
+
+    Parameters
+    ----------
+    name : str
+        The option or key (``"--lanes"``), used in the message.
+    value : int
+        The count; a bool or a non-integer is refused.
+    maximum : int
+        The largest count accepted.
+    why : str
+        What makes a larger count a mistake, appended to the message.
+    """
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise RthsInputError(f"{name} must be a whole number >= 1, got {value!r}")
+    if value > maximum:
+        because = f": {why}" if why else ""
+        raise RthsInputError(f"{name} {value:,} is more than {maximum:,}{because}")
+    return value
+
+
 def output_error(
     exc: OSError, path: str | os.PathLike, option: str | None = None
 ) -> RthsInputError:

@@ -61,6 +61,39 @@ def _time_range(text: str, name: str) -> tuple[float, float, int]:
     return start, step, int(math.floor((stop - start) / step + 1e-9)) + 1
 
 
+def split_list(text: str, name: str) -> list[str]:
+    """The items of a comma-separated list, each stripped; the one list reader.
+
+    An empty item (``1,,2``, a trailing comma) or an empty list is refused
+    rather than dropped: it is almost always a typo for a missing value.
+
+    Parameters
+    ----------
+    text : str
+        The list as the user wrote it.
+    name : str
+        What the list is (``"--freq"``), used in error messages.
+    """
+    items = [part.strip() for part in str(text).split(",")]
+    if items == [""]:
+        raise RthsInputError(f"{name}: no values given")
+    if "" in items:
+        i = items.index("")
+        raise RthsInputError(f"{name}: item {i + 1} of {text!r} is empty (a comma too many?)")
+    return items
+
+
+def _refuse_duplicates(values: list[float], items: list[str], name: str) -> list[float]:
+    """``values`` unchanged, or an error naming the first value given twice (as a study file does)."""
+    seen: dict[float, str] = {}
+    for value, item in zip(values, items, strict=True):
+        if value in seen:
+            also = "" if seen[value] == item else f" (as {seen[value]!r})"
+            raise RthsInputError(f"{name}: {item!r} is given twice{also}; give each value once")
+        seen[value] = item
+    return values
+
+
 def time_range_count(text: str, name: str = "range") -> int:
     """Number of times :func:`parse_time_range` gives for ``text``, without listing them.
 
@@ -68,18 +101,20 @@ def time_range_count(text: str, name: str = "range") -> int:
     """
     text = str(text).strip()
     if ":" not in text:
-        return sum(1 for t in text.split(",") if t.strip())
+        return len(split_list(text, name))
     return _time_range(text, name)[2]
 
 
 def parse_time_range(text: str, name: str = "range") -> list[float]:
     """Parse ``start:stop:step`` (each a time) into a list of times, stop included.
 
-    A comma-separated list of times is accepted as well.
+    A comma-separated list of times (:func:`split_list`, no value twice) is
+    accepted as well.
     """
     text = str(text).strip()
     if ":" not in text:
-        return [parse_time(t, name) for t in text.split(",") if t.strip()]
+        items = split_list(text, name)
+        return _refuse_duplicates([parse_time(t, name) for t in items], items, name)
     start, step, n = _time_range(text, name)
     if n > MAX_RANGE_LENGTH:
         raise RthsInputError(
@@ -89,12 +124,14 @@ def parse_time_range(text: str, name: str = "range") -> list[float]:
 
 
 def parse_float_list(text: str, name: str) -> list[float]:
-    """Parse ``1,2,3`` (or a single number) into a list of floats."""
+    """Parse ``1,2,3`` (or a single number) into a list of floats.
+
+    Every item must be a finite number (:func:`split_list`: no empty item) and
+    no value may be given twice (a study file refuses duplicates too).
+    """
+    items = split_list(text, name)
     out = []
-    for part in str(text).split(","):
-        part = part.strip()
-        if not part:
-            continue
+    for part in items:
         try:
             value = float(part)
         except ValueError:
@@ -102,6 +139,4 @@ def parse_float_list(text: str, name: str) -> list[float]:
         if not math.isfinite(value):
             raise RthsInputError(f"{name}: {part!r} is not finite")
         out.append(value)
-    if not out:
-        raise RthsInputError(f"{name}: no values given")
-    return out
+    return _refuse_duplicates(out, items, name)

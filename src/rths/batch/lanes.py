@@ -54,7 +54,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import RthsInputError
+from ..errors import LANES_WHY, MAX_LANES, RthsInputError, require_count
 from ..simulation.engine import SUMMARY_FIELDS, RawRun
 from . import tasks as _tasks
 from .study import Task
@@ -780,8 +780,7 @@ def resolve_lanes(study_lanes: int | None, option: int | None, engine: str) -> i
         ``--lanes`` not a whole number >= 1, or > 1 with the native engine.
     """
     if option is not None:
-        if isinstance(option, bool) or not isinstance(option, int) or option < 1:
-            raise RthsInputError(f"--lanes must be a whole number >= 1, got {option!r}")
+        require_count("--lanes", option, MAX_LANES, LANES_WHY)
         if option > 1 and engine != "fmu":
             raise RthsInputError(
                 f"--lanes {option}: lanes run the FMU engine; use --engine fmu (or --lanes 1)"

@@ -83,7 +83,7 @@ from typing import Any
 from tqdm import tqdm
 
 from .. import __version__
-from ..errors import RthsInputError
+from ..errors import MAX_WORKERS, WORKERS_WHY, RthsInputError, require_count
 
 # The study's parts, and the names callers import from here (rths.cli.study, tests):
 # the schema, one task, the backends (local processes, Dask) and the store.
@@ -173,9 +173,7 @@ class StudyReport:
 def _check_workers(workers: int | None) -> int:
     if workers is None:
         return os.cpu_count() or 1
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise RthsInputError(f"--workers must be an integer >= 1, got {workers!r}")
-    return workers
+    return require_count("--workers", workers, MAX_WORKERS, WORKERS_WHY)
 
 
 def run_study(

@@ -66,7 +66,7 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any
 
-from ..errors import RthsInputError, require_delay
+from ..errors import LANES_WHY, MAX_LANES, RthsInputError, require_count, require_delay
 from ..fmi.userfmu import ROLES as FMU_ROLES
 from ..fmi.userfmu import UserFmu, check_map, check_params, user_fmus_inputs
 from ..motions import (
@@ -84,7 +84,7 @@ from ..physics.boucwen import ENERGY_NORMALISATIONS, PARAMETER_NAMES, PRESETS, p
 from ..physics.integrators import DEFAULT_DT, INTEGRATORS, check_resolution
 from ..simulation.engines import ENGINES, Engine
 from ..simulation.run import PreparedRun, Specimen, prepare
-from ..simulation.system import Structure
+from ..simulation.system import Structure, require_damping_ratio
 from ..units import parse_time
 
 if sys.version_info >= (3, 11):
@@ -993,6 +993,11 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
         if "damping" in doc
         else (_DEFAULT_DAMPING,)
     )
+    for i, zeta in enumerate(damping):  # the rule of every damping ratio (below 1)
+        try:
+            require_damping_ratio(f"damping[{i}]", zeta)
+        except RthsInputError as exc:
+            raise check.fail("damping", str(exc)) from None
     mass = check.number("mass", get("mass"), minimum=0.0) if "mass" in doc else _DEFAULT_MASS
     params = _parse_params(check, get("params"), presets) if "params" in doc else ()
 
@@ -1068,6 +1073,10 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
         value = get("lanes")
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise check.fail("lanes", f"must be a whole number >= 1, got {_show(value)}")
+        try:
+            require_count("lanes", value, MAX_LANES, LANES_WHY)
+        except RthsInputError as exc:
+            raise check.fail("lanes", str(exc)) from None
         if value > 1 and engine != "fmu":
             raise check.fail("lanes", 'lanes run the FMU engine: engine = "fmu" (or lanes = 1)')
         lanes = value

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import pkgutil
+import re
 import sys
 
 from .. import __version__
@@ -37,10 +38,39 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: A value that starts with a minus sign: a negative number or time (``-2``,
+#: ``-2ms``, ``-.5``, ``-1e-3``), a list or range starting with one (``-1,2``).
+_NEGATIVE_VALUE = re.compile(r"^-\.?\d")
+
+
+def join_negative_values(argv: list[str]) -> list[str]:
+    """``--opt -2ms`` as ``--opt=-2ms``, so that argparse reads the value.
+
+    argparse takes a token that starts with ``-`` and is not a plain number
+    (``-2ms``, ``-1e-3``) for an option, and answers "expected one argument";
+    joined, the value reaches the option's own check, whose message says what
+    is wrong ("--delay must be >= 0"). No rths option or subcommand name starts
+    with a digit, so nothing else is joined.
+    """
+    out: list[str] = []
+    for token in argv:
+        prev = out[-1] if out else ""
+        if (
+            _NEGATIVE_VALUE.match(token)
+            and prev.startswith("--")
+            and "=" not in prev
+            and prev != "--"
+        ):
+            out[-1] = f"{prev}={token}"
+        else:
+            out.append(token)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code (0 ok, 2 bad input)."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(join_negative_values(sys.argv[1:] if argv is None else list(argv)))
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

@@ -367,8 +367,14 @@ def dt_from_args(args: argparse.Namespace) -> float:
     return dt
 
 
-def structure_from_args(args: argparse.Namespace) -> Structure:
-    return Structure(args.freq, args.damping, args.mass).validate()
+#: How a structure's error names its values on the command line.
+STRUCTURE_OPTIONS = ("--freq", "--damping", "--mass")
+
+
+def structure_from_args(args: argparse.Namespace, freq: float | None = None) -> Structure:
+    """The structure of ``--freq`` (or ``freq``, one of a list), ``--damping``, ``--mass``."""
+    f = args.freq if freq is None else freq
+    return Structure(f, args.damping, args.mass).validate(STRUCTURE_OPTIONS)
 
 
 def specimen_from_args(args: argparse.Namespace) -> Specimen:

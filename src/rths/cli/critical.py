@@ -6,7 +6,7 @@ import argparse
 import json
 
 from ..errors import RthsInputError, check_writable, require_delay, writing
-from ..simulation.run import Structure, prepare
+from ..simulation.run import prepare
 from ..units import parse_float_list, parse_time, parse_time_range, time_range_count
 from ._options import (
     actuator_from_args,
@@ -19,6 +19,7 @@ from ._options import (
     engine_from_args,
     note_if_undersampled,
     specimen_from_args,
+    structure_from_args,
 )
 from .motions import add_motion_arguments, motions_from_args
 
@@ -133,7 +134,7 @@ def run_sweep(args: argparse.Namespace) -> int:
             "to go ahead"
         )
     delays = [require_delay("--delays", d) for d in parse_time_range(args.delays, "--delays")]
-    structures = [Structure(f, args.damping, args.mass).validate() for f in freqs]
+    structures = [structure_from_args(args, f) for f in freqs]
     actuator = actuator_from_args(args, delay=0.0)
     dt = dt_from_args(args)
     specimen = specimen_from_args(args)

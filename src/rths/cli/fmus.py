@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from ..errors import RthsInputError, check_writable, writing
+from ..errors import LANES_WHY, MAX_LANES, RthsInputError, check_writable, require_count, writing
 from ..simulation.run import resolve_yield_displacement
 from ._options import (
     add_actuator_arguments,
@@ -99,12 +99,11 @@ def run_build(args: argparse.Namespace) -> int:
         source_hash,
     )
 
-    lanes = args.lanes
+    # before anything is built (or a temporary directory made): the bound of study --lanes
+    lanes = require_count("--lanes", args.lanes, MAX_LANES, LANES_WHY)
     if lanes != 1:
         from ..fmi.lanes_build import lanes_source_hash
 
-        if lanes < 1:
-            raise RthsInputError(f"--lanes must be a whole number >= 1, got {lanes}")
         source_hash = lanes_source_hash  # noqa: F811 - the lane FMUs' own digest
     if args.out is None:
         paths = build_fmus(force=args.force, lanes=lanes)  # the cache names its own errors

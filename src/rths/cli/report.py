@@ -12,7 +12,7 @@ import argparse
 from pathlib import Path
 
 from ..errors import RthsInputError, check_writable, require_delay, writing
-from ..units import parse_float_list, parse_time
+from ..units import parse_float_list, parse_time_range
 from .fit import add_resamples_arguments, check_resamples
 
 
@@ -65,14 +65,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _parse_delays(text: str) -> list[float]:
-    out = []
-    for item in text.split(","):
-        if item.strip():
-            d = parse_time(item.strip(), "--delays")
-            out.append(require_delay("--delays", d, positive=True))
-    if not out:
-        raise RthsInputError(f"--delays must be delays > 0, got {text!r}")
-    return out
+    # the one list reader (no empty item, no delay twice), each a delay > 0
+    return [require_delay("--delays", d, positive=True) for d in parse_time_range(text, "--delays")]
 
 
 def run(args: argparse.Namespace) -> int:

@@ -24,7 +24,14 @@ import threading
 from collections.abc import Iterator
 
 from ..batch.study import load_study
-from ..errors import RthsInputError
+from ..errors import (
+    LANES_WHY,
+    MAX_LANES,
+    MAX_WORKERS,
+    WORKERS_WHY,
+    RthsInputError,
+    require_count,
+)
 from ..simulation.engines import ENGINES
 from ._options import add_user_fmu_arguments, check_user_engine, user_fmus_from_args
 
@@ -160,8 +167,10 @@ def run(args: argparse.Namespace) -> int:
     """Run ``rths study``."""
     from ..batch import orchestration  # lazy: pyarrow, dask
 
-    if args.workers is not None and args.workers < 1:
-        raise RthsInputError(f"--workers must be >= 1, got {args.workers}")
+    if args.workers is not None:
+        require_count("--workers", args.workers, MAX_WORKERS, WORKERS_WHY)
+    if args.lanes is not None:
+        require_count("--lanes", args.lanes, MAX_LANES, LANES_WHY)
     if args.limit is not None and args.limit < 0:
         raise RthsInputError(f"--limit must be >= 0, got {args.limit}")
     if args.max_tasks < 1:

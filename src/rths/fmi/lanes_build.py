@@ -22,7 +22,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from ..errors import RthsInputError, writing
+from ..errors import LANES_WHY, MAX_LANES, RthsInputError, require_count, writing
 from . import build
 
 #: Bump when the way lane FMUs are assembled changes (it enters the cache hash).
@@ -47,7 +47,7 @@ def require_lanes(lanes) -> int:
         value = 0
     if value < 1 or value != lanes:
         raise RthsInputError(f"the number of lanes must be a whole number >= 1, got {lanes!r}")
-    return value
+    return require_count("the number of lanes", value, MAX_LANES, LANES_WHY)
 
 
 def lane_module(model: str, lanes: int) -> str:

@@ -51,7 +51,7 @@ import pandas as pd
 
 from .. import __version__
 from ..batch.orchestration import run_study
-from ..errors import RthsInputError
+from ..errors import MAX_WORKERS, WORKERS_WHY, RthsInputError, require_count
 from ..report import build_report
 from ..simulation.engines import check_engine
 from ..stats import ductility_bin_range, fit_results, load_results, write_fits
@@ -248,6 +248,8 @@ def reproduce(
         from ..batch.lanes import resolve_lanes
 
         resolve_lanes(None, lanes, engine)  # a bad --lanes before hours of studies
+    if workers is not None:
+        require_count("--workers", workers, MAX_WORKERS, WORKERS_WHY)  # as rths study's
     keys = {e.key for e in EXPERIMENTS} | {"fig1", "fig2", "conventions"}
     wanted = set(only) if only else keys
     if wanted - keys:

@@ -24,7 +24,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ..errors import RthsInputError, require_positive
+from ..errors import LANES_WHY, MAX_LANES, RthsInputError, require_count, require_positive
 from ..motions import MAX_PGA_G, G
 from ..physics import boucwen, integrators
 from ..physics.actuators import Actuator
@@ -496,9 +496,7 @@ def _pool_lanes(engine: Engine, lanes: int | None) -> int:
         from ..batch.lanes import DEFAULT_FMU_LANES
 
         return DEFAULT_FMU_LANES
-    if isinstance(lanes, bool) or not isinstance(lanes, int) or lanes < 1:
-        raise RthsInputError(f"lanes must be a whole number >= 1, got {lanes!r}")
-    return lanes
+    return require_count("lanes", lanes, MAX_LANES, LANES_WHY)
 
 
 class _LaneCase:

@@ -31,6 +31,31 @@ from ..physics import actuators, boucwen, integrators
 from ..physics.actuators import Actuator
 
 
+def require_damping_ratio(name: str, value: float) -> float:
+    """Return the damping ratio ``value`` [1], or raise naming ``name``.
+
+    The one rule for every reader of a damping ratio (the CLI's ``--damping``,
+    a study file's ``damping``, :class:`Structure`): finite and in [0, 1).
+    At zeta = 1 (critical damping) the structure no longer oscillates, so its
+    natural frequency, and with it every result rths gives, means nothing; a
+    value >= 1 is almost always a percentage written for a ratio (2 for 2 %).
+
+    Parameters
+    ----------
+    name : str
+        What the value is (``"--damping"``, ``"damping[0]"``), used in the message.
+    value : float
+        zeta [1].
+    """
+    x = require_nonnegative(name, value)
+    if x >= 1.0:
+        raise RthsInputError(
+            f"{name} = {x:g}: a damping ratio must be below 1 (1 is critical damping: the "
+            "structure would not oscillate); it is a fraction, 0.02 for 2 %"
+        )
+    return x
+
+
 @dataclass(frozen=True)
 class Structure:
     """The SDOF structure (analytical mass and damping, specimen stiffness).
@@ -49,10 +74,18 @@ class Structure:
     damping_ratio: float = 0.02
     mass: float = 1.0
 
-    def validate(self) -> Structure:
-        require_positive("natural frequency", self.natural_frequency)
-        require_nonnegative("damping ratio", self.damping_ratio)
-        require_positive("mass", self.mass)
+    def validate(
+        self, names: tuple[str, str, str] = ("natural frequency", "damping ratio", "mass")
+    ) -> Structure:
+        """Raise :class:`RthsInputError` naming the first value out of range.
+
+        ``names`` are how the message calls the frequency, the damping ratio
+        and the mass (the CLI's ``--freq``, ``--damping``, ``--mass``).
+        """
+        f_name, zeta_name, m_name = names
+        require_positive(f_name, self.natural_frequency)
+        require_damping_ratio(zeta_name, self.damping_ratio)
+        require_positive(m_name, self.mass)
         return self
 
     @property
@@ -217,4 +250,4 @@ class System:
         return actuators.pack(self.actuator, self.dt, self.specimen.stiffness)
 
 
-__all__ = ["ResolvedSpecimen", "Structure", "System"]
+__all__ = ["ResolvedSpecimen", "Structure", "System", "require_damping_ratio"]
