@@ -7,6 +7,7 @@ library.
 from __future__ import annotations
 
 import contextlib
+import operator
 import os
 import tempfile
 from collections.abc import Iterator
@@ -54,6 +55,17 @@ def require_nonnegative(name: str, value: float) -> float:
     if x < 0.0:
         raise RthsInputError(f"{name} must be >= 0, got {value!r}")
     return x
+
+
+def require_seed(name: str, seed: object) -> int:
+    """``seed`` as an int >= 0 (what numpy takes as a seed), or an error naming ``name``."""
+    try:
+        value = operator.index(seed)  # an int or numpy integer, not a float or a bool
+    except TypeError:
+        value = -1
+    if isinstance(seed, bool) or value < 0:
+        raise RthsInputError(f"{name} must be a whole number >= 0, got {seed!r}")
+    return value
 
 
 #: Longest actuator delay rths accepts [s]. Servo-hydraulic delays are

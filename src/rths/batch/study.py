@@ -73,6 +73,7 @@ from ..motions import (
     MAX_UNDERSAMPLING,
     SETS,
     Motion,
+    check_steps,
     fema_normalized,
     load_motion,
     resolve_suite,
@@ -1101,6 +1102,11 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
                 f"{dt:g} s under-samples {ref.spec} (record step {row['dt']:g} s): at most "
                 f"{MAX_UNDERSAMPLING:g} record steps",
             )
+        if row is not None:  # the bound of every run's steps, before any task
+            try:
+                check_steps(row["duration"], dt, "dt", ref.spec)
+            except RthsInputError as exc:
+                raise check.fail("dt", str(exc)) from None
     max_delay = (
         check.delay("max_delay", get("max_delay")) if "max_delay" in doc else _DEFAULT_MAX_DELAY
     )

@@ -141,8 +141,11 @@ def run_sweep(args: argparse.Namespace) -> int:
     engine = engine_from_args(args, dt)  # a user FMU: checked now, before any step
     (motion,) = motions_from_args(args)
     note_if_undersampled(dt, [motion])
-    if args.plot:
-        check_writable(args.plot, "--plot")  # before the sweep, not after it
+    if args.plot:  # before the sweep, not after it
+        from ..report.runplots import check_figure_path  # lazy: matplotlib (~0.4 s)
+
+        check_figure_path(args.plot, "--plot")
+        check_writable(args.plot, "--plot")
     ag = motion.resampled(dt).acceleration
     curves = {}
     for f, structure in zip(freqs, structures, strict=True):

@@ -14,7 +14,7 @@ from pathlib import Path
 
 # rths.stats loads its modules on first use: pandas only when a fit runs, not at `rths` start-up
 from .. import stats
-from ..errors import RthsInputError, check_writable, writing
+from ..errors import RthsInputError, check_writable, require_seed, writing
 from ..stats.fits import FitsDocument, describe_group
 from ..units import parse_float_list
 from ._options import add_alias
@@ -30,8 +30,8 @@ def add_resamples_arguments(parser: argparse.ArgumentParser, help_prefix: str = 
     parser.add_argument(
         "--resamples",
         type=int,
-        default=2000,
-        help=f"{help_prefix}bootstrap resamples (default 2000)",
+        default=DEFAULT_RESAMPLES,
+        help=f"{help_prefix}bootstrap resamples (default {DEFAULT_RESAMPLES})",
     )
     parser.add_argument(
         "--max-resamples",
@@ -42,16 +42,30 @@ def add_resamples_arguments(parser: argparse.ArgumentParser, help_prefix: str = 
     )
 
 
-def check_resamples(args: argparse.Namespace) -> None:
-    """Refuse too few resamples, and more than ``--max-resamples`` unless raised."""
-    if args.resamples < 100:
-        raise RthsInputError(f"--resamples must be >= 100, got {args.resamples}")
+#: Fewest bootstrap resamples (``--resamples``; so also the least ``--max-resamples``).
+MIN_RESAMPLES = 100
+
+#: ``--resamples``'s default, the unit of a refusal's cost.
+DEFAULT_RESAMPLES = 2000
+
+
+def check_bootstrap_options(args: argparse.Namespace) -> None:
+    """``--seed`` >= 0; ``--resamples`` and ``--max-resamples`` >= 100, the first at
+    most the second unless raised (``rths fit`` and ``rths report``)."""
+    require_seed("--seed", args.seed)
+    for option in ("--resamples", "--max-resamples"):
+        value = getattr(args, option[2:].replace("-", "_"))
+        if value < MIN_RESAMPLES:
+            raise RthsInputError(f"{option} must be >= {MIN_RESAMPLES}, got {value}")
     if args.resamples > args.max_resamples:
+        # the cost is time: every resample refits every group (memory is 8 bytes a
+        # resample and statistic, kilobytes to megabytes)
+        ratio = args.resamples / DEFAULT_RESAMPLES
+        cost = f", {ratio:.3g} times the default's time" if ratio > 1 else ""
         raise RthsInputError(
-            f"--resamples {args.resamples} is more than --max-resamples {args.max_resamples}: "
-            f"{args.resamples:,} bootstrap resamples per group would take very long and "
-            f"~{args.resamples * 8 * 3 / 1e9:.2g} GB per group (intervals settle by a few "
-            f"thousand); pass --max-resamples {args.resamples} to go ahead"
+            f"--resamples {args.resamples:,} is more than --max-resamples "
+            f"{args.max_resamples:,} (every resample refits every group{cost}; intervals "
+            f"settle by a few thousand); pass --max-resamples {args.resamples} to go ahead"
         )
 
 
@@ -129,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
     """Run ``rths fit``."""
     if not 0 < args.confidence < 1:
         raise RthsInputError(f"--confidence must be in (0, 1), got {args.confidence}")
-    check_resamples(args)
+    check_bootstrap_options(args)
     if args.target is not None and not (math.isfinite(args.target) and args.target > 0):
         raise RthsInputError(f"--target must be > 0, got {args.target}")
     src = Path(args.dir)

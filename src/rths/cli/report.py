@@ -11,9 +11,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..errors import RthsInputError, check_writable, require_delay, writing
+from ..errors import check_writable, require_delay, writing
 from ..units import parse_float_list, parse_time_range
-from .fit import add_resamples_arguments, check_resamples
+from .fit import add_resamples_arguments, check_bootstrap_options
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     """Run ``rths report``."""
     from .. import report  # lazy: pandas, matplotlib (~0.6 s)
 
-    check_resamples(args)
+    check_bootstrap_options(args)
     by = None
     if args.by is not None:
         by = [b.strip() for b in args.by.split(",") if b.strip()]

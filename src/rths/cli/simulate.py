@@ -70,6 +70,10 @@ def run(args: argparse.Namespace) -> int:
     (motion,) = motions_from_args(args)
     note_if_undersampled(dt, [motion])
     # before the runs: an output that cannot be written is an error now, not after
+    if args.plot:
+        from ..report.runplots import check_figure_path  # lazy: matplotlib (~0.4 s)
+
+        check_figure_path(args.plot, "--plot")
     for option in ("--history", "--plot"):
         if getattr(args, option[2:]):
             check_writable(getattr(args, option[2:]), option)

@@ -35,7 +35,16 @@ Modules
 The public names are re-exported here (``from rths.motions import load_motion``).
 """
 
-from .motion import MAX_PGA_G, MAX_UNDERSAMPLING, UNITS, G, Motion, check_sampling
+from .motion import (
+    MAX_PGA_G,
+    MAX_STEPS,
+    MAX_UNDERSAMPLING,
+    UNITS,
+    G,
+    Motion,
+    check_sampling,
+    check_steps,
+)
 from .readers import read_at2, read_text, write_text
 from .scaling import fema_normalized, scale_to_pga, scale_to_sa
 from .suites import SETS, list_motions, load_motion, load_suite, resolve_suite
@@ -43,9 +52,11 @@ from .suites import SETS, list_motions, load_motion, load_suite, resolve_suite
 __all__ = [
     "G",
     "MAX_PGA_G",
+    "MAX_STEPS",
     "MAX_UNDERSAMPLING",
     "Motion",
     "check_sampling",
+    "check_steps",
     "SETS",
     "UNITS",
     "fema_normalized",

@@ -25,6 +25,14 @@ MAX_PGA_G = 100.0
 #: longer sees the motion that was asked for (docs/physics.md, Limits).
 MAX_UNDERSAMPLING = 2.0
 
+#: Most time steps one run may take: the bound on ``duration / dt``, checked
+#: before the motion is resampled, the first allocation of that size (its
+#: arrays and the run's histories are 8 bytes a step each). 10 million is a
+#: 100 s record at 10 us; ``--dt 1e-9`` on a 30 s record (3e10 steps, 240 GB
+#: a column) is a unit mistake. The one rule for every command, study file and
+#: API call: :meth:`Motion.resampled` checks it (:func:`check_steps`).
+MAX_STEPS = 10_000_000
+
 
 #: Acceleration units accepted by the readers, with their size in m/s².
 UNITS: dict[str, float] = {"g": G, "m/s2": 1.0, "cm/s2": 0.01}
@@ -164,7 +172,7 @@ class Motion:
         """
         dt = require_positive(f"{self.id}: resampling dt", dt)
         check_sampling(self, dt)
-        n = int(math.floor(self.duration / dt + 1e-9)) + 1
+        n = step_count(self.duration, dt)
         t_new = np.arange(n) * dt
         acc = np.interp(t_new, self.time, self.acceleration)
         meta = dict(self.metadata)
@@ -175,8 +183,37 @@ class Motion:
         return Motion(self.id, dt, acc, meta)
 
 
+def step_count(duration: float, dt: float) -> int:
+    """Samples of a grid of step ``dt`` [s] from 0 to ``duration`` [s] (the end within 1e-9 step)."""
+    return int(math.floor(duration / dt + 1e-9)) + 1
+
+
+def check_steps(duration: float, dt: float, name: str = "dt", what: str = "the motion") -> int:
+    """The run's number of samples, or an error if it is more than :data:`MAX_STEPS`.
+
+    Parameters
+    ----------
+    duration : float
+        The motion's duration [s].
+    dt : float
+        The simulation step [s], > 0.
+    name : str
+        How the message names ``dt`` (``"--dt"``, ``"dt"``).
+    what : str
+        The motion, for the message (its id).
+    """
+    n = step_count(duration, dt)
+    if n > MAX_STEPS:
+        raise RthsInputError(
+            f"{name} = {dt:g} s gives {n:,} steps over the {duration:g} s of {what}: at most "
+            f"{MAX_STEPS:,} steps (a step of at least {duration / (MAX_STEPS - 1):.2g} s)"
+        )
+    return n
+
+
 def check_sampling(motion: Motion, dt: float, name: str = "dt") -> None:
-    """Refuse a step ``dt`` [s] coarser than :data:`MAX_UNDERSAMPLING` record steps.
+    """Refuse a step ``dt`` [s] coarser than :data:`MAX_UNDERSAMPLING` record steps,
+    or so fine that the run would take more than :data:`MAX_STEPS` steps.
 
     Parameters
     ----------
@@ -193,6 +230,7 @@ def check_sampling(motion: Motion, dt: float, name: str = "dt") -> None:
             f"{dt / motion.dt:.3g} times: rths accepts a step of at most "
             f"{MAX_UNDERSAMPLING:g} record steps ({MAX_UNDERSAMPLING * motion.dt:g} s)"
         )
+    check_steps(motion.duration, dt, name, motion.id)
 
 
 # --------------------------------------------------------------------------

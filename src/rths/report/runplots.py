@@ -7,10 +7,48 @@ Figures are built on :class:`matplotlib.figure.Figure` directly, never through
 from __future__ import annotations
 
 import os
+import sys
 
 import numpy as np
+from matplotlib.backend_bases import FigureCanvasBase
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+
+from ..errors import RthsInputError
+
+
+def check_figure_path(path: str | os.PathLike, option: str) -> None:
+    """Refuse a figure file whose extension matplotlib cannot write, before any run.
+
+    Without an extension matplotlib writes PNG and appends ``.png``: allowed,
+    noted on stderr.
+
+    Parameters
+    ----------
+    path : path
+        The figure file the user asked for.
+    option : str
+        The option that named it (``"--plot"``), for the message.
+
+    Raises
+    ------
+    RthsInputError
+        Naming ``option``, the extension and the formats there are.
+    """
+    formats = FigureCanvasBase.get_supported_filetypes()  # extension -> description
+    ext = os.path.splitext(os.fspath(path))[1]
+    if not ext:
+        print(
+            f"rths: note: {option} {os.fspath(path)} has no extension: matplotlib writes "
+            f"{os.fspath(path)}.png",
+            file=sys.stderr,
+        )
+        return
+    if ext[1:].lower() not in formats:
+        raise RthsInputError(
+            f"{option} {os.fspath(path)}: matplotlib cannot write {ext} files; use one of "
+            + ", ".join(f".{e}" for e in sorted(formats))
+        )
 
 
 def _save(fig: Figure, path: str | os.PathLike) -> None:

@@ -21,7 +21,7 @@ import pandas as pd
 from tqdm import tqdm
 
 from .. import __version__
-from ..errors import RthsInputError
+from ..errors import RthsInputError, require_seed
 from .bootstrap import _DEFAULT_CONFIDENCE, _DEFAULT_RESAMPLES
 from .fits import (
     FITS_FORMAT,
@@ -181,6 +181,7 @@ def fit_results(
         The fits document (:mod:`rths.stats.fits`): typed, with its JSON I/O
         (:meth:`~rths.stats.fits.FitsDocument.write`) and selection of groups.
     """
+    require_seed("seed", seed)  # before any fit: numpy refuses it only in the first group
     rows = rows.copy()
     excluded = dict(excluded or {})
     targets = sorted(float(t) for t in pd.unique(rows["target_pct"]))
