@@ -56,15 +56,47 @@ def _exit_with_parent(parent_pid: int, poll_s: float = PARENT_POLL_S) -> None:
     clean-up: nothing of a worker is worth keeping once its parent is gone).
     """
     if os.getppid() != parent_pid:
+        _release_semaphores()
         os._exit(1)
 
     def watch() -> None:
         while True:
             time.sleep(poll_s)
             if os.getppid() != parent_pid:
+                _release_semaphores()
                 os._exit(1)
 
     threading.Thread(target=watch, name="rths-parent-watch", daemon=True).start()
+
+
+def _release_semaphores() -> None:
+    """Unlink the named semaphores this process holds and unregister them, for a dead parent.
+
+    A spawn pool's queues are named POSIX semaphores that the parent registers
+    with the multiprocessing resource tracker and unregisters when it closes
+    the pool. Killed (``kill -9``), it never does, and the tracker, once the
+    last worker is gone, unlinks them itself with a "leaked semaphore objects"
+    warning on the terminal. A worker that outlives its parent does the
+    parent's part instead. Of several workers, the one whose ``sem_unlink``
+    succeeds unregisters the name: the tracker hears each name once (a second
+    unregister would print its traceback).
+    """
+    import _multiprocessing
+    import gc
+    from multiprocessing import resource_tracker, synchronize
+
+    for obj in gc.get_objects():
+        if not isinstance(obj, synchronize.SemLock):
+            continue
+        name = getattr(getattr(obj, "_semlock", None), "name", None)
+        if not name:
+            continue
+        try:
+            _multiprocessing.sem_unlink(name)
+        except OSError:
+            continue  # unlinked by another worker, which unregisters it
+        with contextlib.suppress(Exception):
+            resource_tracker.unregister(name, "semaphore")
 
 
 def _serial(tasks: list[Task], engine: str) -> Iterator[tuple[Task, list[dict]]]:

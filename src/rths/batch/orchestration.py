@@ -104,6 +104,7 @@ from .store import (
     RESULTS_FILE,
     STUDY_COPY,
     _atomic_write,
+    _created,
     _locked,
     _now,
     _require_writable,
@@ -257,7 +258,7 @@ def run_study(
     store = _TaskStore(root, schema)
     report = StudyReport(root, len(tasks))
 
-    with _locked(root), contextlib.ExitStack() as cleanup:
+    with _created(root), _locked(root), contextlib.ExitStack() as cleanup:
         previous = read_manifest(root) or {}
         if previous.get("engine") not in (None, engine) and any(store.dir.glob("*.parquet")):
             raise RthsInputError(
@@ -283,7 +284,13 @@ def run_study(
             if scheduler is not None:
                 client = _dask_client(scheduler, connect_timeout_s)
                 cleanup.callback(_close_client, client)  # also if nothing ever runs
-        _atomic_write(root / STUDY_COPY, lambda tmp: tmp.write_text(study.text, encoding="utf-8"))
+        try:  # the run starts: its first writes (a full disk is one error naming --out)
+            store.dir.mkdir(exist_ok=True)
+            _atomic_write(
+                root / STUDY_COPY, lambda tmp: tmp.write_text(study.text, encoding="utf-8")
+            )
+        except OSError as exc:
+            raise _unwritable(root, exc, exc.filename or root) from None
         # the directory's history of runs (bounded: a manifest stays small)
         runs = list(previous.get("runs", []))[-99:]
         run_record = {
@@ -322,7 +329,10 @@ def run_study(
             }
 
         n_ok0 = sum(1 for s in status.values() if s == "ok")
-        _write_json(root / MANIFEST_FILE, manifest("running", n_ok0, len(status) - n_ok0))
+        try:
+            _write_json(root / MANIFEST_FILE, manifest("running", n_ok0, len(status) - n_ok0))
+        except OSError as exc:
+            raise _unwritable(root, exc, exc.filename or root) from None
 
         state = "interrupted"
         bar = _progress_bar(len(tasks), report.skipped, progress)

@@ -68,6 +68,13 @@ def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, path)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        if exc.filename is not None:
+            raise
+        # a failed write() (a full disk: ENOSPC) names no file: name the one written
+        raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
     except BaseException:
         with contextlib.suppress(OSError):
             tmp.unlink()
@@ -247,8 +254,14 @@ def _now() -> str:
 def _unwritable(
     root: Path, exc: OSError | RthsInputError, path: str | os.PathLike
 ) -> RthsInputError:
-    """The error for a study directory that cannot be written, saying what is kept."""
-    first = str(exc) if isinstance(exc, RthsInputError) else str(output_error(exc, path, "--out"))
+    """The error for a study directory that cannot be written, saying what is kept.
+
+    It names ``root`` (the ``--out`` directory) and, when it is another, the
+    file that failed, with the reason (a full disk, a read-only directory).
+    """
+    same = os.path.abspath(os.fspath(path)) == os.path.abspath(os.fspath(root))
+    option = "--out" if same else f"--out {root}"
+    first = str(exc) if isinstance(exc, RthsInputError) else str(output_error(exc, path, option))
     kept = root / TASKS_DIR
     n = len(list(kept.glob("*.parquet"))) if kept.is_dir() else 0
     if not n:
@@ -260,18 +273,48 @@ def _unwritable(
 
 
 def _require_writable(root: Path) -> None:
-    """Create ``root/tasks`` if needed and check that files can be made there and in ``root``.
+    """Check that files can be made in ``root`` and ``root/tasks``, creating neither.
 
     Before any task runs, so that a read-only study directory (resuming from a
     read-only copy, say) is one clear error and nothing is computed only to be
-    lost; the task files already there are not touched.
+    lost; the task files already there are not touched. A directory that does
+    not exist yet is checked through its nearest existing ancestor
+    (:func:`rths.errors.check_writable`): it is created only once the run is
+    sure to start (:func:`_created`), so that a refused run leaves no empty one.
     """
     tasks_dir = root / TASKS_DIR
     try:
         check_writable(root, "--out", directory=True)
-        tasks_dir.mkdir(parents=True, exist_ok=True)
-        check_writable(tasks_dir, "--out", directory=True)
-    except OSError as exc:  # the mkdir
-        raise _unwritable(root, exc, tasks_dir) from None
+        if tasks_dir.exists():
+            check_writable(tasks_dir, "--out", directory=True)
     except RthsInputError as exc:
         raise _unwritable(root, exc, root) from None
+
+
+@contextlib.contextmanager
+def _created(root: Path) -> Iterator[None]:
+    """Create ``root`` (and missing parents) for the block; on an error, remove what is empty.
+
+    A run refused inside the block (an FMU set that cannot be loaded, a lock
+    held by another run) thus leaves no empty study directory behind, only the
+    directories it made that hold something (a committed task).
+    """
+    missing = []
+    d = root.absolute()
+    while not d.exists():
+        missing.append(d)
+        d = d.parent
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise _unwritable(root, exc, exc.filename or root) from None
+    try:
+        yield
+    except BaseException:
+        if missing:
+            with contextlib.suppress(OSError):
+                (root / _LOCK_FILE).unlink()
+            for d in [root / TASKS_DIR, *missing]:  # innermost first
+                with contextlib.suppress(OSError):
+                    d.rmdir()  # only if empty
+        raise

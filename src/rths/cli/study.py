@@ -22,6 +22,7 @@ import signal
 import sys
 import threading
 from collections.abc import Iterator
+from pathlib import Path
 
 from ..batch.study import load_study
 from ..errors import (
@@ -133,11 +134,46 @@ def _check_size(study, args: argparse.Namespace) -> None:
     n = study.task_count
     if n <= args.max_tasks:
         return
-    axes = " x ".join(f"{k} {v}" for k, v in study.axes.items() if v > 1) or "1"
     raise RthsInputError(
-        f"{args.file} has {n:,} tasks ({axes}), more than --max-tasks {args.max_tasks:,}; "
+        f"{args.file} has {n:,} tasks ({_axes_text(study)}), more than --max-tasks {args.max_tasks:,}; "
         f"check the study's lists, or pass --max-tasks {n} to go ahead"
     )
+
+
+#: Most tasks ``--dry-run`` expands to count those done and give the study hash
+#: (the task ids): ~60 us a task, so a few seconds; a bigger study is counted
+#: (the product of its axes) but not expanded.
+DRY_RUN_EXPAND = 100_000
+
+
+def _axes_text(study) -> str:
+    return " x ".join(f"{k} {v}" for k, v in study.axes.items() if v > 1) or "1"
+
+
+def _dry_run(study, args: argparse.Namespace) -> int:
+    """Print the task count at once (the product of the axes), then what is done."""
+    from ..batch import orchestration  # lazy: pyarrow
+    from ..batch.store import TASKS_DIR
+
+    n = study.task_count
+    print(f"{study.name}: {n:,} tasks ({len(study.motions)} motions; {_axes_text(study)})")
+    sys.stdout.flush()  # before any expansion
+    if n > DRY_RUN_EXPAND:
+        tasks_dir = Path(args.out) / TASKS_DIR
+        files = sum(1 for _ in tasks_dir.glob("*.parquet")) if tasks_dir.is_dir() else 0
+        print(
+            f"  not expanded (more than {DRY_RUN_EXPAND:,} tasks): no done count or study "
+            f"hash; {args.out} holds {files:,} task files"
+        )
+        return 0
+    study.tasks(args.engine)  # the engine's checks (user FMUs), then the ids
+    done = orchestration.task_status(args.out, study, args.engine)
+    n_ok = sum(1 for s in done.values() if s == "ok")
+    print(
+        f"  {n_ok} done, {len(done) - n_ok} with errors, {n - n_ok} to run; "
+        f"study hash {study.digest[:16]}"
+    )
+    return 0
 
 
 #: ``rths study``'s engine when neither --engine nor the study file says: the
@@ -184,16 +220,8 @@ def run(args: argparse.Namespace) -> int:
     if args.engine is None and not study.engine_given:
         args.engine = "native" if args.scheduler is not None else DEFAULT_ENGINE
     _check_size(study, args)
-    tasks = study.tasks(args.engine)
     if args.dry_run:
-        done = orchestration.task_status(args.out, study, args.engine)
-        n_ok = sum(1 for s in done.values() if s == "ok")
-        print(
-            f"{study.name}: {len(tasks)} tasks ({len(study.motions)} motions), "
-            f"{n_ok} done, {len(done) - n_ok} with errors, {len(tasks) - n_ok} to run; "
-            f"study hash {study.digest[:16]}"
-        )
-        return 0
+        return _dry_run(study, args)
     try:
         with _sigterm_as_interrupt():
             report = orchestration.run_study(
@@ -208,12 +236,13 @@ def run(args: argparse.Namespace) -> int:
                 lanes=args.lanes,
             )
     except KeyboardInterrupt:
+        # the one "interrupted" line (rths.cli.main would print its own for a raise)
         print(
             f"rths study: interrupted; finished tasks are kept in {args.out} "
             "(run the same command again to resume)",
             file=sys.stderr,
         )
-        raise
+        return 130
     print(
         f"{study.name}: {report.task_count} tasks, {report.ok} ok, {report.errors} errors, "
         f"{report.pending} pending ({report.skipped} already done, {report.ran} run in "
