@@ -435,6 +435,10 @@ def test_kill_9_of_a_study_leaves_no_worker_or_resource_tracker(tmp_path):
             time.sleep(0.1)
         left = _group(proc.pid)
         assert not left, f"still alive 15 s after kill -9 of the parent: {left}"
+        # the workers released the pool's semaphores for their dead parent: the
+        # resource tracker (the last one out) finds nothing to warn about
+        stderr = proc.stderr.read().decode()
+        assert "leaked semaphore" not in stderr and "Traceback" not in stderr, stderr
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)

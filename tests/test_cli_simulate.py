@@ -83,7 +83,7 @@ def test_history_and_plot(tmp_path, capsys):
         (["--preset", "none", "--yield-disp", "0.01", "--param", "bogus=1"], "unknown Bouc-Wen"),
         (["--preset", "none", "--strength-ratio", "0"], "strength ratio must be > 0"),
         (["--preset", "linear", "--delay", "2 parsecs"], "cannot read '2 parsecs' as a time"),
-        (["--preset", "linear", "--damping", "-0.1"], "damping ratio must be >= 0"),
+        (["--preset", "linear", "--damping", "-0.1"], "--damping must be >= 0"),
         (["--preset", "linear", "--delay", "5"], "--delay = 5 s is longer than 1 s"),
         (
             ["--preset", "none", "--yield-disp", "0.01", "--param", "A=1e10", "--param", "n=0.01"],

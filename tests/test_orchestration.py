@@ -251,7 +251,8 @@ def test_extending_a_study_reuses_its_finished_tasks(tiny_study, tmp_path, capsy
 def test_dry_run(tiny_study, tmp_path, capsys):
     out = tmp_path / "dry"
     assert _run(str(tiny_study), "--out", str(out), "--dry-run") == 0
-    assert "8 tasks (4 motions), 0 done" in capsys.readouterr().out
+    first, second = capsys.readouterr().out.splitlines()
+    assert "8 tasks (4 motions;" in first and "0 done" in second  # the count comes first
     assert not out.exists()
 
 
@@ -420,7 +421,7 @@ def test_interrupt_stops_cleanly_and_keeps_finished_tasks(kill_reference, tmp_pa
     os.killpg(proc.pid, signum)  # Ctrl-C signals the whole foreground group
     stdout, stderr = proc.communicate(timeout=30)
     assert proc.returncode == 130, stderr
-    assert "interrupted" in stderr and "Traceback" not in stderr
+    assert stderr.count("interrupted") == 1 and "Traceback" not in stderr, stderr
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["status"] == "interrupted"
     n = len(_task_files(out))
