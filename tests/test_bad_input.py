@@ -77,12 +77,16 @@ def test_the_step_bound_is_exact():
         check_steps(MAX_STEPS * dt, dt, "--dt")
 
 
-@pytest.mark.parametrize("command", ["simulate", "critical-delay", "delay-sweep"])
-def test_a_tiny_dt_is_refused_naming_it_and_the_steps(command, capsys, no_runs):
+@pytest.mark.parametrize("command", ["simulate", "critical-delay", "delay-sweep", "export-ssp"])
+def test_a_tiny_dt_is_refused_naming_it_and_the_steps(command, tmp_path, capsys, no_runs):
     duration = load_motion(MOTION).duration
     n = math.floor(duration / 1e-9 + 1e-9) + 1  # what the run would take
-    argv = [command, *CONFIG, "--dt", "1e-9", "--engine", "native"]
+    if command == "export-ssp":
+        argv = ["fmus", "export-ssp", str(tmp_path / "x.ssp"), *CONFIG, "--dt", "1e-9"]
+    else:
+        argv = [command, *CONFIG, "--dt", "1e-9", "--engine", "native"]
     _refused(capsys, argv, "--dt", f"{n:,} steps", f"{MAX_STEPS:,}")
+    assert not (tmp_path / "x.ssp").exists()
 
 
 def test_the_api_and_a_study_file_get_the_same_step_bound(tmp_path, capsys):
@@ -213,6 +217,7 @@ def test_study_lanes_and_workers_get_the_same_bounds(tmp_path, capsys):
     _refused(capsys, ["study", str(lanes), "--out", out, "--dry-run"], "lanes", f"{MAX_LANES:,}")
     with pytest.raises(RthsInputError, match="--workers"):
         orchestration.run_study(load_study(path), out, workers=MAX_WORKERS + 1)
+    _refused(capsys, ["reproduce", "--quick", "--out", out, "--workers", "1000000"], "--workers")
     assert not Path(out).exists()
 
 

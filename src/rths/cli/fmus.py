@@ -15,6 +15,7 @@ from ._options import (
     add_structure_arguments,
     add_user_fmu_arguments,
     configuration_from_args,
+    note_if_undersampled,
     user_fmus_from_args,
 )
 from .motions import add_motion_arguments, motions_from_args
@@ -157,6 +158,7 @@ def run_export_ssp(args: argparse.Namespace) -> int:
     for u in user.values():  # before anything is computed or written
         u.check(dt)
     (motion,) = motions_from_args(args)
+    note_if_undersampled(dt, [motion])  # the step bounds, naming --dt
     if abs(motion.dt - dt) > 1e-12 * dt:
         motion = motion.resampled(dt)
     ag = motion.acceleration
