@@ -84,7 +84,7 @@ def split_list(text: str, name: str) -> list[str]:
 
 
 def _refuse_duplicates(values: list[float], items: list[str], name: str) -> list[float]:
-    """``values`` unchanged, or an error naming the first value given twice (as a study file does)."""
+    """``values``, or an error naming the first value given twice (a study file refuses them)."""
     seen: dict[float, str] = {}
     for value, item in zip(values, items, strict=True):
         if value in seen:

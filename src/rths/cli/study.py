@@ -135,8 +135,8 @@ def _check_size(study, args: argparse.Namespace) -> None:
     if n <= args.max_tasks:
         return
     raise RthsInputError(
-        f"{args.file} has {n:,} tasks ({_axes_text(study)}), more than --max-tasks {args.max_tasks:,}; "
-        f"check the study's lists, or pass --max-tasks {n} to go ahead"
+        f"{args.file} has {n:,} tasks ({_axes_text(study)}), more than --max-tasks "
+        f"{args.max_tasks:,}; check the study's lists, or pass --max-tasks {n} to go ahead"
     )
 
 
