@@ -184,7 +184,7 @@ class Motion:
 
 
 def step_count(duration: float, dt: float) -> int:
-    """Samples of a grid of step ``dt`` [s] from 0 to ``duration`` [s] (the end within 1e-9 step)."""
+    """Samples of the grid of step ``dt`` [s] from 0 to ``duration`` [s], end within 1e-9 step."""
     return int(math.floor(duration / dt + 1e-9)) + 1
 
 
