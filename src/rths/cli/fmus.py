@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from ..errors import RthsInputError, check_writable, writing
+from ..errors import LANES_WHY, MAX_LANES, RthsInputError, check_writable, require_count, writing
 from ..simulation.run import resolve_yield_displacement
 from ._options import (
     add_actuator_arguments,
@@ -15,6 +15,7 @@ from ._options import (
     add_structure_arguments,
     add_user_fmu_arguments,
     configuration_from_args,
+    note_if_undersampled,
     user_fmus_from_args,
 )
 from .motions import add_motion_arguments, motions_from_args
@@ -99,12 +100,11 @@ def run_build(args: argparse.Namespace) -> int:
         source_hash,
     )
 
-    lanes = args.lanes
+    # before anything is built (or a temporary directory made): the bound of study --lanes
+    lanes = require_count("--lanes", args.lanes, MAX_LANES, LANES_WHY)
     if lanes != 1:
         from ..fmi.lanes_build import lanes_source_hash
 
-        if lanes < 1:
-            raise RthsInputError(f"--lanes must be a whole number >= 1, got {lanes}")
         source_hash = lanes_source_hash  # noqa: F811 - the lane FMUs' own digest
     if args.out is None:
         paths = build_fmus(force=args.force, lanes=lanes)  # the cache names its own errors
@@ -158,6 +158,7 @@ def run_export_ssp(args: argparse.Namespace) -> int:
     for u in user.values():  # before anything is computed or written
         u.check(dt)
     (motion,) = motions_from_args(args)
+    note_if_undersampled(dt, [motion])  # the step bounds, naming --dt
     if abs(motion.dt - dt) > 1e-12 * dt:
         motion = motion.resampled(dt)
     ag = motion.acceleration

@@ -11,9 +11,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..errors import RthsInputError, check_writable, require_delay, writing
-from ..units import parse_float_list, parse_time
-from .fit import add_resamples_arguments, check_resamples
+from ..errors import check_writable, require_delay, writing
+from ..units import parse_float_list, parse_time_range
+from .fit import add_resamples_arguments, check_bootstrap_options
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -65,21 +65,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _parse_delays(text: str) -> list[float]:
-    out = []
-    for item in text.split(","):
-        if item.strip():
-            d = parse_time(item.strip(), "--delays")
-            out.append(require_delay("--delays", d, positive=True))
-    if not out:
-        raise RthsInputError(f"--delays must be delays > 0, got {text!r}")
-    return out
+    # the one list reader (no empty item, no delay twice), each a delay > 0
+    return [require_delay("--delays", d, positive=True) for d in parse_time_range(text, "--delays")]
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``rths report``."""
     from .. import report  # lazy: pandas, matplotlib (~0.6 s)
 
-    check_resamples(args)
+    check_bootstrap_options(args)
     by = None
     if args.by is not None:
         by = [b.strip() for b in args.by.split(",") if b.strip()]
