@@ -10,9 +10,9 @@ What is timed
 -------------
 ``CosimSystem.run(ag, coupling, x_exact, record=False, compiled=...)`` after
 ``configure``: the step loop only, once as the Python loop
-(``CosimSystem._loop``, nine ctypes calls per step) and once as the compiled
-loop (:mod:`rths.fmi.compiled`, numba calling the FMI functions through their
-addresses). Both with rths's pythonfmu FMUs and with the C FMUs of
+(the interpreted twin of :func:`rths.fmi.steploop.run_system`, nine ctypes
+calls per step) and once as the compiled loop (the same function compiled by
+numba, calling the FMI functions through their addresses). Both with rths's pythonfmu FMUs and with the C FMUs of
 ``c/fmus/rths_c_fmu.c`` (the equations of ``c/rths_loop.c``, built now with
 the system compiler against fmpy's FMI 2.0 headers, see ``c_fmus.py``).
 
@@ -88,16 +88,19 @@ def whole_seconds(cosim, params, ag, exact, reps) -> float:
 def master_alone(cosim, params, ag, exact, noop, reps) -> tuple[float, float]:
     """Seconds of (Python loop, compiled loop) with no-op FMI functions."""
     cosim.configure(params)
-    plan = compiled.LoopPlan(cosim)
+    plan = cosim._make_tables(True)  # the compiled step's tables, FMI functions replaced
     addresses = [
         compiled.function_address(noop, name)
         for name in ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep")
     ]
-    plan.fn[:3, :] = addresses
-    n = len(ag)
-    t_compiled = best_of(
-        lambda: compiled.compiled_loop(plan, ag, n, False, exact, False, math.inf, DT), reps
-    )
+    plan.fn[:9] = addresses * 3
+    saved_plan, cosim._plan = cosim._plan, plan
+    try:
+        t_compiled = best_of(
+            lambda: cosim.run(ag, "gauss-seidel", exact, False, math.inf, compiled=True), reps
+        )
+    finally:
+        cosim._plan = saved_plan
     lib = ctypes.PyDLL(noop._name)  # as FmuInstance: calls keep the GIL
     do_step = lib.fmi2DoStep
     do_step.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]

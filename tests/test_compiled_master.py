@@ -1,7 +1,7 @@
-"""The compiled master loop (rths.fmi.compiled) against the Python loop and the native engine.
+"""The step loop (rths.fmi.steploop) compiled against its interpreted twin and the native engine.
 
 Every comparison is exact: the compiled loop makes the same FMI calls in the
-same order and the same floating-point operations as ``CosimSystem._loop``.
+same order and the same floating-point operations: it is the same source.
 """
 
 from __future__ import annotations
@@ -35,7 +35,6 @@ pytestmark = pytest.mark.skipif(not compiled.AVAILABLE, reason="numba is not imp
 
 DT = 1.0 / 1024.0
 ROWS = ("displacement", "measured_displacement", "restoring_force", "velocity", "acceleration")
-FIELDS = [f.name for f in dataclasses.fields(compiled.LoopResult)]
 
 
 @pytest.fixture(scope="module")

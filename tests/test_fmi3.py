@@ -107,7 +107,7 @@ def _cosim_runs(plant: Path, compiled: bool | None):
     cosim = CosimSystem({**build.ensure_fmus(), "Actuator": plant})
     cosim.configure(parameters)
     out = cosim.run(system.ground_acceleration, record=True, compiled=compiled)
-    plan = cosim._loop_plan()
+    plan = cosim._tables(True).compiled  # the step loop's tables: compiled or not
     for inst in cosim.instances:
         inst.free()
     return out, plan
@@ -122,7 +122,7 @@ def test_fmi3_runs_in_the_compiled_and_the_python_loop_alike(plants, monkeypatch
     ref, _ = _cosim_runs(plants[0], False)
     fast, plan = _cosim_runs(plants[1], True)
     slow, _ = _cosim_runs(plants[1], False)
-    assert plan is not None  # the compiled loop ran
+    assert plan  # the compiled loop ran
     for name in ("displacement", "measured_displacement", "restoring_force"):
         np.testing.assert_array_equal(fast.history[name], ref.history[name])
         np.testing.assert_array_equal(slow.history[name], ref.history[name])
@@ -131,7 +131,7 @@ def test_fmi3_runs_in_the_compiled_and_the_python_loop_alike(plants, monkeypatch
 
     monkeypatch.setattr(_kernel, "PURE_PYTHON", True)
     pure, plan = _cosim_runs(plants[1], None)
-    assert plan is None
+    assert not plan
     np.testing.assert_array_equal(pure.history["restoring_force"], ref.history["restoring_force"])
     assert pure.peak_measured_displacement == ref.peak_measured_displacement
 

@@ -1,6 +1,13 @@
 /*
  * rths_loop.c -- a plain C transcription of rths' native whole-run kernel.
  *
+ * BENCHMARK-ONLY TWIN, written by hand, not generated and never used by rths:
+ * the physics reference is src/rths/simulation/engine.py, the FMU
+ * co-simulation step is src/rths/fmi/steploop.py (one source, compiled or
+ * interpreted). A change to either does not reach this file by itself; the
+ * benchmarks that use it (bench_native.py, c_fmus.py) check its results
+ * against the native engine bit for bit, so a drift shows there.
+ *
  * Benchmark reference only: benchmarks/bench_native.py compiles this file with
  * the system compiler (gcc -O2, no -ffast-math) into a shared library and calls
  * rths_run() through ctypes with the very same packed parameter arrays S, P, A

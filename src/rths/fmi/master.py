@@ -50,11 +50,13 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..errors import RthsInputError
-from ..physics import integrators
+from ..physics import _kernel, integrators
 from ..physics.actuators import Actuator
+from . import steploop
 from .instance import CosimError, FmuInstance
 
 _F64 = ctypes.c_double
+_EMPTY = np.zeros(0, np.float64)
 
 GAUSS_SEIDEL = "gauss-seidel"
 JACOBI = "jacobi"
@@ -125,13 +127,8 @@ def jacobi_actuator(actuator: Actuator, dt: float) -> Actuator:
 
 def _compiled_default() -> bool:
     """Whether :meth:`CosimSystem.run` uses the compiled loop unless told otherwise."""
-    from ..physics import _kernel
-
-    if _kernel.PURE_PYTHON:
-        return False
-    from . import compiled
-
-    return compiled.AVAILABLE
+    # PURE_PYTHON read now: a test may set it after the import
+    return steploop.COMPILED and not _kernel.PURE_PYTHON
 
 
 # ----------------------------------------------------------------------------- system
@@ -262,7 +259,7 @@ class CosimSystem:
         self.buffer = (_F64 * 8)()
         base = ctypes.addressof(self.buffer)
         self._ptr = [ctypes.cast(base + 8 * k, ctypes.POINTER(_F64)) for k in range(8)]
-        #: run() steps with the compiled loop by default (see rths.fmi.compiled)
+        #: run() steps with the compiled step loop by default (see rths.fmi.steploop)
         self.compiled = _compiled_default()
         self._plan = None
 
@@ -323,8 +320,8 @@ class CosimSystem:
             Number of communication points (default: ``len(ag)``, or the
             GroundMotion FMU's record length).
         compiled : bool, optional
-            Step with the numba-compiled loop of :mod:`rths.fmi.compiled` (same
-            results bit for bit) instead of the Python loop; default
+            Step with the numba-compiled step of :mod:`rths.fmi.steploop` (same
+            results bit for bit) instead of its interpreted twin; default
             :attr:`compiled` (True when numba is importable and
             ``RTHS_PURE_PYTHON`` is unset).
         """
@@ -345,282 +342,117 @@ class CosimSystem:
                 raise RthsInputError(f"{steps} steps requested from a motion of {len(agl)} samples")
         if steps < 2:
             raise RthsInputError("a run needs at least two samples")
-        if (self.compiled if compiled is None else compiled) and self._loop_plan() is not None:
-            with self.lock:
-                return self._compiled_loop(agl, steps, coupling == JACOBI, x_exact, record, limit)
-        if agl is not None:
-            agl = agl.tolist()
         exact = None
         if x_exact is not None and len(x_exact) == steps:
-            exact = np.ascontiguousarray(x_exact, dtype=np.float64).tolist()
+            exact = np.ascontiguousarray(x_exact, dtype=np.float64)
         with self.lock:
-            return self._loop(agl, steps, coupling == JACOBI, exact, record, float(limit))
+            return self._loop(agl, steps, coupling, exact, record, float(limit), compiled)
 
-    def _loop_plan(self):
-        """The compiled loop's :class:`rths.fmi.compiled.LoopPlan`, or None if the
-        instances' FMI functions are not C functions it can call (then ``_loop`` runs)."""
-        if self._plan is None:
-            from . import compiled
+    def _tables(self, compiled: bool | None) -> steploop.Tables:
+        """The step loop's tables: compiled (cached) when asked for and the instances'
+        FMI functions are C functions, else interpreted (the ctypes objects)."""
+        if self.compiled if compiled is None else compiled:
+            if self._plan is None:
+                try:
+                    self._plan = self._make_tables(True) if steploop.COMPILED else False
+                except (TypeError, ctypes.ArgumentError):
+                    self._plan = False
+            if self._plan:
+                return self._plan
+        return self._make_tables(False)
 
-            try:
-                self._plan = compiled.LoopPlan(self)
-            except (TypeError, ctypes.ArgumentError):
-                self._plan = False
-        return self._plan or None
+    def _make_tables(self, compiled: bool) -> steploop.Tables:
+        refs = [None] * steploop.N_REFS
+        pointers = [None] * steploop.N_REFS
+        slots = {
+            steploop.R_S_IN: (self._vr_s_in, 0),
+            steploop.R_S_X: (self._vr_s_x, 3),
+            steploop.R_A_IN: (self._vr_a_in, 3),
+            steploop.R_A_OUT: (self._vr_a_out, 4),
+            steploop.R_P_IN: (self._vr_p_in, 4),
+            steploop.R_P_OUT: (self._vr_p_out, 1),
+            steploop.R_A_FORCE: (self._vr_a_r, 1),
+            steploop.R_S_VA: (self._vr_s_va, self._p_va),
+            steploop.R_S_A: (self._vr_s_a, 7),
+            steploop.R_G: (getattr(self, "_vr_g", None), 0),
+        }
+        for ref, (vrs, slot) in slots.items():
+            if vrs is not None:
+                refs[ref], pointers[ref] = vrs, self._ptr[slot]
+        roles = [self.structure, self.actuator, self.specimen, self.groundmotion]
+        return steploop.Tables(roles, refs, pointers, compiled)
 
-    def _compiled_loop(self, ag, n, jacobi, x_exact, record, limit) -> CosimRun:
-        """:meth:`_loop` compiled (:func:`rths.fmi.compiled.compiled_loop`)."""
-        from . import compiled
-
+    def _loop(self, ag, n, coupling, exact, record, limit, compiled) -> CosimRun:
+        """The run through :func:`rths.fmi.steploop.run_system`; raises its failure."""
         if self.failed:
             raise CosimError("configure() the system again after a failure")
-        exact = x_exact if x_exact is not None and len(x_exact) == n else None
-        # as _loop: NaN velocities without a velocity output, z = 0 without hysteretic_displacement
-        self.buffer[5] = 0.0 if self.has_velocity else math.nan
-        self.buffer[2] = 0.0
-        out = compiled.compiled_loop(self._plan, ag, n, jacobi, exact, record, limit, self.dt)
-        energy = self.specimen.get(self._energy_name)[0] if self.has_energy else None
-        peak_x, peak_xm, peak_r, peak_z = (float(v) for v in out.peaks)
-        return CosimRun(
-            steps=out.steps,
-            stable=out.stable,
-            peak_displacement=peak_x,
-            peak_measured_displacement=peak_xm,
-            peak_restoring_force=peak_r,
-            peak_hysteretic_displacement=peak_z if self.has_hysteretic else None,
-            max_abs_error=out.max_abs_error,
-            sum_sq_error=out.sum_sq_error,
-            sum_sq_exact=out.sum_sq_exact,
-            hysteretic_energy=energy,
-            history=out.history,
-        )
-
-    def _loop(self, agl, n, jacobi, exact, record, limit) -> CosimRun:
-        S, A, P, G = self.structure, self.actuator, self.specimen, self.groundmotion
-        if self.failed:
-            raise CosimError("configure() the system again after a failure")
+        tables = self._tables(compiled)
         buf = self.buffer
-        p0, p1, p3, p4, p5, p6 = (self._ptr[k] for k in (0, 1, 3, 4, 5, 6))
-        cS, cA, cP = S.component, A.component, P.component
-        sS, dS, gS = S.set_real, S.do_step, S.get_real
-        sA, dA, gA = A.set_real, A.do_step, A.get_real
-        sP, dP, gP = P.set_real, P.do_step, P.get_real
-        vSin, nSin = self._vr_s_in
-        vSx, nSx = self._vr_s_x
-        vSva, nSva = self._vr_s_va
-        vAin, nAin = self._vr_a_in
-        vAout, nAout = self._vr_a_out
-        force = self._vr_a_r is not None
-        if force:
-            vAr, nAr = self._vr_a_r
-        pva = self._ptr[self._p_va]
+        # NaN velocities without a velocity output, z = 0 without hysteretic_displacement
         buf[5] = 0.0 if self.has_velocity else math.nan
-        buf[2] = 0.0  # stays 0 without hysteretic_displacement (reported as None)
-        vPin, nPin = self._vr_p_in
-        vPout, nPout = self._vr_p_out
-        h = self.dt
-        inf = math.inf
-        isfinite = math.isfinite
+        buf[2] = 0.0
+        hist = np.full((5, n), math.nan) if record else np.zeros((5, 0))
+        acc = np.zeros((1, steploop.COLUMNS))
+        acc[0, steploop.STABLE] = 1.0
+        acc[0, steploop.STEPS] = n
+        res = np.zeros(steploop.RES_SIZE)
+        res[steploop.RES_ROLE] = -1.0
+        if tables.compiled:
+            buf = np.ctypeslib.as_array(buf)  # the same memory
+            ag = _EMPTY if ag is None else ag
+            ex = _EMPTY if exact is None else exact
+        else:  # Python floats: faster to index than numpy's in an interpreted loop
+            ag = None if ag is None else ag.tolist()
+            ex = None if exact is None else exact.tolist()
+        comp = tables.components()
+        tables.step_function(steploop.run_system)(
+            tables.fn, comp, tables.vr, tables.nvr, tables.ptr,
+            tables.ops(coupling, comp), buf, ag, self.groundmotion is not None, n, ex,
+            exact is not None, record, limit, self.dt, hist, acc, res,
+        )  # fmt: skip
+        role = int(res[steploop.RES_ROLE])
+        if role >= 0:
+            inst = getattr(self, steploop.ROLES[role])
+            func = steploop.FUNCTIONS[int(res[steploop.RES_FUNC])]
+            raise inst.fail(func, int(res[steploop.RES_STATUS]), float(res[steploop.RES_TIME]))
+        if res[steploop.RES_DIVERGED]:
+            # the structure refuses further steps: replace it before the next run
+            self.structure.failed = True
+            self.structure.log.clear()
+        return self._result(acc[0], res, hist if record else None)
 
-        # t_0: the outputs after initialisation
-        if (s := gS(cS, vSx, nSx, p3)) > 1:
-            raise S.fail("fmi2GetReal", s, 0.0)
-        if (s := gA(cA, vAout, nAout, p4)) > 1:
-            raise A.fail("fmi2GetReal", s, 0.0)
-        if (s := gP(cP, vPout, nPout, p1)) > 1:
-            raise P.fail("fmi2GetReal", s, 0.0)
-        if G is not None:
-            cG, dG, gG = G.component, G.do_step, G.get_real
-            vG, nG = self._vr_g
-            if (s := gG(cG, vG, nG, p0)) > 1:
-                raise G.fail("fmi2GetReal", s, 0.0)
-        else:
-            buf[0] = agl[0]
-        if record:
-            hx, hxm, hr, hv, ha = [buf[3]], [buf[4]], [0.0], [], []
-        peak_x = peak_xm = peak_r = peak_z = 0.0
-        max_err = sum_e2 = sum_x2 = 0.0
-        # values of the previous step, committed once its acceleration is known finite
-        cx = cxm = cr = cz = ce = cex = 0.0
-        stable = True
-        steps = n
-        compare = exact is not None
-        i = 1
-        for i in range(1, n):
-            t = (i - 1) * h
-            if record:
-                # v, a at t_{i-1} from the inputs just placed: the native engine's state
-                if sS(cS, vSin, nSin, p0) > 1 or gS(cS, vSva, nSva, pva) > 1:
-                    raise S.fail("fmi2SetReal/fmi2GetReal", 2, t)
-                hv.append(buf[5])
-                ha.append(buf[6])
-            if jacobi:
-                # every FMU reads the others' outputs at t_{i-1}, then all step
-                if (s := sS(cS, vSin, nSin, p0)) > 1:
-                    raise S.fail("fmi2SetReal", s, t)
-                if (s := sA(cA, vAin, nAin, p3)) > 1:
-                    raise A.fail("fmi2SetReal", s, t)
-                # r at t_{i-1} as the specimen output it, like every Jacobi input
-                if force and (s := sA(cA, vAr, nAr, p1)) > 1:
-                    raise A.fail("fmi2SetReal", s, t)
-                if (s := sP(cP, vPin, nPin, p4)) > 1:
-                    raise P.fail("fmi2SetReal", s, t)
-                if (s := dS(cS, t, h, 1)) > 1:
-                    if self._diverged(t):
-                        stable, steps = False, i
-                        break
-                    raise S.fail("fmi2DoStep", s, t)
-                if (s := dA(cA, t, h, 1)) > 1:
-                    raise A.fail("fmi2DoStep", s, t)
-                if (s := dP(cP, t, h, 1)) > 1:
-                    raise P.fail("fmi2DoStep", s, t)
-                if (s := gS(cS, vSx, nSx, p3)) > 1:
-                    raise S.fail("fmi2GetReal", s, t)
-                if (s := gA(cA, vAout, nAout, p4)) > 1:
-                    raise A.fail("fmi2GetReal", s, t)
-                if (s := gP(cP, vPout, nPout, p1)) > 1:
-                    raise P.fail("fmi2GetReal", s, t)
-            else:
-                # Gauss-Seidel: structure -> actuator -> specimen within the step
-                if (s := sS(cS, vSin, nSin, p0)) > 1:
-                    raise S.fail("fmi2SetReal", s, t)
-                if (s := dS(cS, t, h, 1)) > 1:
-                    if self._diverged(t):
-                        stable, steps = False, i
-                        break
-                    raise S.fail("fmi2DoStep", s, t)
-                if (s := gS(cS, vSx, nSx, p3)) > 1:
-                    raise S.fail("fmi2GetReal", s, t)
-                if (s := sA(cA, vAin, nAin, p3)) > 1:
-                    raise A.fail("fmi2SetReal", s, t)
-                # slot 1 still holds r_{i-1}: the specimen's force at the start of the step
-                if force and (s := sA(cA, vAr, nAr, p1)) > 1:
-                    raise A.fail("fmi2SetReal", s, t)
-                if (s := dA(cA, t, h, 1)) > 1:
-                    raise A.fail("fmi2DoStep", s, t)
-                if (s := gA(cA, vAout, nAout, p4)) > 1:
-                    raise A.fail("fmi2GetReal", s, t)
-                if (s := sP(cP, vPin, nPin, p4)) > 1:
-                    raise P.fail("fmi2SetReal", s, t)
-                if (s := dP(cP, t, h, 1)) > 1:
-                    raise P.fail("fmi2DoStep", s, t)
-                if (s := gP(cP, vPout, nPout, p1)) > 1:
-                    raise P.fail("fmi2GetReal", s, t)
-            # the structure stepped: the acceleration at t_{i-1} was finite, so step
-            # i-1 counts (the native engine's order of checks)
-            if cx > peak_x:
-                peak_x = cx
-            if cxm > peak_xm:
-                peak_xm = cxm
-            if cr > peak_r:
-                peak_r = cr
-            if cz > peak_z:
-                peak_z = cz
-            if ce > max_err:
-                max_err = ce
-            sum_e2 += ce * ce
-            sum_x2 += cex
-            x = buf[3]
-            xm = buf[4]
-            r = buf[1]
-            if record:
-                hx.append(x)
-                hxm.append(xm)
-                hr.append(r)
-            if not (abs(x) <= limit and abs(r) < inf):
-                stable, steps = False, i + 1
-                if record:
-                    # v, a of the failed step, as the native engine records them
-                    if G is None:
-                        buf[0] = agl[i]
-                    elif dG(cG, t, h, 1) > 1 or gG(cG, vG, nG, p0) > 1:
-                        raise G.fail("fmi2DoStep/fmi2GetReal", 2, t)
-                    if sS(cS, vSin, nSin, p0) <= 1 and gS(cS, vSva, nSva, pva) <= 1:
-                        hv.append(buf[5])
-                        ha.append(buf[6])
-                break
-            cx = abs(x)
-            cxm = abs(xm)
-            cr = abs(r)
-            cz = abs(buf[2])
-            if compare:
-                xe = exact[i]
-                ce = abs(x - xe)
-                cex = xe * xe
-            # a_g at t_i for the structure's next step
-            if G is None:
-                buf[0] = agl[i]
-            else:
-                if (s := dG(cG, t, h, 1)) > 1:
-                    raise G.fail("fmi2DoStep", s, t)
-                if (s := gG(cG, vG, nG, p0)) > 1:
-                    raise G.fail("fmi2GetReal", s, t)
-        else:
-            # the last step's acceleration (the native engine checks it too)
-            t = (n - 1) * h
-            if sS(cS, vSin, nSin, p0) > 1 or gS(cS, vSva, nSva, pva) > 1:
-                raise S.fail("fmi2SetReal/fmi2GetReal", 2, t)
-            if record:
-                hv.append(buf[5])
-                ha.append(buf[6])
-            if isfinite(buf[6]):
-                peak_x = max(peak_x, cx)
-                peak_xm = max(peak_xm, cxm)
-                peak_r = max(peak_r, cr)
-                peak_z = max(peak_z, cz)
-                max_err = max(max_err, ce)
-                sum_e2 += ce * ce
-                sum_x2 += cex
-            else:
-                stable = False
-        if not stable and record:
-            k = steps
-            hx, hxm, hr = hx[:k], hxm[:k], hr[:k]
-            while len(hv) < k:  # a run stopped by a diverged structure step
-                hv.append(math.nan)
-                ha.append(math.nan)
-            hv, ha = hv[:k], ha[:k]
-        energy = P.get(self._energy_name)[0] if self.has_energy else None
+    def _result(self, row, res, hist) -> CosimRun:
+        """The run's :class:`CosimRun` from its accumulator row and history."""
+        steps = int(row[steploop.STEPS])
+        stable = bool(row[steploop.STABLE])
         history = None
-        if record:
+        if hist is not None:
+            nx, nv = int(res[steploop.RES_NX]), int(res[steploop.RES_NV])
+            # v, a beyond nv are NaN (a run stopped by a diverged structure step)
+            kx, kv = (nx, nv) if stable else (min(nx, steps), steps)
             history = {
-                "displacement": np.asarray(hx),
-                "measured_displacement": np.asarray(hxm),
-                "restoring_force": np.asarray(hr),
-                "velocity": np.asarray(hv),
-                "acceleration": np.asarray(ha),
+                name: hist[k, : (kx if k < 3 else kv)].copy()
+                for k, name in enumerate(
+                    ("displacement", "measured_displacement", "restoring_force")
+                    + ("velocity", "acceleration")
+                )
             }
+        energy = self.specimen.get(self._energy_name)[0] if self.has_energy else None
         return CosimRun(
-            steps=int(steps),
-            stable=bool(stable),
-            peak_displacement=peak_x,
-            peak_measured_displacement=peak_xm,
-            peak_restoring_force=peak_r,
-            peak_hysteretic_displacement=peak_z if self.has_hysteretic else None,
-            max_abs_error=max_err,
-            sum_sq_error=sum_e2,
-            sum_sq_exact=sum_x2,
+            steps=steps,
+            stable=stable,
+            peak_displacement=float(row[steploop.PEAK_X]),
+            peak_measured_displacement=float(row[steploop.PEAK_XM]),
+            peak_restoring_force=float(row[steploop.PEAK_R]),
+            peak_hysteretic_displacement=(
+                float(row[steploop.PEAK_Z]) if self.has_hysteretic else None
+            ),
+            max_abs_error=float(row[steploop.MAX_ERR]),
+            sum_sq_error=float(row[steploop.SUM_E2]),
+            sum_sq_exact=float(row[steploop.SUM_X2]),
             hysteretic_energy=energy,
             history=history,
         )
-
-    def _diverged(self, t: float) -> bool:
-        """Did the structure refuse the step because its acceleration diverged?
-
-        The Structure FMU completes the state at t_{i-1} with the inputs before
-        predicting; a non-finite acceleration there is the native engine's
-        instability at step i-1, not an error.
-        """
-        S = self.structure
-        if not (math.isfinite(self.buffer[0]) and math.isfinite(self.buffer[1])):
-            return False  # a non-finite input: the FMU's error, reported as such
-        vrs, n = self._vr_s_a
-        value = (_F64 * 1)()
-        if S.get_real(S.component, vrs, n, value) > 1 or math.isfinite(value[0]):
-            return False
-        S.failed = True  # it refuses further steps: replace it before the next run
-        S.log.clear()
-        return True
 
 
 __all__ = [

@@ -1,0 +1,676 @@
+"""The FMU co-simulation step, written once: compiled by numba or run as plain Python.
+
+Every master of rths steps its FMUs here: :class:`rths.fmi.master.CosimSystem`
+(one system, Gauss-Seidel or Jacobi, :func:`run_system`) and
+:class:`rths.fmi.lanes.LaneCosim` (L systems per lane FMU, a lane pool,
+:func:`run_lanes`). The native kernel (:mod:`rths.simulation.engine`) stays
+the physics reference the FMU runs equal bit for bit.
+
+One source, two ways to run it
+------------------------------
+The functions decorated with :func:`fmi_kernel` call the FMI functions only
+through :func:`fmi_real` (``fmi2SetReal``/``fmi2GetReal``) and
+:func:`fmi_do_step` (``fmi2DoStep``). Compiled (numba importable,
+``RTHS_PURE_PYTHON`` unset), those are the intrinsics of
+:mod:`rths.fmi.compiled` (an indirect call to the function's address: no
+ctypes, no Python between two FMI calls) and the tables hold addresses.
+Interpreted (:func:`interpreted`: the same code object run with other
+globals), they are plain Python calls of the instances' ctypes functions (or
+of any Python callable put in their place), and the tables hold the ctypes
+objects. The bookkeeping kernels (:func:`commit`, :func:`check`, the lane
+hooks) are the project's ``@kernel`` functions, compiled whenever numba is.
+Same calls, same order, same floating-point operations either way, so both
+give the same numbers bit for bit.
+
+The coupling is data
+--------------------
+:data:`COUPLING_ORDER` lists, per coupling, the FMI calls of one
+communication step as ``(kind, role, ref)`` rows: which FMU is set, stepped
+or read, and from/into which slot of the master's buffer (``ref``, see
+:data:`REFS`). ``HOOK_*`` rows mark where the master's bookkeeping runs: after
+the structure's output is read (step i-1 counts, :func:`commit`) and after
+the specimen's (the stability check of step i, :func:`check`). Rows whose
+variable an FMU lacks (the actuator's optional ``restoring_force`` input) are
+dropped (:func:`order_table`).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import types
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..physics import _kernel
+from . import compiled as _compiled
+
+#: the FMI calls are compiled (numba calls them by address) unless numba is missing
+#: or RTHS_PURE_PYTHON is set
+COMPILED = _compiled.AVAILABLE and not _kernel.PURE_PYTHON
+
+# roles (rows of the function table)
+S, A, P, G = range(4)
+ROLES = ("structure", "actuator", "specimen", "groundmotion")
+# op kinds; SET, GET, STEP are also the function table's columns and, with the two
+# combined codes, the failure codes
+SET, GET, STEP, SET_GET, STEP_GET, HOOK_STRUCTURE, HOOK_SPECIMEN = range(7)
+FUNCTIONS = (
+    "fmi2SetReal",
+    "fmi2GetReal",
+    "fmi2DoStep",
+    "fmi2SetReal/fmi2GetReal",
+    "fmi2DoStep/fmi2GetReal",
+)
+#: value-reference blocks (refs), each with the buffer slot it is set from or read into
+REFS = (
+    "structure inputs (a_g, r) <- slot 0",
+    "structure displacement -> slot 3",
+    "actuator command <- slot 3",
+    "actuator measured displacement -> slot 4",
+    "specimen displacement <- slot 4",
+    "specimen outputs (r, z) -> slot 1",
+    "actuator restoring_force input (optional) <- slot 1",
+    "structure (v, a) or (a) -> slot 5 or 6 (one system)",
+    "structure acceleration -> slot 7 (one system)",
+    "ground motion FMU's a_g -> slot 0 (one system)",
+    "restart flags of the structure (lanes)",
+    "restart flags of the actuator (lanes)",
+    "restart flags of the specimen (lanes)",
+)
+R_S_IN, R_S_X, R_A_IN, R_A_OUT, R_P_IN, R_P_OUT, R_A_FORCE, R_S_VA, R_S_A, R_G = range(10)
+R_RESTART = 10  # + role
+N_REFS = len(REFS)
+#: values per call of :meth:`Tables.ops`
+OP = 7
+
+_HS, _HP = (HOOK_STRUCTURE, 0, 0), (HOOK_SPECIMEN, 0, 0)
+#: the FMI calls of one communication step t_{i-1} -> t_i, per coupling
+COUPLING_ORDER = {
+    # structure -> actuator -> specimen within the step (the native engine's order)
+    "gauss-seidel": (
+        (SET, S, R_S_IN), (STEP, S, 0), (GET, S, R_S_X), _HS,
+        # slot 1 still holds r_{i-1}: the specimen's force at the start of the step
+        (SET, A, R_A_IN), (SET, A, R_A_FORCE), (STEP, A, 0), (GET, A, R_A_OUT),
+        (SET, P, R_P_IN), (STEP, P, 0), (GET, P, R_P_OUT), _HP,
+    ),
+    # every FMU reads the others' outputs at t_{i-1}, then all step
+    "jacobi": (
+        (SET, S, R_S_IN), (SET, A, R_A_IN), (SET, A, R_A_FORCE), (SET, P, R_P_IN),
+        (STEP, S, 0), (STEP, A, 0), (STEP, P, 0),
+        (GET, S, R_S_X), _HS, (GET, A, R_A_OUT), (GET, P, R_P_OUT), _HP,
+    ),
+}  # fmt: skip
+
+# columns of the accumulator table (one row per lane; one system: one row)
+(
+    PEAK_X, PEAK_XM, PEAK_R, PEAK_Z, MAX_ERR, SUM_E2, SUM_X2,
+    CX, CXM, CR, CZ, CE, CEX, STABLE, STEPS, ACTIVE, FLAG,
+) = range(17)  # fmt: skip
+COLUMNS = 17
+#: FLAG values: the lane needs attention at this step
+NAN_X, FINISHED = 1.0, 2.0
+
+# entries of a run's result vector (float64: the integers are small)
+RES_ROLE, RES_FUNC, RES_STATUS, RES_TIME, RES_NX, RES_NV, RES_DIVERGED = range(7)
+RES_I, RES_NFIN, RES_RESTARTING = 7, 8, 9
+RES_SIZE = 10
+#: how a call of :func:`run_lanes` ended
+STOP_BLOCK, STOP_FINISHED, STOP_FAILED = 0, 1, 2
+
+
+def order_table(coupling: str, present: Sequence[bool]) -> list[int]:
+    """The flat ``(kind, role, ref)`` rows of ``coupling``, without the refs not ``present``."""
+    rows = [r for r in COUPLING_ORDER[coupling] if r[0] >= HOOK_STRUCTURE or present[r[2]]]
+    return [v for row in rows for v in row]
+
+
+# ----------------------------------------------------------------------------- FMI calls
+def _py_real(fn, component, vrs, nvr, values):
+    """fmi2SetReal/fmi2GetReal through the ctypes function (or Python callable) ``fn``."""
+    return fn(component, vrs, nvr, values)
+
+
+def _py_do_step(fn, component, t, h, flag):
+    """fmi2DoStep through the ctypes function (or Python callable) ``fn``."""
+    return fn(component, t, h, flag)
+
+
+_FMI_KERNELS: list[str] = []
+
+if COMPILED:
+    from numba import njit
+
+    fmi_real = _compiled._fmi2_real
+    fmi_do_step = _compiled._fmi2_do_step
+
+    def fmi_kernel(func):
+        """Compile ``func`` (it calls FMI functions by address); :func:`interpreted`
+        gives its plain-Python twin. Holds the GIL, as ctypes.PyDLL calls do."""
+        _FMI_KERNELS.append(func.__name__)
+        return njit(cache=True)(func)
+
+    def inline_kernel(func):
+        """:func:`fmi_kernel` for the small functions of a step: inlined into their
+        caller by numba (a call per FMI call and per lane would cost more than they do)."""
+        _FMI_KERNELS.append(func.__name__)
+        return njit(cache=True, inline="always")(func)
+
+    def rule_kernel(func):
+        """The bookkeeping (no FMI call): compiled and inlined; the interpreted twins
+        call it compiled too (a few numba calls per step cost less than numpy
+        indexing from Python)."""
+        return njit(cache=True, inline="always", nogil=True)(func)
+
+else:
+    fmi_real, fmi_do_step = _py_real, _py_do_step
+
+    def fmi_kernel(func):
+        """Leave ``func`` plain Python (no numba, or RTHS_PURE_PYTHON)."""
+        _FMI_KERNELS.append(func.__name__)
+        return func
+
+    def rule_kernel(func):
+        return func
+
+    inline_kernel = fmi_kernel
+
+
+_PY_GLOBALS: dict | None = None
+
+
+def interpreted(func):
+    """The plain-Python twin of the :func:`fmi_kernel` ``func``: its own code, run
+    with the FMI calls (and the other FMI kernels) of the interpreted path."""
+    global _PY_GLOBALS
+    if not COMPILED:
+        return func
+    if _PY_GLOBALS is None:
+        ns = dict(globals(), fmi_real=_py_real, fmi_do_step=_py_do_step)
+        for name in _FMI_KERNELS:
+            py = globals()[name].py_func
+            ns[name] = types.FunctionType(py.__code__, ns, name, py.__defaults__)
+        _PY_GLOBALS = ns
+    return _PY_GLOBALS[func.__name__]
+
+
+class Tables:
+    """What the step functions call: FMI functions, components, value references and
+    buffer pointers, flat (index ``3 * role + kind``, ``ref``), compiled or interpreted.
+
+    Parameters
+    ----------
+    instances : sequence
+        :class:`~rths.fmi.instance.FmuInstance` (or None) by role S, A, P, G.
+    refs : sequence
+        ``(value-reference array, size_t)`` or None, by ref (:data:`REFS`).
+    pointers : sequence
+        ctypes ``POINTER(c_double)`` or None, by ref: where the values go or come from.
+    compiled : bool
+        Addresses for the compiled functions (raises TypeError or
+        ctypes.ArgumentError when an FMI function is not a C function), else
+        the ctypes objects.
+    """
+
+    def __init__(self, instances, refs, pointers, compiled: bool):
+        self.instances = list(instances)
+        self.compiled = compiled
+        funcs = []
+        for inst in self.instances:
+            fs = (None,) * 3 if inst is None else (inst.set_real, inst.get_real, inst.do_step)
+            funcs += fs
+        self.present = [ref is not None and ref[1].value > 0 for ref in refs]
+        if compiled:
+            self.fn = np.array(
+                [0 if f is None else ctypes.cast(f, ctypes.c_void_p).value or 0 for f in funcs],
+                np.int64,
+            )
+            if not all(self.fn[3 * k + j] for k, inst in enumerate(self.instances) if inst
+                       for j in range(3)):  # fmt: skip
+                raise TypeError("an FMI function is not a C function")
+            self._refs = refs  # the arrays the addresses point into stay alive
+            self.vr = np.array([0 if r is None else ctypes.addressof(r[0]) for r in refs], np.int64)
+            self.nvr = np.array([0 if r is None else r[1].value for r in refs], np.int64)
+            self.ptr = np.array(
+                [0 if p is None else ctypes.cast(p, ctypes.c_void_p).value for p in pointers],
+                np.int64,
+            )
+        else:
+            self.fn = funcs
+            self.vr = [None if r is None else r[0] for r in refs]
+            self.nvr = [None if r is None else r[1] for r in refs]
+            self.ptr = list(pointers)
+
+    def components(self):
+        """The instances' component pointers now (an instance replaced after a failure
+        has a new one)."""
+        comps = [None if inst is None else inst.component for inst in self.instances]
+        if not self.compiled:
+            return comps
+        return np.array([0 if c is None else int(c.value or 0) for c in comps], np.int64)
+
+    def ops(self, coupling: str, comp) -> list | np.ndarray:
+        """The step's calls in ``coupling``'s order, :data:`OP` values a call (kind,
+        role, function, component, value references, their count, buffer pointer):
+        each call's arguments side by side, not looked up through the role and ref."""
+        out = []
+        for kind, role, ref in zip(*[iter(order_table(coupling, self.present))] * 3, strict=True):
+            if kind >= HOOK_STRUCTURE:
+                out += [kind, 0, 0, 0, 0, 0, 0]
+            elif kind == STEP:
+                out += [kind, role, self.fn[3 * role + STEP], comp[role], 0, 0, 0]
+            else:
+                f = self.fn[3 * role + kind]
+                out += [kind, role, f, comp[role], self.vr[ref], self.nvr[ref], self.ptr[ref]]
+        return np.array(out, np.int64) if self.compiled else out
+
+    def step_function(self, func):
+        """``func`` as this table's kind runs it (compiled, or its interpreted twin)."""
+        return func if self.compiled else interpreted(func)
+
+
+# ----------------------------------------------------------------------------- the rule
+@rule_kernel
+def commit(acc, lane):
+    """The structure stepped: the acceleration at t_{i-1} was finite, step i-1 counts."""
+    if acc[lane, CX] > acc[lane, PEAK_X]:
+        acc[lane, PEAK_X] = acc[lane, CX]
+    if acc[lane, CXM] > acc[lane, PEAK_XM]:
+        acc[lane, PEAK_XM] = acc[lane, CXM]
+    if acc[lane, CR] > acc[lane, PEAK_R]:
+        acc[lane, PEAK_R] = acc[lane, CR]
+    if acc[lane, CZ] > acc[lane, PEAK_Z]:
+        acc[lane, PEAK_Z] = acc[lane, CZ]
+    ce = acc[lane, CE]
+    if ce > acc[lane, MAX_ERR]:
+        acc[lane, MAX_ERR] = ce
+    acc[lane, SUM_E2] += ce * ce
+    acc[lane, SUM_X2] += acc[lane, CEX]
+
+
+@rule_kernel
+def check(acc, lane, x, xm, r, z, limit, compare, xe, local):
+    """The stability check of local step ``local``; its values pending until the next
+    step's structure commits them. True: unstable, the run stops (``local`` + 1 steps)."""
+    if not (abs(x) <= limit and abs(r) < math.inf):
+        acc[lane, STABLE] = 0.0
+        acc[lane, STEPS] = local + 1
+        acc[lane, ACTIVE] = 0.0
+        return True
+    acc[lane, CX] = abs(x)
+    acc[lane, CXM] = abs(xm)
+    acc[lane, CR] = abs(r)
+    acc[lane, CZ] = abs(z)
+    if compare:
+        acc[lane, CE] = abs(x - xe)
+        acc[lane, CEX] = xe * xe
+    return False
+
+
+@rule_kernel
+def fail(res, role, func, status, t):
+    """Record a failed FMI call (the driver raises it through ``FmuInstance.fail``)."""
+    res[RES_ROLE] = role
+    res[RES_FUNC] = func
+    res[RES_STATUS] = status
+    res[RES_TIME] = t
+
+
+@inline_kernel
+def exchange(ops, k, t, h, res):
+    """Make the calls ``ops[k:]`` up to the next hook; the index after it, or -1 when a
+    call failed (recorded in ``res``). ``ops``: :meth:`Tables.ops` rows."""
+    nops = len(ops) // OP
+    while k < nops:
+        o = OP * k
+        kind = ops[o]
+        k += 1
+        if kind >= HOOK_STRUCTURE:
+            return k
+        if kind == STEP:
+            s = fmi_do_step(ops[o + 2], ops[o + 3], t, h, 1)
+        else:
+            s = fmi_real(ops[o + 2], ops[o + 3], ops[o + 4], ops[o + 5], ops[o + 6])
+        if s > 1:
+            fail(res, ops[o + 1], kind, s, t)
+            return -1
+    return k
+
+
+@inline_kernel
+def initial_outputs(ops, res):
+    """t_0: every output the coupling reads, after initialisation. False: a call failed."""
+    for k in range(len(ops) // OP):
+        o = OP * k
+        if ops[o] == GET:
+            s = fmi_real(ops[o + 2], ops[o + 3], ops[o + 4], ops[o + 5], ops[o + 6])
+            if s > 1:
+                fail(res, ops[o + 1], GET, s, 0.0)
+                return False
+    return True
+
+
+# ----------------------------------------------------------------------------- one system
+@inline_kernel
+def _read_va(fn, comp, vr, nvr, ptr):
+    """The structure's v, a (or a) at the inputs just placed. False: a call failed."""
+    return (
+        fmi_real(fn[3 * S + SET], comp[S], vr[R_S_IN], nvr[R_S_IN], ptr[R_S_IN]) <= 1
+        and fmi_real(fn[3 * S + GET], comp[S], vr[R_S_VA], nvr[R_S_VA], ptr[R_S_VA]) <= 1
+    )
+
+
+@inline_kernel
+def _diverged(fn, comp, vr, nvr, ptr, buf):
+    """A refused structure step with finite inputs and a non-finite acceleration at
+    t_{i-1}: the native engine's instability at step i-1, not an error."""
+    return (
+        math.isfinite(buf[0])
+        and math.isfinite(buf[1])
+        and fmi_real(fn[3 * S + GET], comp[S], vr[R_S_A], nvr[R_S_A], ptr[R_S_A]) <= 1
+        and not math.isfinite(buf[7])
+    )
+
+
+@inline_kernel
+def _ground(fn, comp, vr, nvr, ptr, buf, ag, has_g, i, t, h, res):
+    """a_g at t_i into slot 0: the motion array's, or the GroundMotion FMU's after its step."""
+    if not has_g:
+        buf[0] = ag[i]
+        return True
+    s = fmi_do_step(fn[3 * G + STEP], comp[G], t, h, 1)
+    if s > 1:
+        fail(res, G, STEP, s, t)
+        return False
+    s = fmi_real(fn[3 * G + GET], comp[G], vr[R_G], nvr[R_G], ptr[R_G])
+    if s > 1:
+        fail(res, G, GET, s, t)
+        return False
+    return True
+
+
+@fmi_kernel
+def run_system(
+    fn, comp, vr, nvr, ptr, ops, buf, ag, has_g, n, exact, compare, record, limit, h, hist,
+    acc, res,
+):  # fmt: skip
+    """One system's run of ``n`` communication points (``CosimSystem.run``).
+
+    ``buf`` is the master's shared buffer (slots 0 a_g | 1 r | 2 z | 3 x | 4 x_m |
+    5 v | 6 a | 7 a of a refused step), ``acc`` a one-row accumulator table
+    (STABLE = 1, STEPS = n, the rest 0), ``hist[5, n]`` x, x_m, r, v, a when
+    ``record`` (v, a pre-filled with NaN), ``res`` the failure, the history
+    lengths and the divergence flag (:data:`RES_SIZE`).
+    """
+    nops = len(ops) // OP
+    if not initial_outputs(ops, res):
+        return
+    if has_g:
+        s = fmi_real(fn[3 * G + GET], comp[G], vr[R_G], nvr[R_G], ptr[R_G])
+        if s > 1:
+            fail(res, G, GET, s, 0.0)
+            return
+    else:
+        buf[0] = ag[0]
+    nx = 0
+    nv = 0
+    if record:
+        hist[0, 0] = buf[3]
+        hist[1, 0] = buf[4]
+        hist[2, 0] = 0.0
+        nx = 1
+    completed = True
+    for i in range(1, n):
+        t = (i - 1) * h
+        if record:
+            # v, a at t_{i-1} from the inputs just placed: the native engine's state
+            if not _read_va(fn, comp, vr, nvr, ptr):
+                fail(res, S, SET_GET, 2, t)
+                break
+            hist[3, nv] = buf[5]
+            hist[4, nv] = buf[6]
+            nv += 1
+        k = 0
+        while 0 <= k < nops:
+            k = exchange(ops, k, t, h, res)
+        if k < 0:
+            if (
+                res[RES_ROLE] == S
+                and res[RES_FUNC] == STEP
+                and _diverged(fn, comp, vr, nvr, ptr, buf)
+            ):
+                res[RES_ROLE] = -1.0
+                res[RES_DIVERGED] = 1.0
+                acc[0, STABLE] = 0.0
+                acc[0, STEPS] = i
+                completed = False
+            break
+        commit(acc, 0)
+        x = buf[3]
+        xm = buf[4]
+        r = buf[1]
+        if record:
+            hist[0, nx] = x
+            hist[1, nx] = xm
+            hist[2, nx] = r
+            nx += 1
+        xe = exact[i] if compare else 0.0
+        if check(acc, 0, x, xm, r, buf[2], limit, compare, xe, i):
+            completed = False
+            if record:
+                # v, a of the failed step, as the native engine records them
+                if not _ground(fn, comp, vr, nvr, ptr, buf, ag, has_g, i, t, h, res):
+                    fail(res, G, STEP_GET, 2, t)
+                    break
+                if _read_va(fn, comp, vr, nvr, ptr):
+                    hist[3, nv] = buf[5]
+                    hist[4, nv] = buf[6]
+                    nv += 1
+            break
+        # a_g at t_i for the structure's next step
+        if not _ground(fn, comp, vr, nvr, ptr, buf, ag, has_g, i, t, h, res):
+            break
+    if res[RES_ROLE] < 0 and completed:
+        # the last step's acceleration (the native engine checks it too)
+        if not _read_va(fn, comp, vr, nvr, ptr):
+            fail(res, S, SET_GET, 2, (n - 1) * h)
+        else:
+            if record:
+                hist[3, nv] = buf[5]
+                hist[4, nv] = buf[6]
+                nv += 1
+            if math.isfinite(buf[6]):
+                commit(acc, 0)
+            else:
+                acc[0, STABLE] = 0.0
+    res[RES_NX] = nx
+    res[RES_NV] = nv
+
+
+# ----------------------------------------------------------------------------- lanes
+@rule_kernel
+def after_structure(buf, acc, lengths, starts, rec, row, i, lanes):
+    """Lanes, after the structure's step t_{i-1} -> t_i: commit step i-1, finish lanes
+    at their end. Every active lane's x goes into column ``row`` of ``rec``.
+
+    Returns the number of lanes flagged (a NaN displacement: a diverged structure;
+    a lane finished: read its energy).
+    """
+    attention = 0
+    x0 = 3 * lanes
+    for lane in range(lanes):
+        if acc[lane, ACTIVE] == 0.0:
+            continue
+        x = buf[x0 + lane]
+        rec[lane, row] = x
+        if x != x:
+            acc[lane, FLAG] = NAN_X
+            attention += 1
+            continue
+        commit(acc, lane)
+        if i - starts[lane] == lengths[lane]:
+            # the last step's acceleration (at t_{n-1}) was finite: done, stable
+            acc[lane, ACTIVE] = 0.0
+            acc[lane, STEPS] = lengths[lane]
+            acc[lane, FLAG] = FINISHED
+            attention += 1
+    return attention
+
+
+@rule_kernel
+def after_specimen(buf, acc, exact, row, compare, limits, starts, i, lanes):
+    """Lanes, after the specimen's step: the stability check of step i (:func:`check`)."""
+    attention = 0
+    for lane in range(lanes):
+        if acc[lane, ACTIVE] == 0.0:
+            continue
+        x = buf[3 * lanes + lane]
+        unstable = check(
+            acc, lane, x, buf[4 * lanes + lane], buf[lanes + lane], buf[2 * lanes + lane],
+            limits[lane], compare[lane] != 0.0, exact[lane, row], i - starts[lane],
+        )  # fmt: skip
+        if unstable:
+            acc[lane, FLAG] = FINISHED
+            attention += 1
+    return attention
+
+
+@rule_kernel
+def _lane_ground(buf, AG, row, lanes):
+    """Every lane's a_g of block column ``row`` into slot 0."""
+    for lane in range(lanes):
+        buf[lane] = AG[lane, row]
+
+
+@inline_kernel
+def attend(acc, energy, lengths, starts, i, fin, nfin, fn, comp, lane_vr, one, p_out, out):
+    """The rare per-lane events the hooks flagged; the new ``nfin``, or -1 - status
+    when a read failed (``out[1]``: its role).
+
+    ``lane_vr[lane]``, ``lane_vr[L + lane]``: lane ``lane``'s acceleration and
+    energy_state value references (``one`` of them), read into ``out[0]``.
+    """
+    L = acc.shape[0]
+    for lane in range(L):
+        flag = acc[lane, FLAG]
+        if flag == 0.0:
+            continue
+        acc[lane, FLAG] = 0.0
+        local = i - int(starts[lane])
+        if flag == NAN_X:
+            s = fmi_real(fn[3 * S + GET], comp[S], lane_vr[lane], one, p_out)
+            if s > 1:
+                out[1] = S
+                return -1 - s
+            if not abs(out[0]) < math.inf:
+                # the structure diverged completing t_{i-1}: the native engine's
+                # instability at step i-1, whose peaks are left out
+                acc[lane, STABLE] = 0.0
+                acc[lane, STEPS] = local
+                acc[lane, ACTIVE] = 0.0
+            else:
+                # a finite state predicted a NaN x: step i-1 counts, and the
+                # specimen-side check then stops the lane at step i
+                commit(acc, lane)
+                if local == lengths[lane]:
+                    acc[lane, STEPS] = lengths[lane]
+                    acc[lane, ACTIVE] = 0.0
+                else:
+                    continue
+        # finished now: its specimen's energy at this point is the run's
+        s = fmi_real(fn[3 * P + GET], comp[P], lane_vr[L + lane], one, p_out)
+        if s > 1:
+            out[1] = P
+            return -1 - s
+        energy[lane] = out[0]
+        fin[nfin] = lane
+        nfin += 1
+    return nfin
+
+
+@fmi_kernel
+def run_lanes(
+    fn, comp, vr, nvr, ptr, ops, buf, flags, acc, energy, lengths, starts, compare, lim,
+    AG, EX, REC, base, i, h, restarting, fin, res, lane_vr, one, p_out, out,
+):  # fmt: skip
+    """Steps i + 1, i + 2, ... of L lanes, until a motion block is used up
+    (:data:`STOP_BLOCK`), runs ended at a step (:data:`STOP_FINISHED`: ``fin[:nfin]``
+    their lanes) or an FMI call failed (:data:`STOP_FAILED`); the last step made,
+    ``nfin`` and the pending restart go into ``res``.
+    """
+    L = acc.shape[0]
+    nops = len(ops) // OP
+    size = AG.shape[1]
+    nfin = 0
+    failed = False
+    while i + 1 - base < size:
+        i += 1
+        t = (i - 1) * h
+        k = 0
+        while 0 <= k < nops:
+            k = exchange(ops, k, t, h, res)
+            if k < 0:
+                failed = True
+                break
+            hook = ops[OP * (k - 1)]
+            attention = 0
+            if hook == HOOK_STRUCTURE:
+                attention = after_structure(buf, acc, lengths, starts, REC, i - base, i, L)
+            elif hook == HOOK_SPECIMEN:
+                if restarting:
+                    # every FMU restarted its lanes at this step: back to 0
+                    flags[:] = 0.0
+                    for role in range(3):
+                        ref = R_RESTART + role
+                        s = fmi_real(fn[3 * role + SET], comp[role], vr[ref], nvr[ref], ptr[ref])
+                        if s > 1:
+                            fail(res, role, SET, s, t)
+                            failed = True
+                            break
+                    if failed:
+                        break
+                    restarting = False
+                attention = after_specimen(buf, acc, EX, i - base, compare, lim, starts, i, L)
+            if attention:
+                nfin = attend(
+                    acc, energy, lengths, starts, i, fin, nfin, fn, comp, lane_vr, one, p_out,
+                    out,
+                )  # fmt: skip
+                if nfin < 0:
+                    fail(res, out[1], GET, -1 - nfin, t)
+                    failed = True
+                    break
+        if failed or nfin > 0:
+            break
+        _lane_ground(buf, AG, i - base, L)
+    res[RES_I] = i
+    res[RES_NFIN] = nfin if nfin > 0 else 0
+    res[RES_RESTARTING] = 1.0 if restarting else 0.0
+    if failed:
+        return STOP_FAILED
+    if nfin > 0:
+        return STOP_FINISHED
+    return STOP_BLOCK
+
+
+__all__ = [
+    "COLUMNS",
+    "COMPILED",
+    "COUPLING_ORDER",
+    "FUNCTIONS",
+    "REFS",
+    "ROLES",
+    "Tables",
+    "after_specimen",
+    "after_structure",
+    "check",
+    "commit",
+    "fmi_do_step",
+    "fmi_kernel",
+    "fmi_real",
+    "interpreted",
+    "order_table",
+    "run_lanes",
+    "run_system",
+]
