@@ -405,10 +405,10 @@ class CosimSystem:
             ag = None if ag is None else ag.tolist()
             ex = None if exact is None else exact.tolist()
         comp = tables.components()
-        tables.step_function(steploop.run_system)(
-            tables.fn, comp, tables.vr, tables.nvr, tables.ptr,
-            tables.ops(coupling, comp), buf, ag, self.groundmotion is not None, n, ex,
-            exact is not None, record, limit, self.dt, hist, acc, res,
+        tables.step_function(steploop.run_system, coupling)(
+            tables.fn, comp, tables.vr, tables.nvr, tables.ptr, buf, ag,
+            self.groundmotion is not None, n, ex, exact is not None, record, limit, self.dt,
+            hist, acc, res,
         )  # fmt: skip
         role = int(res[steploop.RES_ROLE])
         if role >= 0:

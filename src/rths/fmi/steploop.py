@@ -8,19 +8,19 @@ the physics reference the FMU runs equal bit for bit.
 
 One source, two ways to run it
 ------------------------------
-The functions decorated with :func:`fmi_kernel` call the FMI functions only
-through :func:`fmi_real` (``fmi2SetReal``/``fmi2GetReal``) and
-:func:`fmi_do_step` (``fmi2DoStep``). Compiled (numba importable,
+The step functions (:func:`step_template`: :func:`run_system`,
+:func:`run_lanes`) and their small helpers (:func:`inline_kernel`) call the
+FMI functions only through :func:`fmi_real` (``fmi2SetReal``/``fmi2GetReal``)
+and :func:`fmi_do_step` (``fmi2DoStep``). Compiled (numba importable,
 ``RTHS_PURE_PYTHON`` unset), those are the intrinsics of
 :mod:`rths.fmi.compiled` (an indirect call to the function's address: no
 ctypes, no Python between two FMI calls) and the tables hold addresses.
-Interpreted (:func:`interpreted`: the same code object run with other
-globals), they are plain Python calls of the instances' ctypes functions (or
-of any Python callable put in their place), and the tables hold the ctypes
-objects. The bookkeeping kernels (:func:`commit`, :func:`check`, the lane
-hooks) are the project's ``@kernel`` functions, compiled whenever numba is.
-Same calls, same order, same floating-point operations either way, so both
-give the same numbers bit for bit.
+Interpreted, the same code objects run with other globals: plain Python calls
+of the instances' ctypes functions (or of any Python callable put in their
+place), and the tables hold the ctypes objects. The bookkeeping kernels
+(:func:`commit`, :func:`check`, the lane hooks) are the project's compiled
+kernels either way. Same calls, same order, same floating-point operations,
+so both give the same numbers bit for bit.
 
 The coupling is data
 --------------------
@@ -31,7 +31,14 @@ or read, and from/into which slot of the master's buffer (``ref``, see
 the structure's output is read (step i-1 counts, :func:`commit`) and after
 the specimen's (the stability check of step i, :func:`check`). Rows whose
 variable an FMU lacks (the actuator's optional ``restoring_force`` input) are
-dropped (:func:`order_table`).
+dropped. :func:`step_function` cuts the rows at the hooks
+(:func:`segments`) and generates each piece's calls as straight-line code,
+once per coupling and process: the step functions call them as
+``calls_0`` (up to the structure's hook), ``calls_1`` (up to the
+specimen's), ``calls_2`` (the rest) and ``calls_init`` (t_0's outputs). To
+numba the order is then compile-time structure, as fast as calls written out
+by hand (a loop over a table of calls with a dispatch per call cost 0.1 µs
+more per step); the table stays the one description of it.
 """
 
 from __future__ import annotations
@@ -82,8 +89,8 @@ REFS = (
 R_S_IN, R_S_X, R_A_IN, R_A_OUT, R_P_IN, R_P_OUT, R_A_FORCE, R_S_VA, R_S_A, R_G = range(10)
 R_RESTART = 10  # + role
 N_REFS = len(REFS)
-#: values per call of :meth:`Tables.ops`
-OP = 7
+#: refs an FMU may lack: their rows are left out of the calls then (:func:`segments`)
+OPTIONAL_REFS = (R_A_FORCE,)
 
 _HS, _HP = (HOOK_STRUCTURE, 0, 0), (HOOK_SPECIMEN, 0, 0)
 #: the FMI calls of one communication step t_{i-1} -> t_i, per coupling
@@ -120,12 +127,6 @@ RES_SIZE = 10
 STOP_BLOCK, STOP_FINISHED, STOP_FAILED = 0, 1, 2
 
 
-def order_table(coupling: str, present: Sequence[bool]) -> list[int]:
-    """The flat ``(kind, role, ref)`` rows of ``coupling``, without the refs not ``present``."""
-    rows = [r for r in COUPLING_ORDER[coupling] if r[0] >= HOOK_STRUCTURE or present[r[2]]]
-    return [v for row in rows for v in row]
-
-
 # ----------------------------------------------------------------------------- FMI calls
 def _py_real(fn, component, vrs, nvr, values):
     """fmi2SetReal/fmi2GetReal through the ctypes function (or Python callable) ``fn``."""
@@ -138,6 +139,7 @@ def _py_do_step(fn, component, t, h, flag):
 
 
 _FMI_KERNELS: list[str] = []
+_TEMPLATES: set[str] = set()
 
 if COMPILED:
     from numba import njit
@@ -145,15 +147,10 @@ if COMPILED:
     fmi_real = _compiled._fmi2_real
     fmi_do_step = _compiled._fmi2_do_step
 
-    def fmi_kernel(func):
-        """Compile ``func`` (it calls FMI functions by address); :func:`interpreted`
-        gives its plain-Python twin. Holds the GIL, as ctypes.PyDLL calls do."""
-        _FMI_KERNELS.append(func.__name__)
-        return njit(cache=True)(func)
-
     def inline_kernel(func):
-        """:func:`fmi_kernel` for the small functions of a step: inlined into their
-        caller by numba (a call per FMI call and per lane would cost more than they do)."""
+        """A small function of a step that calls FMI functions: compiled and inlined
+        into its caller by numba (a call per FMI call and per lane would cost more
+        than they do); :func:`step_function` gives its plain-Python twin."""
         _FMI_KERNELS.append(func.__name__)
         return njit(cache=True, inline="always")(func)
 
@@ -166,7 +163,7 @@ if COMPILED:
 else:
     fmi_real, fmi_do_step = _py_real, _py_do_step
 
-    def fmi_kernel(func):
+    def inline_kernel(func):
         """Leave ``func`` plain Python (no numba, or RTHS_PURE_PYTHON)."""
         _FMI_KERNELS.append(func.__name__)
         return func
@@ -174,25 +171,112 @@ else:
     def rule_kernel(func):
         return func
 
-    inline_kernel = fmi_kernel
 
+def step_template(func):
+    """A step function written once over the coupling's call sequences ``calls_init``,
+    ``calls_0``, ``calls_1``, ``calls_2`` (:func:`segments`) and their arguments
+    ``call_args``: run only as
+    :func:`step_function` makes it for one coupling, compiled or interpreted."""
+    _TEMPLATES.add(func.__name__)
+    return func
+
+
+# bound per coupling by step_function (the templates' globals there)
+call_args = calls_init = calls_0 = calls_1 = calls_2 = None
 
 _PY_GLOBALS: dict | None = None
 
 
-def interpreted(func):
-    """The plain-Python twin of the :func:`fmi_kernel` ``func``: its own code, run
-    with the FMI calls (and the other FMI kernels) of the interpreted path."""
+def _py_globals() -> dict:
+    """The interpreted path's globals: the FMI calls through ctypes, and the plain-Python
+    twins of the :func:`inline_kernel` functions."""
     global _PY_GLOBALS
     if not COMPILED:
-        return func
+        return globals()
     if _PY_GLOBALS is None:
         ns = dict(globals(), fmi_real=_py_real, fmi_do_step=_py_do_step)
         for name in _FMI_KERNELS:
             py = globals()[name].py_func
             ns[name] = types.FunctionType(py.__code__, ns, name, py.__defaults__)
         _PY_GLOBALS = ns
-    return _PY_GLOBALS[func.__name__]
+    return _PY_GLOBALS
+
+
+def segments(coupling: str, present: Sequence[bool]) -> tuple[list, ...]:
+    """``coupling``'s ``(kind, role, ref)`` calls cut at the hooks: t_0's outputs (its
+    GET rows), the calls before :data:`HOOK_STRUCTURE`, those between it and
+    :data:`HOOK_SPECIMEN`, those after; rows whose ref is not ``present`` dropped."""
+    rows = [r for r in COUPLING_ORDER[coupling] if r[0] >= HOOK_STRUCTURE or present[r[2]]]
+    kinds = [r[0] for r in rows]
+    if kinds.count(HOOK_STRUCTURE) != 1 or kinds.count(HOOK_SPECIMEN) != 1:
+        raise ValueError(f"coupling {coupling!r}: one structure hook, then one specimen hook")
+    hs, hp = kinds.index(HOOK_STRUCTURE), kinds.index(HOOK_SPECIMEN)
+    if hp < hs:
+        raise ValueError(f"coupling {coupling!r}: the specimen hook before the structure's")
+    init = [r for r in rows if r[0] == GET]
+    return init, rows[:hs], rows[hs + 1 : hp], rows[hp + 1 :]
+
+
+def _calls_source(tag: str, parts) -> str:
+    """Python source of the coupling's calls: ``call_args__<tag>(fn, comp, vr, nvr, ptr)``,
+    the tuple of every call's arguments (scalars: numba keeps them in registers, and
+    no array's reference count moves per call), and per part ``calls_<k>__<tag>(T,
+    t, h)``, its calls one after the other at constant positions of that tuple;
+    ``(0, 0, 0)``, or ``(status, role, kind)`` of the call that failed."""
+    args: list[str] = []
+    bodies = []
+    for name, rows in parts:
+        lines = [f"def {name}__{tag}(T, t, h):"]
+        t_arg = "0.0" if name == "calls_init" else "t"
+        for kind, role, ref in rows:
+            k, f = len(args), 3 * role + kind
+            if kind == STEP:
+                args += [f"fn[{f}]", f"comp[{role}]"]
+                lines.append(f"    s = fmi_do_step(T[{k}], T[{k + 1}], {t_arg}, h, 1)")
+            else:
+                args += [f"fn[{f}]", f"comp[{role}]", f"vr[{ref}]", f"nvr[{ref}]", f"ptr[{ref}]"]
+                call = ", ".join(f"T[{j}]" for j in range(k, k + 5))
+                lines.append(f"    s = fmi_real({call})")
+            lines += ["    if s > 1:", f"        return s, {role}, {kind}"]
+        lines.append("    return 0, 0, 0")
+        bodies.append("\n".join(lines))
+    head = f"def call_args__{tag}(fn, comp, vr, nvr, ptr):\n    return ({', '.join(args)},)"
+    return "\n\n".join([head, *bodies]) + "\n"
+
+
+_STEP_FUNCTIONS: dict[tuple, types.FunctionType] = {}
+
+
+def step_function(template, coupling: str, present: Sequence[bool], compiled: bool):
+    """The :func:`step_template` ``template`` for ``coupling``, compiled or interpreted.
+
+    The coupling's calls (:func:`segments`) become straight-line functions
+    generated from :data:`COUPLING_ORDER` (compile-time constants to numba: no
+    table lookup or dispatch per call), bound as the template's ``calls_*``.
+    Compiled, the functions are named by coupling and refs present and claim
+    this file as their source, so numba's on-disk cache keeps one entry for
+    each; made once per process and key.
+    """
+    optional = tuple(bool(present[ref]) for ref in OPTIONAL_REFS)
+    compiled = bool(compiled and COMPILED)
+    key = (template.__name__, coupling, optional, compiled)
+    func = _STEP_FUNCTIONS.get(key)
+    if func is not None:
+        return func
+    tag = coupling.replace("-", "_") + "".join("_" + str(int(p)) for p in optional)
+    ns = dict(globals() if compiled else _py_globals())
+    names = ("calls_init", "calls_0", "calls_1", "calls_2")
+    parts = list(zip(names, segments(coupling, present), strict=True))
+    exec(compile(_calls_source(tag, parts), __file__, "exec"), ns)  # noqa: S102 - from the table
+    for name in ("call_args", *names):
+        fn = ns[f"{name}__{tag}"]
+        ns[name] = njit(cache=True, inline="always")(fn) if compiled else fn
+    func = types.FunctionType(template.__code__, ns, f"{template.__name__}__{tag}")
+    func.__qualname__ = func.__name__
+    if compiled:
+        func = njit(cache=True)(func)
+    _STEP_FUNCTIONS[key] = func
+    return func
 
 
 class Tables:
@@ -250,24 +334,9 @@ class Tables:
             return comps
         return np.array([0 if c is None else int(c.value or 0) for c in comps], np.int64)
 
-    def ops(self, coupling: str, comp) -> list | np.ndarray:
-        """The step's calls in ``coupling``'s order, :data:`OP` values a call (kind,
-        role, function, component, value references, their count, buffer pointer):
-        each call's arguments side by side, not looked up through the role and ref."""
-        out = []
-        for kind, role, ref in zip(*[iter(order_table(coupling, self.present))] * 3, strict=True):
-            if kind >= HOOK_STRUCTURE:
-                out += [kind, 0, 0, 0, 0, 0, 0]
-            elif kind == STEP:
-                out += [kind, role, self.fn[3 * role + STEP], comp[role], 0, 0, 0]
-            else:
-                f = self.fn[3 * role + kind]
-                out += [kind, role, f, comp[role], self.vr[ref], self.nvr[ref], self.ptr[ref]]
-        return np.array(out, np.int64) if self.compiled else out
-
-    def step_function(self, func):
-        """``func`` as this table's kind runs it (compiled, or its interpreted twin)."""
-        return func if self.compiled else interpreted(func)
+    def step_function(self, template, coupling: str):
+        """``template`` for ``coupling`` as this table's kind runs it (:func:`step_function`)."""
+        return step_function(template, coupling, self.present, self.compiled)
 
 
 # ----------------------------------------------------------------------------- the rule
@@ -317,83 +386,53 @@ def fail(res, role, func, status, t):
     res[RES_TIME] = t
 
 
-@inline_kernel
-def exchange(ops, k, t, h, res):
-    """Make the calls ``ops[k:]`` up to the next hook; the index after it, or -1 when a
-    call failed (recorded in ``res``). ``ops``: :meth:`Tables.ops` rows."""
-    nops = len(ops) // OP
-    while k < nops:
-        o = OP * k
-        kind = ops[o]
-        k += 1
-        if kind >= HOOK_STRUCTURE:
-            return k
-        if kind == STEP:
-            s = fmi_do_step(ops[o + 2], ops[o + 3], t, h, 1)
-        else:
-            s = fmi_real(ops[o + 2], ops[o + 3], ops[o + 4], ops[o + 5], ops[o + 6])
-        if s > 1:
-            fail(res, ops[o + 1], kind, s, t)
-            return -1
-    return k
-
-
-@inline_kernel
-def initial_outputs(ops, res):
-    """t_0: every output the coupling reads, after initialisation. False: a call failed."""
-    for k in range(len(ops) // OP):
-        o = OP * k
-        if ops[o] == GET:
-            s = fmi_real(ops[o + 2], ops[o + 3], ops[o + 4], ops[o + 5], ops[o + 6])
-            if s > 1:
-                fail(res, ops[o + 1], GET, s, 0.0)
-                return False
-    return True
-
-
 # ----------------------------------------------------------------------------- one system
 @inline_kernel
-def _read_va(fn, comp, vr, nvr, ptr):
+def _system_args(fn, comp, vr, nvr, ptr):
+    """The arguments of the one-system calls outside the coupling's order, as scalars
+    (see :func:`_calls_source`): S set inputs, S get (v, a), S get a, G doStep, G get."""
+    return (
+        fn[3 * S + SET], comp[S], vr[R_S_IN], nvr[R_S_IN], ptr[R_S_IN],
+        fn[3 * S + GET], comp[S], vr[R_S_VA], nvr[R_S_VA], ptr[R_S_VA],
+        fn[3 * S + GET], comp[S], vr[R_S_A], nvr[R_S_A], ptr[R_S_A],
+        fn[3 * G + STEP], comp[G],
+        fn[3 * G + GET], comp[G], vr[R_G], nvr[R_G], ptr[R_G],
+    )  # fmt: skip
+
+
+@inline_kernel
+def _read_va(X):
     """The structure's v, a (or a) at the inputs just placed. False: a call failed."""
     return (
-        fmi_real(fn[3 * S + SET], comp[S], vr[R_S_IN], nvr[R_S_IN], ptr[R_S_IN]) <= 1
-        and fmi_real(fn[3 * S + GET], comp[S], vr[R_S_VA], nvr[R_S_VA], ptr[R_S_VA]) <= 1
+        fmi_real(X[0], X[1], X[2], X[3], X[4]) <= 1 and fmi_real(X[5], X[6], X[7], X[8], X[9]) <= 1
     )
 
 
 @inline_kernel
-def _diverged(fn, comp, vr, nvr, ptr, buf):
+def _diverged(X, buf):
     """A refused structure step with finite inputs and a non-finite acceleration at
     t_{i-1}: the native engine's instability at step i-1, not an error."""
     return (
         math.isfinite(buf[0])
         and math.isfinite(buf[1])
-        and fmi_real(fn[3 * S + GET], comp[S], vr[R_S_A], nvr[R_S_A], ptr[R_S_A]) <= 1
+        and fmi_real(X[10], X[11], X[12], X[13], X[14]) <= 1
         and not math.isfinite(buf[7])
     )
 
 
 @inline_kernel
-def _ground(fn, comp, vr, nvr, ptr, buf, ag, has_g, i, t, h, res):
-    """a_g at t_i into slot 0: the motion array's, or the GroundMotion FMU's after its step."""
-    if not has_g:
-        buf[0] = ag[i]
-        return True
-    s = fmi_do_step(fn[3 * G + STEP], comp[G], t, h, 1)
+def _ground_fmu(X, t, h):
+    """The GroundMotion FMU's step and its a_g at t_i into slot 0: ``(status, kind)``."""
+    s = fmi_do_step(X[15], X[16], t, h, 1)
     if s > 1:
-        fail(res, G, STEP, s, t)
-        return False
-    s = fmi_real(fn[3 * G + GET], comp[G], vr[R_G], nvr[R_G], ptr[R_G])
-    if s > 1:
-        fail(res, G, GET, s, t)
-        return False
-    return True
+        return s, STEP
+    return fmi_real(X[17], X[18], X[19], X[20], X[21]), GET
 
 
-@fmi_kernel
+@step_template
 def run_system(
-    fn, comp, vr, nvr, ptr, ops, buf, ag, has_g, n, exact, compare, record, limit, h, hist,
-    acc, res,
+    fn, comp, vr, nvr, ptr, buf, ag, has_g, n, exact, compare, record, limit, h, hist, acc,
+    res,
 ):  # fmt: skip
     """One system's run of ``n`` communication points (``CosimSystem.run``).
 
@@ -403,15 +442,15 @@ def run_system(
     ``record`` (v, a pre-filled with NaN), ``res`` the failure, the history
     lengths and the divergence flag (:data:`RES_SIZE`).
     """
-    nops = len(ops) // OP
-    if not initial_outputs(ops, res):
+    T = call_args(fn, comp, vr, nvr, ptr)
+    X = _system_args(fn, comp, vr, nvr, ptr)
+    s, role, kind = calls_init(T, 0.0, h)
+    if s == 0 and has_g:
+        s, role, kind = fmi_real(X[17], X[18], X[19], X[20], X[21]), G, GET
+    if s > 1:
+        fail(res, role, kind, s, 0.0)
         return
-    if has_g:
-        s = fmi_real(fn[3 * G + GET], comp[G], vr[R_G], nvr[R_G], ptr[R_G])
-        if s > 1:
-            fail(res, G, GET, s, 0.0)
-            return
-    else:
+    if not has_g:
         buf[0] = ag[0]
     nx = 0
     nv = 0
@@ -425,28 +464,27 @@ def run_system(
         t = (i - 1) * h
         if record:
             # v, a at t_{i-1} from the inputs just placed: the native engine's state
-            if not _read_va(fn, comp, vr, nvr, ptr):
+            if not _read_va(X):
                 fail(res, S, SET_GET, 2, t)
                 break
             hist[3, nv] = buf[5]
             hist[4, nv] = buf[6]
             nv += 1
-        k = 0
-        while 0 <= k < nops:
-            k = exchange(ops, k, t, h, res)
-        if k < 0:
-            if (
-                res[RES_ROLE] == S
-                and res[RES_FUNC] == STEP
-                and _diverged(fn, comp, vr, nvr, ptr, buf)
-            ):
-                res[RES_ROLE] = -1.0
-                res[RES_DIVERGED] = 1.0
+        # the coupling's calls; the structure's hook (step i-1 counts) between the first
+        # two, the specimen's (the check below) after the second
+        s, role, kind = calls_0(T, t, h)
+        if s == 0:
+            commit(acc, 0)
+            s, role, kind = calls_1(T, t, h)
+        if s > 1:
+            if role == S and kind == STEP and _diverged(X, buf):
                 acc[0, STABLE] = 0.0
                 acc[0, STEPS] = i
+                res[RES_DIVERGED] = 1.0
                 completed = False
+            else:
+                fail(res, role, kind, s, t)
             break
-        commit(acc, 0)
         x = buf[3]
         xm = buf[4]
         r = buf[1]
@@ -460,20 +498,31 @@ def run_system(
             completed = False
             if record:
                 # v, a of the failed step, as the native engine records them
-                if not _ground(fn, comp, vr, nvr, ptr, buf, ag, has_g, i, t, h, res):
+                if not has_g:
+                    buf[0] = ag[i]
+                elif _ground_fmu(X, t, h)[0] > 1:
                     fail(res, G, STEP_GET, 2, t)
                     break
-                if _read_va(fn, comp, vr, nvr, ptr):
+                if _read_va(X):
                     hist[3, nv] = buf[5]
                     hist[4, nv] = buf[6]
                     nv += 1
             break
-        # a_g at t_i for the structure's next step
-        if not _ground(fn, comp, vr, nvr, ptr, buf, ag, has_g, i, t, h, res):
+        s, role, kind = calls_2(T, t, h)
+        if s > 1:
+            fail(res, role, kind, s, t)
             break
+        # a_g at t_i for the structure's next step
+        if not has_g:
+            buf[0] = ag[i]
+        else:
+            s, kind = _ground_fmu(X, t, h)
+            if s > 1:
+                fail(res, G, kind, s, t)
+                break
     if res[RES_ROLE] < 0 and completed:
         # the last step's acceleration (the native engine checks it too)
-        if not _read_va(fn, comp, vr, nvr, ptr):
+        if not _read_va(X):
             fail(res, S, SET_GET, 2, (n - 1) * h)
         else:
             if record:
@@ -589,10 +638,23 @@ def attend(acc, energy, lengths, starts, i, fin, nfin, fn, comp, lane_vr, one, p
     return nfin
 
 
-@fmi_kernel
+@inline_kernel
+def _restart_lanes(fn, comp, vr, nvr, ptr, flags, t, res):
+    """Every FMU restarted its lanes at this step: their restart flags back to 0."""
+    flags[:] = 0.0
+    for role in range(3):
+        ref = R_RESTART + role
+        s = fmi_real(fn[3 * role + SET], comp[role], vr[ref], nvr[ref], ptr[ref])
+        if s > 1:
+            fail(res, role, SET, s, t)
+            return False
+    return True
+
+
+@step_template
 def run_lanes(
-    fn, comp, vr, nvr, ptr, ops, buf, flags, acc, energy, lengths, starts, compare, lim,
-    AG, EX, REC, base, i, h, restarting, fin, res, lane_vr, one, p_out, out,
+    fn, comp, vr, nvr, ptr, buf, flags, acc, energy, lengths, starts, compare, lim, AG, EX,
+    REC, base, i, h, restarting, fin, res, lane_vr, one, p_out, out,
 ):  # fmt: skip
     """Steps i + 1, i + 2, ... of L lanes, until a motion block is used up
     (:data:`STOP_BLOCK`), runs ended at a step (:data:`STOP_FINISHED`: ``fin[:nfin]``
@@ -600,50 +662,51 @@ def run_lanes(
     ``nfin`` and the pending restart go into ``res``.
     """
     L = acc.shape[0]
-    nops = len(ops) // OP
     size = AG.shape[1]
+    T = call_args(fn, comp, vr, nvr, ptr)
     nfin = 0
     failed = False
     while i + 1 - base < size:
         i += 1
         t = (i - 1) * h
-        k = 0
-        while 0 <= k < nops:
-            k = exchange(ops, k, t, h, res)
-            if k < 0:
+        row = i - base
+        s, role, kind = calls_0(T, t, h)
+        if s > 1:
+            fail(res, role, kind, s, t)
+            failed = True
+            break
+        if after_structure(buf, acc, lengths, starts, REC, row, i, L):
+            nfin = attend(acc, energy, lengths, starts, i, fin, nfin, fn, comp, lane_vr, one,
+                          p_out, out)  # fmt: skip
+            if nfin < 0:
+                fail(res, out[1], GET, -1 - nfin, t)
                 failed = True
                 break
-            hook = ops[OP * (k - 1)]
-            attention = 0
-            if hook == HOOK_STRUCTURE:
-                attention = after_structure(buf, acc, lengths, starts, REC, i - base, i, L)
-            elif hook == HOOK_SPECIMEN:
-                if restarting:
-                    # every FMU restarted its lanes at this step: back to 0
-                    flags[:] = 0.0
-                    for role in range(3):
-                        ref = R_RESTART + role
-                        s = fmi_real(fn[3 * role + SET], comp[role], vr[ref], nvr[ref], ptr[ref])
-                        if s > 1:
-                            fail(res, role, SET, s, t)
-                            failed = True
-                            break
-                    if failed:
-                        break
-                    restarting = False
-                attention = after_specimen(buf, acc, EX, i - base, compare, lim, starts, i, L)
-            if attention:
-                nfin = attend(
-                    acc, energy, lengths, starts, i, fin, nfin, fn, comp, lane_vr, one, p_out,
-                    out,
-                )  # fmt: skip
-                if nfin < 0:
-                    fail(res, out[1], GET, -1 - nfin, t)
-                    failed = True
-                    break
-        if failed or nfin > 0:
+        s, role, kind = calls_1(T, t, h)
+        if s > 1:
+            fail(res, role, kind, s, t)
+            failed = True
             break
-        _lane_ground(buf, AG, i - base, L)
+        if restarting:
+            if not _restart_lanes(fn, comp, vr, nvr, ptr, flags, t, res):
+                failed = True
+                break
+            restarting = False
+        if after_specimen(buf, acc, EX, row, compare, lim, starts, i, L):
+            nfin = attend(acc, energy, lengths, starts, i, fin, nfin, fn, comp, lane_vr, one,
+                          p_out, out)  # fmt: skip
+            if nfin < 0:
+                fail(res, out[1], GET, -1 - nfin, t)
+                failed = True
+                break
+        s, role, kind = calls_2(T, t, h)
+        if s > 1:
+            fail(res, role, kind, s, t)
+            failed = True
+            break
+        if nfin > 0:
+            break
+        _lane_ground(buf, AG, row, L)
     res[RES_I] = i
     res[RES_NFIN] = nfin if nfin > 0 else 0
     res[RES_RESTARTING] = 1.0 if restarting else 0.0
@@ -667,10 +730,9 @@ __all__ = [
     "check",
     "commit",
     "fmi_do_step",
-    "fmi_kernel",
     "fmi_real",
-    "interpreted",
-    "order_table",
     "run_lanes",
     "run_system",
+    "segments",
+    "step_function",
 ]
