@@ -159,19 +159,20 @@ def lane_figures(lane_counts, duration, reps, native=True) -> dict:
         row["master_py_us"] = 1e6 * t_master / (L * n)
         # the master alone, compiled loop: C no-op FMI functions at the same addresses
         if noop is not None and lane_master._compiled_default():
-            plan_of = lane_master.LaneCosim._compiled_plan
+            tables_of = lane_master.LaneCosim._tables
 
-            def noop_plan(self, plan_of=plan_of):
-                steps, fn, vr, nvr = plan_of(self)
-                fn = np.array([noop] * 3, np.int64)
-                return steps, fn, vr, nvr
+            def noop_tables(self, compiled, tables_of=tables_of):
+                tables = tables_of(self, compiled)
+                if tables.compiled:  # fn by role: set, get, doStep (steploop.Tables)
+                    tables.fn[:9] = [noop[0], noop[2], noop[1]] * 3
+                return tables
 
             cosim.configure(syst)
-            lane_master.LaneCosim._compiled_plan = noop_plan
+            lane_master.LaneCosim._tables = noop_tables
             try:
                 t_cc = best(lambda c=cosim, m=motions, lim=limits: c.run(m, None, lim), reps)
             finally:
-                lane_master.LaneCosim._compiled_plan = plan_of
+                lane_master.LaneCosim._tables = tables_of
             row["master_us"] = 1e6 * t_cc / (L * n)
         out[L] = row
     return out

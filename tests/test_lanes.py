@@ -75,17 +75,17 @@ def master_loop(request, monkeypatch):
         pytest.skip("numba is not available")
     monkeypatch.setattr(lane_master.LaneCosim, "compiled", compiled)
     calls = []
-    if compiled:
-        real = lane_master._get_lane_steps
+    real = lane_master.LaneCosim._tables
 
-        def spy():
-            calls.append(1)
-            return real()
+    def spy(self, flag):
+        tables = real(self, flag)
+        calls.append(tables.compiled)
+        return tables
 
-        monkeypatch.setattr(lane_master, "_get_lane_steps", spy)
+    monkeypatch.setattr(lane_master.LaneCosim, "_tables", spy)
     yield request.param
-    # the compiled loop really ran (not the Python fallback)
-    assert bool(calls) == compiled
+    # the compiled step really ran (not the interpreted fallback), or the interpreted one
+    assert calls and set(calls) == {compiled}
 
 
 def system(ag, f, preset, actuator, integrator="CR", zeta=0.03, uy=0.01):

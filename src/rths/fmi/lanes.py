@@ -5,17 +5,18 @@ The lane FMUs (``Structure-L<L>.fmu``, ``Actuator-L<L>.fmu``,
 independent substructures; one FMI call moves the values of every lane. The
 master :class:`LaneCosim` runs L :class:`~rths.simulation.system.System` s
 (different motions, record lengths, structures, specimens, actuators) in
-the Gauss-Seidel order of :meth:`rths.fmi.master.CosimSystem._loop`::
+the Gauss-Seidel order of the single master::
 
     Structure-L (r_i, a_g,i of every lane)  -> x_{i+1}
     Actuator-L  (x_{i+1})                   -> x_m,{i+1}
     Specimen-L  (x_m,{i+1})                 -> r_{i+1}, z_{i+1}
 
-nine FMI calls per communication step whatever L. The summaries and the
-stability rule are the single master's, lane by lane, so every lane equals
-the native engine's run bit for bit. Their per-step bookkeeping (peaks,
-error sums, the stability checks) is two compiled functions over the lanes
-(:func:`_after_structure`, :func:`_after_specimen`), not a Python loop.
+nine FMI calls per communication step whatever L. The steps are the shared
+step of :mod:`rths.fmi.steploop` (:func:`~rths.fmi.steploop.run_lanes`, compiled
+or interpreted, the same calls and the same commit and stability rule as one
+system's :func:`~rths.fmi.steploop.run_system`, lane by lane), so every lane
+equals the native engine's run bit for bit; this module keeps the lanes busy
+(jobs, restarts, motion blocks) between the step's returns.
 
 A lane whose record is shorter than the longest one is finished at its own
 length: its summary (and hysteretic energy) is frozen there, and the FMUs go
@@ -41,279 +42,21 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import RthsInputError
-from ..physics._kernel import kernel
+from ..physics import _kernel
 from ..simulation.engine import SUMMARY_FIELDS, RawRun
 from ..simulation.system import System
-from . import compiled as _compiled
+from . import steploop
 from .engine import fmu_parameters
 from .instance import CosimError, FmuInstance
 from .lanes_build import ensure_lane_fmus, require_lanes
 
 _F64 = ctypes.c_double
 
-# columns of the per-lane accumulator table
-(
-    _PEAK_X, _PEAK_XM, _PEAK_R, _PEAK_Z, _MAX_ERR, _SUM_E2, _SUM_X2,
-    _CX, _CXM, _CR, _CZ, _CE, _CEX, _STABLE, _STEPS, _ACTIVE, _FLAG,
-) = range(17)  # fmt: skip
-_COLUMNS = 17
-#: _FLAG values: the lane needs the Python side at this step
-_NAN_X, _FINISHED = 1.0, 2.0
-
-
-@kernel
-def _commit(acc, lane):
-    """The structure stepped: the acceleration at t_{i-1} was finite, step i-1 counts."""
-    if acc[lane, _CX] > acc[lane, _PEAK_X]:
-        acc[lane, _PEAK_X] = acc[lane, _CX]
-    if acc[lane, _CXM] > acc[lane, _PEAK_XM]:
-        acc[lane, _PEAK_XM] = acc[lane, _CXM]
-    if acc[lane, _CR] > acc[lane, _PEAK_R]:
-        acc[lane, _PEAK_R] = acc[lane, _CR]
-    if acc[lane, _CZ] > acc[lane, _PEAK_Z]:
-        acc[lane, _PEAK_Z] = acc[lane, _CZ]
-    ce = acc[lane, _CE]
-    if ce > acc[lane, _MAX_ERR]:
-        acc[lane, _MAX_ERR] = ce
-    acc[lane, _SUM_E2] += ce * ce
-    acc[lane, _SUM_X2] += acc[lane, _CEX]
-
-
-@kernel
-def _after_structure(buf, acc, lengths, starts, rec, row, i, lanes):
-    """After the structure's step t_{i-1} -> t_i: commit step i-1, finish lanes at their end.
-
-    Every active lane's x goes into column ``row`` of ``rec`` (the block's recorded
-    displacements, kept for the lanes whose job records).
-
-    Returns the number of lanes flagged for the Python side (a NaN
-    displacement: a diverged structure; a lane finished: read its energy).
-    """
-    attention = 0
-    x0 = 3 * lanes
-    for lane in range(lanes):
-        if acc[lane, _ACTIVE] == 0.0:
-            continue
-        x = buf[x0 + lane]
-        rec[lane, row] = x
-        if x != x:
-            acc[lane, _FLAG] = _NAN_X
-            attention += 1
-            continue
-        _commit(acc, lane)
-        if i - starts[lane] == lengths[lane]:
-            # the last step's acceleration (at t_{n-1}) was finite: done, stable
-            acc[lane, _ACTIVE] = 0.0
-            acc[lane, _STEPS] = lengths[lane]
-            acc[lane, _FLAG] = _FINISHED
-            attention += 1
-    return attention
-
-
-@kernel
-def _after_specimen(buf, acc, exact, row, compare, limits, starts, i, lanes):
-    """After the specimen's step: the stability check of step i, its values pending."""
-    attention = 0
-    for lane in range(lanes):
-        if acc[lane, _ACTIVE] == 0.0:
-            continue
-        x = buf[3 * lanes + lane]
-        xm = buf[4 * lanes + lane]
-        r = buf[lanes + lane]
-        if not (abs(x) <= limits[lane] and abs(r) < math.inf):
-            acc[lane, _STABLE] = 0.0
-            acc[lane, _STEPS] = i - starts[lane] + 1
-            acc[lane, _ACTIVE] = 0.0
-            acc[lane, _FLAG] = _FINISHED
-            attention += 1
-            continue
-        acc[lane, _CX] = abs(x)
-        acc[lane, _CXM] = abs(xm)
-        acc[lane, _CR] = abs(r)
-        acc[lane, _CZ] = abs(buf[2 * lanes + lane])
-        if compare[lane] != 0.0:
-            xe = exact[lane, row]
-            acc[lane, _CE] = abs(x - xe)
-            acc[lane, _CEX] = xe * xe
-    return attention
-
-
-# ----------------------------------------------------------------------------- compiled loop
-# How a call of the compiled step loop ended: a motion block is used up (the
-# master refills it), runs ended at this step (the master hands them back and
-# restarts lanes), an FMI call failed.
-_STOP_BLOCK, _STOP_FINISHED, _STOP_FAILED = 0, 1, 2
-# the integer results: the last completed step, finished lanes, a pending
-# restart, the failure's role, function and status
-_R_I, _R_NFIN, _R_RESTARTING, _R_ROLE, _R_FUNC, _R_STATUS = range(6)
-_ROLES = ("structure", "actuator", "specimen")
-_FUNCS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
-_SET, _STEP, _GET = range(3)
-
 
 def _compiled_default() -> bool:
-    """Whether :class:`LaneCosim` steps with the compiled loop unless told otherwise."""
-    from ..physics import _kernel
-
-    return _compiled.AVAILABLE and not _kernel.PURE_PYTHON
-
-
-def _get_lane_steps():
-    """The compiled step loop (compiled on first use, cached on disk)."""
-    if _lane_steps is None:
-        raise ImportError("numba is not available")
-    return _lane_steps
-
-
-_lane_steps = None
-if _compiled.AVAILABLE:
-    # module-level functions: numba's on-disk cache finds them in every process
-    # (a closure would be compiled again by each)
-    from numba import njit
-
-    from .compiled import _fmi2_do_step, _fmi2_real
-
-    @njit(cache=True)
-    def _attend_compiled(
-        acc, energy, lengths, starts, i, fin, nfin, gS, cS, gP, cP, vr_acc, vr_en, out
-    ):
-        """:meth:`LaneCosim._attend` compiled; returns the new ``nfin`` or -1 - status."""
-        p_out = out.ctypes.data
-        for lane in range(acc.shape[0]):
-            flag = acc[lane, _FLAG]
-            if flag == 0.0:
-                continue
-            acc[lane, _FLAG] = 0.0
-            local = i - int(starts[lane])
-            if flag == _NAN_X:
-                s = _fmi2_real(gS, cS, vr_acc.ctypes.data + 4 * lane, 1, p_out)
-                if s > 1:
-                    out[1] = 0.0  # the structure failed
-                    return -1 - s
-                if not abs(out[0]) < math.inf:
-                    acc[lane, _STABLE] = 0.0
-                    acc[lane, _STEPS] = local
-                    acc[lane, _ACTIVE] = 0.0
-                else:
-                    _commit(acc, lane)
-                    if local == lengths[lane]:
-                        acc[lane, _STEPS] = lengths[lane]
-                        acc[lane, _ACTIVE] = 0.0
-                    else:
-                        continue
-            s = _fmi2_real(gP, cP, vr_en.ctypes.data + 4 * lane, 1, p_out)
-            if s > 1:
-                out[1] = 2.0  # the specimen failed
-                return -1 - s
-            energy[lane] = out[0]
-            fin[nfin] = lane
-            nfin += 1
-        return nfin
-
-    @njit(cache=True)
-    def _lane_steps(
-        fn, comp, vr, nvr, buf, flags, acc, energy, lengths, starts, compare, lim,
-        AG, EX, REC, base, i, h, restarting, fin, res, vr_acc, vr_en, out, lanes,
-    ):  # fmt: skip
-        """Steps i + 1, i + 2, ... of :meth:`LaneCosim._loop_python`, until a block is used up,
-        runs ended at a step, or an FMI call failed (see :func:`_loop_compiled`).
-
-        fn[3, 3] int64   set/doStep/get addresses of Structure, Actuator, Specimen
-        comp[3] int64    their component pointers
-        vr[9], nvr[9]    value-reference arrays (addresses) and lengths: S in, S x,
-                         A in, A out, P in, P out, then the three restart blocks
-        """
-        L = lanes
-        b = buf.ctypes.data
-        p0, p1, p3, p4 = b, b + 8 * L, b + 24 * L, b + 32 * L
-        pf = flags.ctypes.data
-        sS, dS, gS = fn[0, 0], fn[0, 1], fn[0, 2]
-        sA, dA, gA = fn[1, 0], fn[1, 1], fn[1, 2]
-        sP, dP, gP = fn[2, 0], fn[2, 1], fn[2, 2]
-        cS, cA, cP = comp[0], comp[1], comp[2]
-        size = AG.shape[1]
-        nfin = 0
-        role, func, status = -1, 0, 0
-        while True:
-            if i + 1 - base >= size:
-                break
-            i += 1
-            t = (i - 1) * h
-            s = _fmi2_real(sS, cS, vr[0], nvr[0], p0)
-            if s > 1:
-                role, func, status = 0, _SET, s
-                break
-            s = _fmi2_do_step(dS, cS, t, h, 1)
-            if s > 1:
-                role, func, status = 0, _STEP, s
-                break
-            s = _fmi2_real(gS, cS, vr[1], nvr[1], p3)
-            if s > 1:
-                role, func, status = 0, _GET, s
-                break
-            if _after_structure(buf, acc, lengths, starts, REC, i - base, i, L):
-                nfin = _attend_compiled(acc, energy, lengths, starts, i, fin, nfin, gS, cS, gP, cP,
-                              vr_acc, vr_en, out)  # fmt: skip
-                if nfin < 0:
-                    role, func, status = int(out[1]), _GET, -1 - nfin
-                    break
-            s = _fmi2_real(sA, cA, vr[2], nvr[2], p3)
-            if s > 1:
-                role, func, status = 1, _SET, s
-                break
-            s = _fmi2_do_step(dA, cA, t, h, 1)
-            if s > 1:
-                role, func, status = 1, _STEP, s
-                break
-            s = _fmi2_real(gA, cA, vr[3], nvr[3], p4)
-            if s > 1:
-                role, func, status = 1, _GET, s
-                break
-            s = _fmi2_real(sP, cP, vr[4], nvr[4], p4)
-            if s > 1:
-                role, func, status = 2, _SET, s
-                break
-            s = _fmi2_do_step(dP, cP, t, h, 1)
-            if s > 1:
-                role, func, status = 2, _STEP, s
-                break
-            s = _fmi2_real(gP, cP, vr[5], nvr[5], p1)
-            if s > 1:
-                role, func, status = 2, _GET, s
-                break
-            if restarting:
-                # every FMU restarted its lanes at this step: back to 0
-                flags[:] = 0.0
-                for k in range(3):
-                    s = _fmi2_real(fn[k, 0], comp[k], vr[6 + k], nvr[6 + k], pf)
-                    if s > 1:
-                        role, func, status = k, _SET, s
-                        break
-                if role >= 0:
-                    break
-                restarting = False
-            if _after_specimen(buf, acc, EX, i - base, compare, lim, starts, i, L):
-                nfin = _attend_compiled(acc, energy, lengths, starts, i, fin, nfin, gS, cS, gP, cP,
-                              vr_acc, vr_en, out)  # fmt: skip
-                if nfin < 0:
-                    role, func, status = int(out[1]), _GET, -1 - nfin
-                    break
-            if nfin > 0:
-                break
-            row = i - base
-            for lane in range(L):
-                buf[lane] = AG[lane, row]
-        res[_R_I] = i
-        res[_R_NFIN] = nfin if nfin > 0 else 0
-        res[_R_RESTARTING] = 1 if restarting else 0
-        res[_R_ROLE] = role
-        res[_R_FUNC] = func
-        res[_R_STATUS] = status
-        if role >= 0:
-            return _STOP_FAILED
-        if nfin > 0:
-            return _STOP_FINISHED
-        return _STOP_BLOCK
+    """Whether :class:`LaneCosim` steps with the compiled step unless told otherwise."""
+    # PURE_PYTHON read now: a test may set it after the import
+    return steploop.COMPILED and not _kernel.PURE_PYTHON
 
 
 class LaneCosim:
@@ -327,9 +70,9 @@ class LaneCosim:
         L of these FMUs.
     """
 
-    #: True: step with the numba-compiled loop (:func:`_lane_steps`) when the
-    #: instances' FMI functions are C functions; False: the Python loop; None: the
-    #: compiled loop when numba is there (and ``RTHS_PURE_PYTHON`` is not set)
+    #: True: step with the numba-compiled :func:`rths.fmi.steploop.run_lanes` when the
+    #: instances' FMI functions are C functions; False: its interpreted twin; None:
+    #: compiled when numba is there (and ``RTHS_PURE_PYTHON`` is not set)
     compiled: bool | None = None
 
     def __init__(self, fmus: Mapping[str, str | os.PathLike], lanes: int):
@@ -516,8 +259,8 @@ class LaneCosim:
         compare[lane] = 0.0 if xe is None else 1.0
         lim[lane] = float(limit)
         acc[lane] = 0.0
-        acc[lane, _STABLE] = 1.0
-        acc[lane, _ACTIVE] = 1.0
+        acc[lane, steploop.STABLE] = 1.0
+        acc[lane, steploop.ACTIVE] = 1.0
         energy[lane] = 0.0
         blocks.set_lane(lane, ag, xe, start, job.record)
         self._done[lane] = job.done
@@ -529,7 +272,7 @@ class LaneCosim:
             np.zeros(L),  # starts: the global step of each lane's local step 0
             np.zeros(L),  # compare
             np.full(L, math.inf),  # limits
-            np.zeros((L, _COLUMNS)),
+            np.zeros((L, steploop.COLUMNS)),
             np.zeros(L),  # energy
         )
         self._state += (_Blocks(L, self._state[1]),)
@@ -539,15 +282,15 @@ class LaneCosim:
         _, _, _, _, acc, energy, _ = self._state
         row = acc[lane]
         return {
-            "steps": int(row[_STEPS]),
-            "stable": bool(row[_STABLE]),
-            "peak_displacement": float(row[_PEAK_X]),
-            "peak_measured_displacement": float(row[_PEAK_XM]),
-            "peak_restoring_force": float(row[_PEAK_R]),
-            "peak_hysteretic": float(row[_PEAK_Z]),
-            "max_abs_error": float(row[_MAX_ERR]),
-            "sum_sq_error": float(row[_SUM_E2]),
-            "sum_sq_exact": float(row[_SUM_X2]),
+            "steps": int(row[steploop.STEPS]),
+            "stable": bool(row[steploop.STABLE]),
+            "peak_displacement": float(row[steploop.PEAK_X]),
+            "peak_measured_displacement": float(row[steploop.PEAK_XM]),
+            "peak_restoring_force": float(row[steploop.PEAK_R]),
+            "peak_hysteretic": float(row[steploop.PEAK_Z]),
+            "max_abs_error": float(row[steploop.MAX_ERR]),
+            "sum_sq_error": float(row[steploop.SUM_E2]),
+            "sum_sq_exact": float(row[steploop.SUM_X2]),
             "energy_state": float(energy[lane]),
         }
 
@@ -596,175 +339,86 @@ class LaneCosim:
                 ) from None
         self._params[lane] = new
 
+    def _tables(self, compiled: bool) -> steploop.Tables:
+        """The step's tables (:class:`rths.fmi.steploop.Tables`): compiled when asked
+        for and the instances' FMI functions are C functions, else interpreted."""
+        refs = [None] * steploop.N_REFS
+        pointers = [None] * steploop.N_REFS
+        for ref, vrs, slot in (
+            (steploop.R_S_IN, self._vr_s_in, 0),
+            (steploop.R_S_X, self._vr_s_x, 3),
+            (steploop.R_A_IN, self._vr_a_in, 3),
+            (steploop.R_A_OUT, self._vr_a_out, 4),
+            (steploop.R_P_IN, self._vr_p_in, 4),
+            (steploop.R_P_OUT, self._vr_p_out, 1),
+        ):
+            refs[ref], pointers[ref] = vrs, self._ptr[slot]
+        for role, vrs in enumerate(self._vr_restart):
+            refs[steploop.R_RESTART + role] = vrs
+            pointers[steploop.R_RESTART + role] = self._p_flags
+        roles = [*self.instances, None]
+        if compiled and steploop.COMPILED:
+            try:
+                return steploop.Tables(roles, refs, pointers, True)
+            except (TypeError, ctypes.ArgumentError):
+                pass  # an FMI function replaced by a Python one: interpreted
+        return steploop.Tables(roles, refs, pointers, False)
+
     def _loop(self, next_job, outbox):
-        """The step loop: compiled when it can be (:attr:`compiled`), else in Python."""
-        compiled = _compiled_default() if self.compiled is None else self.compiled
-        plan = self._compiled_plan() if compiled else None
-        if plan is None:
-            return self._loop_python(next_job, outbox)
-        return self._loop_compiled(next_job, outbox, plan)
-
-    def _compiled_plan(self):
-        """The compiled loop's fixed arguments, or None when an instance's FMI functions
-        are not C functions (e.g. replaced by Python ones) or numba is missing."""
-        if not _compiled_default():
-            return None
-        try:
-            fn = np.array(
-                [
-                    [ctypes.cast(f, ctypes.c_void_p).value or 0 for f in
-                     (inst.set_real, inst.do_step, inst.get_real)]
-                    for inst in self.instances
-                ],
-                np.int64,
-            )  # fmt: skip
-            steps = _get_lane_steps()
-        except (TypeError, ctypes.ArgumentError, ImportError):
-            return None
-        if not fn.all():
-            return None
-        refs = [self._vr_s_in, self._vr_s_x, self._vr_a_in, self._vr_a_out,
-                self._vr_p_in, self._vr_p_out, *self._vr_restart]  # fmt: skip
-        vr = np.array([ctypes.addressof(array) for array, _ in refs], np.int64)
-        nvr = np.array([size.value for _, size in refs], np.int64)
-        return steps, fn, vr, nvr
-
-    def _start(self):
-        """What both loops do first: refuse failed instances, read the outputs after
-        initialisation (t_0), load the first motion block and a_g(t_0).
-
-        Returns the block's ``(AG, EX, base)``.
-        """
+        """The lanes' steps through :func:`rths.fmi.steploop.run_lanes` (compiled when it
+        can be, :attr:`compiled`), which returns when runs ended at a step (their
+        ``done`` is called here, lanes restart), a motion block is used up, or an FMI
+        call failed (raised here)."""
         if any(inst.failed for inst in self.instances):
             raise CosimError("configure() the lanes again after a failure")
-        self._finished.clear()
-        for inst, (vrs, n), slot in (
-            (self.structure, self._vr_s_x, 3),
-            (self.actuator, self._vr_a_out, 4),
-            (self.specimen, self._vr_p_out, 1),
-        ):
-            if (s := inst.get_real(inst.component, vrs, n, self._ptr[slot])) > 1:
-                raise inst.fail("fmi2GetReal", s, 0.0)
-        AG, EX, base = self._state[-1].fill(0)
-        self.buffer[: self.lanes] = AG[:, 0]
-        return AG, EX, base
-
-    def _loop_compiled(self, next_job, outbox, plan):
-        """:meth:`_loop_python` with its steps compiled (:func:`_lane_steps`).
-
-        The compiled function makes the steps, with the same calls, bookkeeping
-        and attention to flagged lanes in the same order, until runs end at a
-        step (then this method hands them back and restarts lanes, as the
-        Python loop does), a motion block is used up, or an FMI call fails.
-        """
-        lane_steps, fn, vr, nvr = plan
+        tables = self._tables(_compiled_default() if self.compiled is None else self.compiled)
+        step = tables.step_function(steploop.run_lanes, "gauss-seidel")
         L = self.lanes
         buf = self.buffer
         lengths, starts, compare, lim, acc, energy, blocks = self._state
-        flags = self._flags
-        h = self.dt
         finished = self._finished
-        AG, EX, base = self._start()
-        REC = blocks.rec
-        comp = np.array([int(inst.component.value or 0) for inst in self.instances], np.int64)
+        finished.clear()
+        AG, EX, base = blocks.fill(0)
+        buf[:L] = AG[:, 0]
         fin = np.zeros(L, np.int64)
-        res = np.zeros(6, np.int64)
-        out = np.zeros(2)
-        ag_slot = buf[:L]
+        res = np.zeros(steploop.RES_SIZE)
+        res[steploop.RES_ROLE] = -1.0
+        out = np.zeros(2)  # a flagged lane's value read, the role of a failed read
+        if tables.compiled:
+            lane_vr = np.concatenate([self._vr_acc, self._vr_energy])
+            vrs = lane_vr.ctypes.data + 4 * np.arange(2 * L, dtype=np.int64)
+            one, p_out = 1, out.ctypes.data
+        else:
+            lane_vr = np.concatenate([self._vr_acc, self._vr_energy]).astype(np.uint32)
+            u32 = ctypes.POINTER(ctypes.c_uint32)
+            vrs = [ctypes.cast(lane_vr.ctypes.data + 4 * k, u32) for k in range(2 * L)]
+            one, p_out = ctypes.c_size_t(1), out.ctypes.data_as(ctypes.POINTER(_F64))
+        comp = tables.components()
         restarting = False
         i = 0
         while True:
-            stop = lane_steps(
-                fn, comp, vr, nvr, buf, flags, acc, energy, lengths, starts, compare, lim,
-                AG, EX, REC, base, i, h, restarting, fin, res, self._vr_acc, self._vr_energy,
-                out, L,
+            stop = step(
+                tables.fn, comp, tables.vr, tables.nvr, tables.ptr, buf, self._flags, acc,
+                energy, lengths, starts, compare, lim, AG, EX, blocks.rec, base, i, self.dt,
+                restarting, fin, res, vrs, one, p_out, out,
             )  # fmt: skip
-            i = int(res[_R_I])
-            restarting = bool(res[_R_RESTARTING])
-            if stop == _STOP_FAILED:
-                inst = self.instances[int(res[_R_ROLE])]
-                raise inst.fail(_FUNCS[int(res[_R_FUNC])], int(res[_R_STATUS]), (i - 1) * h)
-            if stop == _STOP_BLOCK:
+            i = int(res[steploop.RES_I])
+            restarting = bool(res[steploop.RES_RESTARTING])
+            if stop == steploop.STOP_FAILED:
+                inst = self.instances[int(res[steploop.RES_ROLE])]
+                func = steploop.FUNCTIONS[int(res[steploop.RES_FUNC])]
+                raise inst.fail(func, int(res[steploop.RES_STATUS]), float(res[steploop.RES_TIME]))
+            if stop == steploop.STOP_BLOCK:
                 AG, EX, base = blocks.fill(i + 1)
                 continue
-            finished.extend(int(lane) for lane in fin[: int(res[_R_NFIN])])
+            finished.extend(int(lane) for lane in fin[: int(res[steploop.RES_NFIN])])
             restarting = self._next_runs(next_job, i, base)
             while outbox:
                 yield outbox.pop(0)
-            if not restarting and not acc[:, _ACTIVE].any():
+            if not restarting and not acc[:, steploop.ACTIVE].any():
                 self.global_steps = i  # what a benchmark reads: steps of the loop
                 break
-            ag_slot[:] = AG[:, i - base]
-
-    def _loop_python(self, next_job, outbox):
-        S, A, P = self.structure, self.actuator, self.specimen
-        L = self.lanes
-        buf = self.buffer
-        lengths, starts, compare, lim, acc, energy, blocks = self._state
-        p0, p1, _, p3, p4 = self._ptr
-        cS, cA, cP = S.component, A.component, P.component
-        sS, dS, gS = S.set_real, S.do_step, S.get_real
-        sA, dA, gA = A.set_real, A.do_step, A.get_real
-        sP, dP, gP = P.set_real, P.do_step, P.get_real
-        vSin, nSin = self._vr_s_in
-        vSx, nSx = self._vr_s_x
-        vAin, nAin = self._vr_a_in
-        vAout, nAout = self._vr_a_out
-        vPin, nPin = self._vr_p_in
-        vPout, nPout = self._vr_p_out
-        restarts = [(inst, *self._vr_restart[k]) for k, inst in enumerate(self.instances)]
-        flags, p_flags = self._flags, self._p_flags
-        h = self.dt
-        after_structure, after_specimen = _after_structure, _after_specimen
-        finished = self._finished
-        AG, EX, base = self._start()
-        REC = blocks.rec
-        ag_slot = buf[:L]
-        size = blocks.size
-        restarting = False
-        i = 0
-        while True:
-            i += 1
-            t = (i - 1) * h
-            if i - base >= size:
-                AG, EX, base = blocks.fill(i)
-            if (s := sS(cS, vSin, nSin, p0)) > 1:
-                raise S.fail("fmi2SetReal", s, t)
-            if (s := dS(cS, t, h, 1)) > 1:
-                raise S.fail("fmi2DoStep", s, t)
-            if (s := gS(cS, vSx, nSx, p3)) > 1:
-                raise S.fail("fmi2GetReal", s, t)
-            if after_structure(buf, acc, lengths, starts, REC, i - base, i, L):
-                self._attend(acc, energy, lengths, starts, i)
-            if (s := sA(cA, vAin, nAin, p3)) > 1:
-                raise A.fail("fmi2SetReal", s, t)
-            if (s := dA(cA, t, h, 1)) > 1:
-                raise A.fail("fmi2DoStep", s, t)
-            if (s := gA(cA, vAout, nAout, p4)) > 1:
-                raise A.fail("fmi2GetReal", s, t)
-            if (s := sP(cP, vPin, nPin, p4)) > 1:
-                raise P.fail("fmi2SetReal", s, t)
-            if (s := dP(cP, t, h, 1)) > 1:
-                raise P.fail("fmi2DoStep", s, t)
-            if (s := gP(cP, vPout, nPout, p1)) > 1:
-                raise P.fail("fmi2GetReal", s, t)
-            if restarting:
-                # every FMU restarted its lanes at this step: back to 0
-                flags[:] = 0.0
-                for inst, vr, n in restarts:
-                    if (s := inst.set_real(inst.component, vr, n, p_flags)) > 1:
-                        raise inst.fail("fmi2SetReal", s, t)
-                restarting = False
-            if after_specimen(buf, acc, EX, i - base, compare, lim, starts, i, L):
-                self._attend(acc, energy, lengths, starts, i)
-            if finished:
-                restarting = self._next_runs(next_job, i, base)
-                while outbox:
-                    yield outbox.pop(0)
-                if not restarting and not acc[:, _ACTIVE].any():
-                    self.global_steps = i  # what a benchmark reads: steps of the loop
-                    break
-            ag_slot[:] = AG[:, i - base]
+            buf[:L] = AG[:, i - base]
 
     def _next_runs(self, next_job, i, base) -> bool:
         """Hand the runs finished at global step ``i`` back; restart their lanes with new jobs.
@@ -810,33 +464,6 @@ class LaneCosim:
                 if (s := inst.set_real(inst.component, vrs, n, self._p_flags)) > 1:
                     raise inst.fail("fmi2SetReal", s, t)
         return restarting
-
-    def _attend(self, acc, energy, lengths, starts, i) -> None:
-        """The rare per-lane events the compiled bookkeeping flagged."""
-        for lane in np.flatnonzero(acc[:, _FLAG]):
-            flag = acc[lane, _FLAG]
-            acc[lane, _FLAG] = 0.0
-            local = i - int(starts[lane])
-            if flag == _NAN_X:
-                (a,) = self.structure.get(f"acceleration_{lane}")
-                if not math.isfinite(a):
-                    # the structure diverged completing t_{i-1}: the native engine's
-                    # instability at step i-1, whose peaks are left out
-                    acc[lane, _STABLE] = 0.0
-                    acc[lane, _STEPS] = local
-                    acc[lane, _ACTIVE] = 0.0
-                else:
-                    # a finite state predicted a NaN x: step i-1 counts, and the
-                    # specimen-side check then stops the lane at step i
-                    _commit(acc, lane)
-                    if local == lengths[lane]:
-                        acc[lane, _STEPS] = lengths[lane]
-                        acc[lane, _ACTIVE] = 0.0
-                    else:
-                        continue
-            # finished now: its specimen's energy at this point is the run's
-            (energy[lane],) = self.specimen.get(f"energy_state_{lane}")
-            self._finished.append(int(lane))
 
 
 class LaneJob(NamedTuple):

@@ -139,10 +139,14 @@ def _py_do_step(fn, component, t, h, flag):
 
 
 _FMI_KERNELS: list[str] = []
-_TEMPLATES: set[str] = set()
 
 if COMPILED:
     from numba import njit
+
+    #: numba options of everything compiled here: cached on disk, and no reference
+    #: counting (the step allocates nothing; the atomic increments and decrements of
+    #: the arrays handed to inlined helpers cost ~0.1 us per step, 7x the rest)
+    _JIT = {"cache": True, "_nrt": False}
 
     fmi_real = _compiled._fmi2_real
     fmi_do_step = _compiled._fmi2_do_step
@@ -152,13 +156,13 @@ if COMPILED:
         into its caller by numba (a call per FMI call and per lane would cost more
         than they do); :func:`step_function` gives its plain-Python twin."""
         _FMI_KERNELS.append(func.__name__)
-        return njit(cache=True, inline="always")(func)
+        return njit(inline="always", **_JIT)(func)
 
     def rule_kernel(func):
         """The bookkeeping (no FMI call): compiled and inlined; the interpreted twins
         call it compiled too (a few numba calls per step cost less than numpy
         indexing from Python)."""
-        return njit(cache=True, inline="always", nogil=True)(func)
+        return njit(inline="always", nogil=True, **_JIT)(func)
 
 else:
     fmi_real, fmi_do_step = _py_real, _py_do_step
@@ -177,7 +181,6 @@ def step_template(func):
     ``calls_0``, ``calls_1``, ``calls_2`` (:func:`segments`) and their arguments
     ``call_args``: run only as
     :func:`step_function` makes it for one coupling, compiled or interpreted."""
-    _TEMPLATES.add(func.__name__)
     return func
 
 
@@ -270,11 +273,11 @@ def step_function(template, coupling: str, present: Sequence[bool], compiled: bo
     exec(compile(_calls_source(tag, parts), __file__, "exec"), ns)  # noqa: S102 - from the table
     for name in ("call_args", *names):
         fn = ns[f"{name}__{tag}"]
-        ns[name] = njit(cache=True, inline="always")(fn) if compiled else fn
+        ns[name] = njit(inline="always", **_JIT)(fn) if compiled else fn
     func = types.FunctionType(template.__code__, ns, f"{template.__name__}__{tag}")
     func.__qualname__ = func.__name__
     if compiled:
-        func = njit(cache=True)(func)
+        func = njit(**_JIT)(func)
     _STEP_FUNCTIONS[key] = func
     return func
 
@@ -656,7 +659,8 @@ def run_lanes(
     fn, comp, vr, nvr, ptr, buf, flags, acc, energy, lengths, starts, compare, lim, AG, EX,
     REC, base, i, h, restarting, fin, res, lane_vr, one, p_out, out,
 ):  # fmt: skip
-    """Steps i + 1, i + 2, ... of L lanes, until a motion block is used up
+    """Steps i + 1, i + 2, ... of L lanes (t_0's outputs read first when ``i`` is 0),
+    until a motion block is used up
     (:data:`STOP_BLOCK`), runs ended at a step (:data:`STOP_FINISHED`: ``fin[:nfin]``
     their lanes) or an FMI call failed (:data:`STOP_FAILED`); the last step made,
     ``nfin`` and the pending restart go into ``res``.
@@ -666,7 +670,13 @@ def run_lanes(
     T = call_args(fn, comp, vr, nvr, ptr)
     nfin = 0
     failed = False
-    while i + 1 - base < size:
+    if i == 0:
+        # t_0: the outputs after initialisation
+        s, role, kind = calls_init(T, 0.0, h)
+        if s > 1:
+            fail(res, role, kind, s, 0.0)
+            failed = True
+    while not failed and i + 1 - base < size:
         i += 1
         t = (i - 1) * h
         row = i - base
