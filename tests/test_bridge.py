@@ -31,7 +31,6 @@ from rths.fmi.engine import FmuEngine
 from rths.fmi.instance import CosimError
 from rths.physics.actuators import Actuator
 from rths.physics.boucwen import PRESETS
-from rths.simulation.engine import NativeEngine
 from rths.simulation.system import ResolvedSpecimen, Structure, System
 
 DT = 1.0 / 1024.0
@@ -531,23 +530,6 @@ CASES = [
     ("strength-significant", Actuator(0.004, "first-order-lag"), "central-difference"),
     ("none", Actuator(0.002, "pure-delay", "inverse"), "CR"),
 ]
-
-
-@pytest.mark.parametrize("coupling", ["gauss-seidel", "jacobi"])
-def test_bridged_single_fmus_equal_stock_bit_for_bit(fmu_paths, bridged, motion, coupling):
-    stock_engine = FmuEngine(coupling, fmus=fmu_paths)
-    bridge_engine = FmuEngine(coupling, fmus=bridged)
-    assert bridge_engine.system() is not stock_engine.system()  # both sets in one process
-    for preset, actuator, integrator in CASES:
-        s = system(motion, 1.3, preset, actuator, integrator)
-        want = stock_engine.run(s, record=True)
-        got = bridge_engine.run(s, record=True)
-        assert got.summary == want.summary
-        assert np.array_equal(got.history, want.history, equal_nan=True)
-    # and they are the native engine's run
-    s = system(motion, 1.3, *CASES[1][:2], CASES[1][2])
-    if coupling == "gauss-seidel":
-        assert bridge_engine.run(s).summary == NativeEngine().run(s).summary
 
 
 def test_bridged_instances_reset_and_run_again(bridged, motion):

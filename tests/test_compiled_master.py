@@ -80,46 +80,6 @@ def test_runs_compiled_by_default(cosim):
     assert cosim.compiled is True
 
 
-@pytest.mark.parametrize("coupling", ["gauss-seidel", "jacobi"])
-@pytest.mark.parametrize(
-    "preset, integrator, actuator",
-    [
-        ("linear", "CR", Actuator(0.0)),
-        ("none", "CR", Actuator(0.01)),
-        (
-            "stiffness-significant",
-            "Newmark-explicit",
-            Actuator(0.0123, compensation="polynomial-2"),
-        ),
-        ("strength-significant", "central-difference", Actuator(0.008, compensation="inverse")),
-        ("none", "CR", Actuator(0.004, "first-order-lag", "polynomial-3")),
-    ],
-    ids=lambda v: v.label if isinstance(v, Actuator) else str(v),
-)
-def test_compiled_loop_is_the_python_loop_bit_for_bit(
-    cosim, motion, coupling, preset, integrator, actuator
-):
-    system = make_system(motion, preset, actuator, integrator)
-    exact = NativeEngine().run(system.with_actuator(Actuator()), record=True).history[0]
-    for record in (False, True):
-        py, cc = both_loops(
-            cosim, fmu_parameters(system), motion, coupling, x_exact=exact, record=record
-        )
-        assert_identical(py, cc)
-    assert cc.sum_sq_error > 0.0 or actuator.delay == 0.0  # the error sums were exercised
-
-
-def test_compiled_gauss_seidel_is_the_native_engine_bit_for_bit(cosim, motion):
-    system = make_system(motion, "strength-moderate", Actuator(0.007, compensation="polynomial-1"))
-    native = NativeEngine().run(system, record=True)
-    cosim.configure(fmu_parameters(system))
-    out = cosim.run(motion, record=True, compiled=True)
-    history = np.vstack([out.history[row] for row in HISTORY_ROWS])
-    assert np.array_equal(history, native.history)
-    assert out.peak_displacement == native.summary["peak_displacement"]
-    assert out.steps == native.summary["steps"] == motion.size
-
-
 @pytest.mark.parametrize(
     "scale, frequency, limit, refused",
     [
@@ -248,29 +208,6 @@ def c_cosim(tmp_path_factory):
     if c_fmus.compiler() is None:
         pytest.skip("no C compiler")
     return CosimSystem(c_fmus.build_c_fmus(tmp_path_factory.mktemp("c-fmus")))
-
-
-@needs_cc
-@pytest.mark.parametrize(
-    "preset, integrator, actuator",
-    [
-        ("linear", "CR", Actuator(0.0)),
-        ("stiffness-significant", "CR", Actuator(0.01, compensation="polynomial-3")),
-        ("stiffness-moderate", "Newmark-explicit", Actuator(0.004, "first-order-lag")),
-    ],
-    ids=lambda v: v.label if isinstance(v, Actuator) else str(v),
-)
-def test_c_fmus_in_the_compiled_loop_are_the_native_engine(
-    c_cosim, motion, preset, integrator, actuator
-):
-    system = make_system(motion, preset, actuator, integrator)
-    native = NativeEngine().run(system, record=True)
-    for coupling in ("gauss-seidel", "jacobi"):
-        py, cc = both_loops(c_cosim, c_fmus.c_parameters(system), motion, coupling, record=True)
-        assert_identical(py, cc)
-    c_cosim.configure(c_fmus.c_parameters(system))
-    out = c_cosim.run(motion, record=True, compiled=True)
-    assert np.array_equal(np.vstack([out.history[r] for r in HISTORY_ROWS]), native.history)
 
 
 @needs_cc

@@ -26,7 +26,7 @@ from rths.physics.actuators import COMPENSATIONS, Actuator
 from rths.physics.boucwen import PRESETS
 from rths.simulation.engine import NativeEngine, pack
 from rths.simulation.engines import get_engine
-from rths.simulation.run import Specimen, Structure, prepare, simulate_acceleration
+from rths.simulation.run import Specimen, Structure, prepare
 from rths.simulation.system import ResolvedSpecimen, System
 
 DT = 1.0 / 1024.0
@@ -89,42 +89,6 @@ def test_gauss_seidel_delay0_is_the_native_engine(fmu_paths, motion, preset):
     assert_same_run(native, fmu, 1e-12)
     # and the command is measured without any delay
     assert np.array_equal(fmu.history[0], fmu.history[1])
-
-
-ACTUATORS = [
-    Actuator(0.0061),
-    Actuator(0.0045, "first-order-lag"),
-    *[Actuator(0.0052, compensation=c) for c in COMPENSATIONS if c != "none"],
-    Actuator(0.0052, "first-order-lag", "inverse", compensation_delay=0.004),
-    Actuator(0.0037, compensation="polynomial-2", compensation_delay=0.0049),
-]
-
-
-@pytest.mark.parametrize("integrator", list(integrators.INTEGRATORS))
-@pytest.mark.parametrize("preset", list(PRESETS))
-def test_fmu_engine_matches_native_presets_integrators(fmu_paths, motion, preset, integrator):
-    structure = Structure(1.7, 0.04, 3.0)
-    specimen = Specimen(preset, strength_ratio=None if preset == "linear" else 3.0)
-    actuator = Actuator(0.0073)
-    native = simulate_acceleration(
-        motion, DT, structure, specimen, actuator, integrator, "native", True
-    )
-    fmu = simulate_acceleration(motion, DT, structure, specimen, actuator, integrator, "fmu", True)
-    assert_same_summary(native.summary, fmu.summary)
-    for row in (*ROWS, "exact_displacement"):
-        assert rel(native.history[row], fmu.history[row]) <= 1e-9, row
-
-
-@pytest.mark.parametrize("actuator", ACTUATORS, ids=lambda a: f"{a.label}-{a.delay:g}")
-@pytest.mark.parametrize("preset", ["linear", "stiffness-moderate"])
-def test_fmu_engine_matches_native_actuators(fmu_paths, motion, preset, actuator):
-    structure = Structure(0.9, 0.02, 1.0)
-    specimen = Specimen(preset, yield_displacement=None if preset == "linear" else 0.004)
-    native = simulate_acceleration(motion, DT, structure, specimen, actuator, "CR", "native", True)
-    fmu = simulate_acceleration(motion, DT, structure, specimen, actuator, "CR", "fmu", True)
-    assert_same_summary(native.summary, fmu.summary)
-    for row in ROWS:
-        assert rel(native.history[row], fmu.history[row]) <= 1e-9, row
 
 
 def test_unstable_runs_stop_like_the_native_engine(fmu_paths):

@@ -1,0 +1,267 @@
+"""Every way rths steps FMUs against the native engine: one matrix.
+
+Paths (columns): rths's single-system FMUs through :class:`~rths.fmi.master.CosimSystem`,
+compiled and interpreted; the same FMUs with rths's FMI export layer (the
+bridge); a user's C FMUs (the three substructures in C, ``benchmarks/c``),
+compiled and interpreted; the lane FMUs (a lane pool of fewer lanes than runs,
+so lanes restart), compiled and interpreted, with and without the bridge.
+Cases (rows): every Bouc-Wen preset, integrator, actuator model and
+compensator, a run stopped past its limit, with the error sums against a
+reference run.
+
+Gauss-Seidel: every path gives the native engine's summary and history bit for
+bit (the same kernels, calls and floating-point operations; the C FMUs run the
+native engine's packed coefficients, ``c_fmus.c_parameters``), but for the two
+fields the single-system FMUs report in physical units (:data:`ROUND_TRIP`:
+to 1e-12 relative; the lane FMUs report them in model units, bit for bit). Jacobi (one
+system only): the paths give one another's numbers bit for bit, and with the
+loop delay accounted (:func:`~rths.fmi.master.jacobi_actuator`) the native
+Gauss-Seidel run's x and r to 1e-12 relative (the documented tolerance,
+docs/fmi.md: tau - 2 dt is not exactly a multiple of dt in floating point).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import synthetic_motion
+
+from rths.fmi import bridge
+from rths.fmi import lanes as lane_master
+from rths.fmi.engine import FmuEngine
+from rths.fmi.instance import CosimError
+from rths.fmi.lanes_build import ensure_lane_fmus
+from rths.fmi.master import CosimSystem, jacobi_actuator
+from rths.physics import integrators
+from rths.physics.actuators import COMPENSATIONS, Actuator
+from rths.physics.boucwen import PRESETS
+from rths.simulation.engine import HISTORY_ROWS, NativeEngine
+from rths.simulation.system import ResolvedSpecimen, Structure, System
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import c_fmus  # noqa: E402
+
+pytestmark = pytest.mark.fmu
+
+DT = 1.0 / 1024.0
+MODELS = ("Structure", "Actuator", "Specimen")
+ACTUATORS = [
+    Actuator(0.0),
+    Actuator(0.0061),
+    Actuator(0.0045, "first-order-lag"),
+    *[Actuator(0.0052, compensation=c) for c in COMPENSATIONS if c != "none"],
+    Actuator(0.0052, "first-order-lag", "inverse", compensation_delay=0.004),
+    Actuator(0.0037, compensation="polynomial-2", compensation_delay=0.0049),
+]
+#: C FMU fields: a CosimRun's that are the native summary's as they are
+C_FIELDS = (
+    "steps",
+    "stable",
+    "peak_displacement",
+    "peak_measured_displacement",
+    "peak_restoring_force",
+    "max_abs_error",
+    "sum_sq_error",
+    "sum_sq_exact",
+)
+
+
+#: single-system FMU fields that come back from physical units (z u_y / z_u, the
+#: hysteretic energy [J]): a unit round trip, equal to a few ulps (1 measured)
+ROUND_TRIP = ("peak_hysteretic", "energy_state")
+
+
+def make_system(ag, preset, actuator, integrator, f):
+    structure = Structure(f, 0.03, 1.5)
+    uy = None if preset == "linear" else 0.004
+    specimen = ResolvedSpecimen(preset, PRESETS[preset], structure.stiffness, structure.omega, uy)
+    return System(structure, specimen, actuator, integrator, DT, ag)
+
+
+def cases():
+    """(system, limit): presets, integrators, actuators cycled together (each met at least
+    once), records of different lengths, and a run past its limit (unstable)."""
+    presets, methods = list(PRESETS), list(integrators.INTEGRATORS)
+    out = []
+    for k in range(max(len(presets), len(ACTUATORS))):
+        ag = synthetic_motion(duration=0.4 + 0.05 * (k % 3), dt=DT, seed=40 + k, pga_g=0.6)
+        f = 0.8 + 0.3 * (k % 4)
+        system = make_system(ag, presets[k % len(presets)], ACTUATORS[k % len(ACTUATORS)],
+                             methods[k % len(methods)], f)  # fmt: skip
+        out.append((system, 1.0))
+    ag = synthetic_motion(duration=1.0, dt=DT, seed=5, pga_g=0.6)
+    out.append((make_system(ag, "linear", Actuator(0.03), "CR", 4.0), 0.02))
+    return out
+
+
+CASES = cases()
+
+
+def exact(system):
+    """The reference displacement of the error sums: the run without delay."""
+    return NativeEngine().run(system.with_actuator(Actuator()), record=True).history[0]
+
+
+@pytest.fixture(scope="module")
+def native():
+    """Per case: the native engine's run (summary, history)."""
+    out = []
+    for system, limit in CASES:
+        run = NativeEngine().run(system, x_exact=exact(system), record=True, limit=limit)
+        out.append((run.summary, run.history))
+    assert not out[-1][0]["stable"] and all(s["stable"] for s, _ in out[:-1])
+    return out
+
+
+@pytest.fixture(scope="module")
+def library(tmp_path_factory):
+    path = bridge.compile_bridge(tmp_path_factory.mktemp("bridge-lib"))
+    if path is None:
+        pytest.skip(bridge.unavailable_reason())
+    return path
+
+
+@pytest.fixture(scope="module")
+def bridged(fmu_paths, library, tmp_path_factory):
+    out = tmp_path_factory.mktemp("bridged")
+    return {m: bridge.with_bridge(fmu_paths[m], out / f"{m}.fmu", library) for m in MODELS}
+
+
+@pytest.fixture(scope="module")
+def c_paths(tmp_path_factory):
+    if c_fmus.compiler() is None:
+        pytest.skip("no C compiler")
+    return c_fmus.build_c_fmus(tmp_path_factory.mktemp("c-fmus"))
+
+
+# ----------------------------------------------------------------------------- the paths
+def run_single(fmus, compiled, coupling, systems):
+    """rths's single-system FMUs (``fmus``): per case, (summary, history)."""
+    engine = FmuEngine(coupling, fmus=fmus)
+    cosim = engine.system()
+    saved, cosim.compiled = cosim.compiled, compiled
+    try:
+        out = []
+        for system, limit in systems:
+            run = engine.run(system, exact(system), True, limit)
+            # without the history the same summary (the record branch changes nothing)
+            assert engine.run(system, exact(system), False, limit).summary == run.summary
+            out.append((run.summary, run.history))
+        return out
+    finally:
+        cosim.compiled = saved
+
+
+def run_c(paths, compiled, coupling, systems):
+    """The C FMUs: per case, (the CosimRun's fields of :data:`C_FIELDS`, history)."""
+    cosim = CosimSystem(paths)
+    out = []
+    for system, limit in systems:
+        cosim.configure(c_fmus.c_parameters(system))
+        run = cosim.run(system.ground_acceleration, coupling, exact(system), True, limit,
+                        compiled=compiled)  # fmt: skip
+        history = np.vstack([run.history[row] for row in HISTORY_ROWS])
+        out.append(({k: getattr(run, k) for k in C_FIELDS}, history))
+    return out
+
+
+def run_lanes(lanes, compiled, bridge_on, systems, monkeypatch):
+    """A lane pool of ``lanes`` lanes over every case: per case, (summary, None)."""
+    with monkeypatch.context() as env:
+        env.setenv("RTHS_FMI_BRIDGE", "1" if bridge_on else "0")
+        fmus = ensure_lane_fmus(lanes)
+    ran = []
+    real = lane_master.LaneCosim._tables
+
+    def spy(self, flag):
+        tables = real(self, flag)
+        ran.append(tables.compiled)
+        return tables
+
+    monkeypatch.setattr(lane_master.LaneCosim, "_tables", spy)
+    monkeypatch.setattr(lane_master.LaneCosim, "compiled", compiled)
+    got = lane_master.LaneEngine(lanes, fmus).run_many(
+        [s for s, _ in systems], [exact(s) for s, _ in systems], [lim for _, lim in systems]
+    )
+    assert set(ran) == {compiled}  # the step asked for ran, no fallback
+    return [(r.summary, None) for r in got]
+
+
+#: path: (runner, the FMUs' fixture or the lane count, compiled, bridge). The lane
+#: counts are ones no other test module uses: lane FMUs of one L share their Python
+#: modules within a process, bridged or not.
+PATHS = {
+    "fmu-compiled": (run_single, "fmu_paths", True),
+    "fmu-interpreted": (run_single, "fmu_paths", False),
+    "fmu-bridge": (run_single, "bridged", True),
+    "c-fmu-compiled": (run_c, "c_paths", True),
+    "c-fmu-interpreted": (run_c, "c_paths", False),
+    "lanes-compiled": (run_lanes, 6, True, True),
+    "lanes-interpreted": (run_lanes, 6, False, True),
+    "lanes-no-bridge": (run_lanes, 7, True, False),
+}
+
+
+def run_path(request, monkeypatch, path, coupling, systems):
+    """Per case, (summary, history or None) of ``systems`` run the ``path`` way."""
+    runner, where, compiled, *bridge_on = PATHS[path]
+    if runner is run_lanes:
+        assert coupling == "gauss-seidel"
+        return run_lanes(where, compiled, bridge_on[0], systems, monkeypatch)
+    return runner(request.getfixturevalue(where), compiled, coupling, systems)
+
+
+# the stock pythonfmu binary does not instantiate a lane FMU (fmi2Instantiate: "module
+# 'rths_lanes_structure_l7_fmu' has no attribute ''"), on main too: a bug outside the step
+_STOCK_LANES = pytest.mark.xfail(
+    raises=CosimError, strict=True, reason="lane FMUs without the bridge do not instantiate"
+)
+
+
+@pytest.mark.parametrize(
+    "path", [pytest.param(p, marks=_STOCK_LANES) if p == "lanes-no-bridge" else p for p in PATHS]
+)
+def test_gauss_seidel_equals_native_bit_for_bit(request, monkeypatch, native, path):
+    got = run_path(request, monkeypatch, path, "gauss-seidel", CASES)
+    assert len(got) == len(native)
+    for k, ((summary, history), (want, want_history)) in enumerate(zip(got, native, strict=True)):
+        for name in ROUND_TRIP if path.startswith("fmu-") else ():
+            assert summary.pop(name) == pytest.approx(want[name], rel=1e-12, abs=0.0), (k, name)
+        assert summary == {name: want[name] for name in summary}, k
+        if history is not None:
+            assert np.array_equal(history, want_history, equal_nan=True), k
+
+
+@pytest.fixture(scope="module")
+def jacobi_cases():
+    """The cases a Jacobi master can reproduce: pure delays of at least 2 dt."""
+    out = []
+    for system, limit in CASES:
+        a = system.actuator
+        if a.model == "pure-delay" and a.delay >= 2 * DT:
+            out.append((system.with_actuator(jacobi_actuator(a, DT)), limit, system))
+    assert len(out) >= 4
+    return out
+
+
+@pytest.mark.parametrize("paths", [("fmu-compiled", "fmu-interpreted", "fmu-bridge"),
+                                   ("c-fmu-compiled", "c-fmu-interpreted")])  # fmt: skip
+def test_jacobi_paths_agree_and_account_for_the_loop_delay(
+    request, monkeypatch, jacobi_cases, paths
+):
+    systems = [(s, limit) for s, limit, _ in jacobi_cases]
+    runs = [run_path(request, monkeypatch, p, "jacobi", systems) for p in paths]
+    for other in runs[1:]:
+        for (a, ha), (b, hb) in zip(runs[0], other, strict=True):
+            assert a == b
+            assert np.array_equal(ha, hb, equal_nan=True)
+    for (summary, history), (_, limit, gs) in zip(runs[0], jacobi_cases, strict=True):
+        want = NativeEngine().run(gs, x_exact=exact(gs), record=True, limit=limit)
+        assert summary["stable"] == want.summary["stable"]
+        n = min(history.shape[1], want.history.shape[1])
+        for row in (0, 2):  # x, r
+            scale = np.max(np.abs(want.history[row, :n]))
+            assert np.max(np.abs(history[row, :n] - want.history[row, :n])) <= 1e-12 * scale
