@@ -12,34 +12,65 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import pkgutil
 import sys
 
 from .. import __version__
 from ..errors import RthsInputError
 
+#: Subcommands not named after their module (the others are: ``rths simulate`` is
+#: ``simulate.py``), so that :func:`main` imports the one module a command needs.
+COMMAND_MODULES = {"critical-delay": "critical", "delay-sweep": "critical"}
 
-def build_parser() -> argparse.ArgumentParser:
-    """Build the parser with every subcommand module found in this package."""
+
+def _subcommand_modules(command: str | None) -> list[str]:
+    """The modules of this package whose ``register`` to call for ``command``.
+
+    A known command: its module alone, so that ``rths simulate`` does not
+    import what ``rths study`` or ``rths assess`` need (pyarrow, scipy.stats, ...).
+    None or an unknown name: every module (the full help, or argparse's
+    "invalid choice" listing them all).
+    """
+    if command is not None and not command.startswith("_"):
+        name = COMMAND_MODULES.get(command, command)
+        if importlib.util.find_spec(f"{__name__}.{name}") is not None:
+            return [name]
+    return sorted(m.name for m in pkgutil.iter_modules(__path__) if not m.name.startswith("_"))
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """Build the parser with every subcommand module found in this package.
+
+    ``command``: only the subcommand module of that command (see
+    :data:`COMMAND_MODULES`), when there is one; the parser then knows that
+    command alone.
+    """
     parser = argparse.ArgumentParser(
         prog="rths",
         description="Reliability of real-time hybrid simulation under actuator delay.",
     )
     parser.add_argument("--version", action="version", version=f"rths {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
-        if info.name.startswith("_"):
-            continue
-        module = importlib.import_module(f"{__name__}.{info.name}")
+    for name in _subcommand_modules(command):
+        module = importlib.import_module(f"{__name__}.{name}")
         register = getattr(module, "register", None)
         if register is not None:
             register(sub)
     return parser
 
 
+def _command(argv: list[str]) -> str | None:
+    """The subcommand named by ``argv`` (its first word), None before any option."""
+    if argv and not argv[0].startswith("-"):
+        return argv[0]
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code (0 ok, 2 bad input)."""
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(_command(argv))
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()

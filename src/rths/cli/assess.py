@@ -18,7 +18,6 @@ from typing import Any
 # when an assessment runs, not at `rths` start-up
 from .. import stats
 from ..errors import RthsInputError, require_delay, require_positive
-from ..stats import reliability
 from ..stats.fits import describe_group, jsonable
 from ..units import parse_time
 from ._options import add_alias
@@ -91,6 +90,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``rths assess``."""
+    from ..stats import reliability  # lazy: scipy (~0.7 s), not at `rths` start-up
+
     # every option's own value first, then the combinations, then the files: a
     # bad value is reported as itself, not hidden behind a missing partner
     ductility = args.ductility
