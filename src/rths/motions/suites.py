@@ -184,8 +184,23 @@ def _set_rows(set_name: str) -> tuple[dict[str, Any], ...]:
 
 
 @cache  # lru_cache without a size bound
+def _set_index(set_name: str) -> dict[str, dict[str, Any]]:
+    return {row["id"]: row for row in _set_rows(set_name)}
+
+
+@cache  # lru_cache without a size bound
 def _builtin_index() -> dict[str, dict[str, Any]]:
-    return {row["id"]: row for name in SETS for row in _set_rows(name)}
+    return {k: row for name in SETS for k, row in _set_index(name).items()}
+
+
+def _builtin_row(motion_id: str) -> dict[str, Any] | None:
+    """The metadata row of one built-in ID, None if there is none.
+
+    Reads the index of the ID's own set only (``rths simulate --motion
+    farfield/2/a`` does not decode the near-field files).
+    """
+    set_name = motion_id.split("/", 1)[0]
+    return _set_index(set_name).get(motion_id) if set_name in SETS else None
 
 
 @cache  # lru_cache without a size bound
@@ -194,7 +209,8 @@ def _builtin_series(motion_id: str) -> np.ndarray:
     import h5py  # lazy: as above
     import hdf5plugin  # noqa: F401
 
-    row = _builtin_index()[motion_id]
+    row = _builtin_row(motion_id)
+    assert row is not None  # callers resolved the ID
     path = _h5_file(row["_file"])
     where = f"_timeseries/{row['record']}/{row['component_id']}"
     with h5py.File(path, "r") as h5:
@@ -219,7 +235,7 @@ def _public(row: dict[str, Any]) -> dict[str, Any]:
 
 
 def _load_builtin(motion_id: str) -> Motion:
-    row = _builtin_index().get(motion_id)
+    row = _builtin_row(motion_id)
     if row is None:
         raise RthsInputError(_unknown_id_message(motion_id))
     acc_g = _builtin_series(motion_id)
@@ -348,12 +364,12 @@ def _resolve_item(item: str) -> tuple[list[str], list[str]]:
     if item in SETS:
         return [row["id"] for row in _set_rows(item)], []
     if _ID_RE.match(item):
-        if item not in _builtin_index():
+        if _builtin_row(item) is None:
             raise RthsInputError(_unknown_id_message(item))
         return [item], []
     if _RECORD_RE.match(item):
         ids = [f"{item}/a", f"{item}/b"]
-        if ids[0] not in _builtin_index():
+        if _builtin_row(ids[0]) is None:
             raise RthsInputError(_unknown_id_message(ids[0]))
         return ids, []
     path = Path(item)

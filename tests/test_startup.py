@@ -1,0 +1,172 @@
+"""Start-up of the ``rths`` command: what a command imports, what it loads.
+
+Each check runs in a fresh interpreter (``sys.modules`` of this test process
+holds whatever other tests imported).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+import rths.cli
+
+SIMULATE = ["simulate", "--motion", "farfield/2/a", "--freq", "2", "--delay", "2ms"]
+
+#: Never needed by ``rths simulate`` without --plot: the study, report and
+#: statistics stack, fmpy's optional extras, and scipy beyond numba's own import.
+HEAVY = (
+    "pandas",
+    "matplotlib",
+    "dask",
+    "distributed",
+    "pyarrow",
+    "scipy.stats",
+    "scipy.optimize",
+    "scipy.linalg",
+    "rths.batch.study",
+    "rths.stats.reliability",
+)
+
+
+def _modules_after(code: str, env: dict[str, str] | None = None) -> dict:
+    """Run ``code`` in a fresh interpreter; it prints a JSON document last."""
+    done = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, **(env or {})},
+    )
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+_PARSE = """
+import json, sys
+import rths.cli
+argv = {argv!r}
+args = rths.cli.build_parser(rths.cli.command_of(argv)).parse_args(argv)
+print(json.dumps({{"func": args.func.__module__,
+                  "loaded": [m for m in {heavy!r} + ("fmpy",) if m in sys.modules]}}))
+"""
+
+
+@pytest.mark.parametrize("extra", [["--preset", "linear"], ["--json", "--engine", "native"]])
+def test_parsing_simulate_imports_nothing_heavy(extra):
+    argv = [*SIMULATE, *extra]
+    doc = _modules_after(_PARSE.format(argv=argv, heavy=HEAVY))
+    assert doc["func"] == "rths.cli.simulate"
+    assert doc["loaded"] == []
+
+
+_RUN = """
+import contextlib, io, json, sys
+import rths.cli
+with contextlib.redirect_stdout(io.StringIO()) as out:
+    code = rths.cli.main({argv!r})
+from numba.np import arraymath
+print(json.dumps({{"code": code, "summary": json.loads(out.getvalue()),
+                  "have_blas": arraymath._HAVE_BLAS,
+                  "loaded": [m for m in {heavy!r} if m in sys.modules]}}))
+"""
+
+
+def test_native_simulate_loads_no_scipy_linalg_and_keeps_blas():
+    """A whole run: the kernel's cache load (numba's start) without ``scipy.linalg``.
+
+    numba still knows that BLAS is there (``np.dot`` compiles to BLAS as
+    without the probe of :mod:`rths.physics._kernel`), and the run's result
+    is that of the in-process run.
+    """
+    argv = [*SIMULATE, "--preset", "linear", "--json", "--engine", "native"]
+    doc = _modules_after(_RUN.format(argv=argv, heavy=HEAVY))
+    assert doc["code"] == 0
+    assert doc["loaded"] == []
+    assert doc["have_blas"] is True
+
+
+def test_numba_blas_still_works_after_the_probe():
+    """np.dot in a kernel compiled after the probe: BLAS loads on use, result exact."""
+    code = """
+import json, sys
+import numpy as np
+import rths.physics._kernel
+from numba import njit
+assert "scipy.linalg" not in sys.modules
+f = njit(lambda a, b: np.dot(a, b))
+a = np.arange(6.0).reshape(2, 3)
+b = np.arange(12.0).reshape(3, 4)
+print(json.dumps({"same": bool((f(a, b) == a @ b).all()),
+                  "blas": "scipy.linalg.cython_blas" in sys.modules}))
+"""
+    doc = _modules_after(code)
+    assert doc == {"same": True, "blas": True}
+
+
+def test_every_command_is_found_by_its_module():
+    """``rths <command>`` builds the parser of its own module only, and knows the command."""
+    full = rths.cli.build_parser()
+    sub = next(a for a in full._actions if a.dest == "command")
+    for command in sub.choices:
+        alone = rths.cli.build_parser(command)
+        choices = next(a for a in alone._actions if a.dest == "command").choices
+        assert command in choices
+        assert len(choices) < len(sub.choices)  # one module's commands, not all
+    # an unknown name: the full parser, so that argparse lists every command
+    unknown = rths.cli.build_parser("no-such-command")
+    assert next(a for a in unknown._actions if a.dest == "command").choices.keys() == (
+        sub.choices.keys()
+    )
+
+
+def test_command_of():
+    assert rths.cli.command_of(["simulate", "--json"]) == "simulate"
+    assert rths.cli.command_of(["--version"]) is None
+    assert rths.cli.command_of([]) is None
+
+
+_KERNELS = """
+import contextlib, io, json, sys
+from numba.core import caching
+loads = []
+_load = caching.Cache.load_overload
+
+
+def load_overload(self, sig, target_context):
+    out = _load(self, sig, target_context)
+    f = self._py_func
+    loads.append([f"{f.__module__}.{f.__qualname__}", out is not None])
+    return out
+
+
+caching.Cache.load_overload = load_overload
+import rths.cli
+with contextlib.redirect_stdout(io.StringIO()):
+    assert rths.cli.main(ARGV) == 0
+print(json.dumps(loads))
+"""
+
+
+@pytest.mark.parametrize("engine", ["native", "fmu"])
+def test_a_second_process_loads_its_kernels_from_the_cache(engine, fmu_paths):
+    """numba's on-disk cache hits in a new process, and a run loads only what it runs.
+
+    The first process may compile (a cold cache); the second must find every
+    kernel it asks for on disk. The FMU engine never touches the native
+    engine's kernels, nor the native engine the FMU master's.
+    """
+    argv = [*SIMULATE, "--preset", "linear", "--json", "--engine", engine]
+    _modules_after(_KERNELS.replace("ARGV", repr(argv)))
+    loads = _modules_after(_KERNELS.replace("ARGV", repr(argv)))
+    assert loads, "no kernel loaded"
+    assert [name for name, hit in loads if not hit] == []
+    names = {name for name, _ in loads}
+    if engine == "native":
+        assert names == {"rths.simulation.engine._run_kernel"}
+    else:
+        assert not any(n.startswith(("rths.simulation.", "rths.physics.")) for n in names)
