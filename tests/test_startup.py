@@ -11,6 +11,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 import rths.cli
@@ -170,3 +171,80 @@ def test_a_second_process_loads_its_kernels_from_the_cache(engine, fmu_paths):
         assert names == {"rths.simulation.engine._run_kernel"}
     else:
         assert not any(n.startswith(("rths.simulation.", "rths.physics.")) for n in names)
+
+
+# ----------------------------------------------------------------------------- decoded records
+
+
+def _clear_motion_caches(suites) -> None:
+    for f in (suites._set_rows, suites._set_index, suites._builtin_index, suites._builtin_series):
+        f.cache_clear()
+
+
+def _same_rows(a: list[dict], b: list[dict]) -> bool:
+    """Equal rows, NaN equal to NaN (a missing site value is NaN in the files)."""
+
+    def same(x, y) -> bool:
+        return x == y or (isinstance(x, float) and isinstance(y, float) and x != x and y != y)
+
+    return len(a) == len(b) and all(
+        r.keys() == s.keys() and all(same(r[k], s[k]) for k in r) for r, s in zip(a, b, strict=True)
+    )
+
+
+@pytest.fixture
+def motion_cache(tmp_path, monkeypatch):
+    from rths.motions import suites
+
+    monkeypatch.setenv("RTHS_MOTION_CACHE", str(tmp_path / "motions"))
+    _clear_motion_caches(suites)
+    yield suites
+    _clear_motion_caches(suites)
+
+
+def test_decoded_records_are_the_records(motion_cache):
+    """Rows and series read back from the cache equal those h5py decodes, bit for bit."""
+    suites = motion_cache
+    first = suites.load_motion("farfield/2/a")  # decodes and keeps
+    row = suites._builtin_row("farfield/2/a")
+    kept = suites._decoded_dir(row["_file"])
+    assert sorted(p.name for p in kept.iterdir()) == ["2-a.npy", "rows.json"]
+    _clear_motion_caches(suites)
+    again = suites.load_motion("farfield/2/a")  # from the cache
+    decoded = suites._decode_series(row)
+    assert again.acceleration.tobytes() == first.acceleration.tobytes()
+    assert np.array_equal(again.acceleration, decoded * suites.G)
+    assert again.metadata == first.metadata
+    rows = [r for r in suites._set_rows("farfield") if r["_file"] == row["_file"]]
+    assert _same_rows(rows, suites._decode_rows("farfield", row["_file"]))
+
+
+def test_a_damaged_or_unwritable_cache_is_decoded_anew(motion_cache, tmp_path, monkeypatch):
+    suites = motion_cache
+    reference = suites.load_motion("farfield/2/a").acceleration.copy()
+    kept = suites._decoded_dir(suites._builtin_row("farfield/2/a")["_file"])
+    (kept / "2-a.npy").write_bytes(b"\x93NUMPY")  # truncated
+    (kept / "rows.json").write_text("{not json")
+    _clear_motion_caches(suites)
+    assert np.array_equal(suites.load_motion("farfield/2/a").acceleration, reference)
+    _clear_motion_caches(suites)
+    assert np.array_equal(suites.load_motion("farfield/2/a").acceleration, reference)  # rewritten
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    monkeypatch.setenv("RTHS_MOTION_CACHE", str(blocker / "motions"))  # cannot be created
+    _clear_motion_caches(suites)
+    assert np.array_equal(suites.load_motion("farfield/2/a").acceleration, reference)
+
+
+def test_a_second_process_reads_a_built_in_record_without_h5py(tmp_path):
+    code = """
+import json, sys
+from rths.motions import load_motion
+m = load_motion("farfield/2/a")
+print(json.dumps({"h5py": "h5py" in sys.modules, "n": int(m.acceleration.size)}))
+"""
+    env = {"RTHS_MOTION_CACHE": str(tmp_path / "motions")}
+    first = _modules_after(code, env)
+    second = _modules_after(code, env)
+    assert first["h5py"] is True and second["h5py"] is False
+    assert first["n"] == second["n"]

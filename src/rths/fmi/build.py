@@ -160,11 +160,9 @@ def source_hash() -> str:
 
 def cache_root() -> Path:
     """Directory holding the built FMU sets: ``$RTHS_FMU_CACHE`` or ``~/.cache/rths/fmus``."""
-    env = os.environ.get("RTHS_FMU_CACHE")
-    if env:
-        return Path(env).expanduser()
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "rths" / "fmus"
+    from ..caches import user_cache_dir  # the one rule of rths's cache directories
+
+    return user_cache_dir("fmus", "RTHS_FMU_CACHE")
 
 
 def _is_fmu_module(name: str) -> bool:
