@@ -248,3 +248,31 @@ print(json.dumps({"h5py": "h5py" in sys.modules, "n": int(m.acceleration.size)})
     second = _modules_after(code, env)
     assert first["h5py"] is True and second["h5py"] is False
     assert first["n"] == second["n"]
+
+
+def test_fmpy_is_imported_without_a_subprocess():
+    """rths's fmpy import spawns no ``ldconfig``; fmpy's calloc/free are the C library's."""
+    code = """
+import json, subprocess
+spawned = []
+_init = subprocess.Popen.__init__
+
+
+def init(self, *args, **kwargs):
+    spawned.append(str(args[0] if args else kwargs.get("args")))
+    return _init(self, *args, **kwargs)
+
+
+subprocess.Popen.__init__ = init
+from rths.fmi.instance import import_fmpy
+fmpy = import_fmpy()
+p = fmpy.calloc(16, 8)
+import ctypes
+zero = all(b == 0 for b in ctypes.string_at(p, 128))
+fmpy.free(p)
+import ctypes.util
+print(json.dumps({"spawned": spawned, "zero": zero,
+                  "restored": ctypes.util.find_library.__module__ == "ctypes.util"}))
+"""
+    doc = _modules_after(code)
+    assert doc == {"spawned": [], "zero": True, "restored": True}

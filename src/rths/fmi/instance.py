@@ -37,6 +37,7 @@ import itertools
 import os
 import re
 import shutil
+import sys
 import tempfile
 from collections.abc import Mapping, Sequence
 from functools import lru_cache
@@ -173,6 +174,38 @@ def _make_callbacks():
     return callbacks, sink
 
 
+# ----------------------------------------------------------------------------- fmpy
+def import_fmpy():
+    """Import fmpy (once per process) without its ``ldconfig -p`` subprocess.
+
+    fmpy's ``__init__`` binds calloc/realloc/free from
+    ``CDLL(ctypes.util.find_library("c"))``, and on Linux ``find_library``
+    runs ``/sbin/ldconfig -p`` and parses its whole output: a fork and exec in
+    every process that loads an FMU (5-60 ms, more than the FMUs' own load).
+    For that import only, ``find_library("c")`` answers None on Linux, so
+    fmpy's ``CDLL(None)`` is the process's own symbol table, whose calloc and
+    free are those of the C library the process (and every FMU in it) runs on.
+    Every other name, platform and later call goes to ``find_library`` itself.
+    """
+    if "fmpy" in sys.modules:
+        return sys.modules["fmpy"]
+    import ctypes.util
+
+    real = ctypes.util.find_library
+
+    def find_library(name: str) -> str | None:
+        if name == "c" and sys.platform.startswith("linux"):
+            return None
+        return real(name)
+
+    ctypes.util.find_library = find_library
+    try:
+        import fmpy
+    finally:
+        ctypes.util.find_library = real
+    return fmpy
+
+
 # ----------------------------------------------------------------------------- extraction
 _EXTRACTED: dict[tuple, str] = {}
 _EXTRACT_ROOTS: list[tuple[str, int]] = []  # (directory, owning process id)
@@ -227,7 +260,7 @@ def extract_fmu(path: str | os.PathLike) -> str:
     FMUs of rths's cache are extracted once for all processes
     (:func:`_shared_extraction`); if that directory cannot be written, per process.
     """
-    import fmpy  # lazy: as above
+    fmpy = import_fmpy()  # lazy: as above
 
     path = Path(path).resolve()
     st = path.stat()
@@ -416,7 +449,7 @@ class FmuInstance:
     """
 
     def __init__(self, path: str | os.PathLike, instance_name: str, label: str | None = None):
-        # lazy: fmpy, as above
+        import_fmpy()  # lazy: fmpy, as above
         from fmpy import read_model_description
         from fmpy.fmi2 import FMU2Slave
 
