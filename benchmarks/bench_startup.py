@@ -3,6 +3,7 @@
 Run::
 
     python benchmarks/bench_startup.py [--repeat 5] [--engines fmu,native]
+    python benchmarks/bench_startup.py --compare-src /tmp/rths-main/src   # before/after
 
 Not a test: it asserts nothing about speed, it prints tables, all in one run
 so that the ratios share the machine's load (printed with them).
@@ -116,7 +117,9 @@ wrap(dispatcher.Dispatcher, "compile", "numba: compile (misses) + dispatch")
 
 import rths.cli
 argv = json.loads(sys.argv[1])
-parser = rths.cli.build_parser()
+# as rths.cli.main parses (only the command's module, where the CLI can)
+command_of = getattr(rths.cli, "command_of", None)
+parser = rths.cli.build_parser(command_of(argv)) if command_of else rths.cli.build_parser()
 parser.parse_args(argv)
 T3 = time.perf_counter()
 heavy = sorted(m for m in ("pandas", "matplotlib", "scipy.stats", "scipy.optimize", "dask",
@@ -182,6 +185,12 @@ def main() -> None:
         action="store_true",
         help="run with PYTHONDONTWRITEBYTECODE=1 (every module compiled from source each run)",
     )
+    ap.add_argument(
+        "--compare-src",
+        metavar="DIR",
+        help="also time the commands with another rths source tree (its src/ directory, "
+        "e.g. a `git archive` of main) first on PYTHONPATH, alternating with this one",
+    )
     args = ap.parse_args()
     env = dict(os.environ)
     if env.pop("PYTHONDONTWRITEBYTECODE", None) and not args.no_bytecode:
@@ -198,13 +207,18 @@ def main() -> None:
     print(f"  {'python -c pass':48s} {bare_best:7.3f} s")
     numpy_label = 'python -c "import numpy"'
     print(f"  {numpy_label:48s} {base_best:7.3f} s  {base_med:7.3f} s   1.0x")
+    trees = {"": env}
+    if args.compare_src:  # another source tree of rths in the same venv, first on sys.path
+        trees = {" (other)": {**env, "PYTHONPATH": args.compare_src}, " (this)": env}
     for eng in engines:
         for label, extra in VARIANTS.items():
             cmd = [py, "-m", "rths", *COMMAND, *extra, "--engine", eng]
-            subprocess.run(cmd, check=True, capture_output=True, env=env)  # warm caches
-            best, med = _wall(cmd, args.repeat, env)
-            name = f"rths simulate {label} --engine {eng}"
-            print(f"  {name:48s} {best:7.3f} s  {med:7.3f} s  {best / base_best:4.1f}x")
+            for tree_env in trees.values():
+                subprocess.run(cmd, check=True, capture_output=True, env=tree_env)  # warm caches
+            for tree, tree_env in trees.items():
+                best, med = _wall(cmd, args.repeat, tree_env)
+                name = f"rths simulate {label} --engine {eng}{tree}"
+                print(f"  {name:48s} {best:7.3f} s  {med:7.3f} s  {best / base_best:4.1f}x")
     for eng in engines:
         argv = [*COMMAND, *VARIANTS["linear"], "--engine", eng]
         done = subprocess.run(
