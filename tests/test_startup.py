@@ -276,3 +276,26 @@ print(json.dumps({"spawned": spawned, "zero": zero,
 """
     doc = _modules_after(code)
     assert doc == {"spawned": [], "zero": True, "restored": True}
+
+
+def test_the_program_freezes_the_collector_only_on_its_way_out():
+    """``rths`` (console_main) skips the exit-time collections; ``main`` from Python does not."""
+    code = """
+import contextlib, gc, io, json, sys
+import rths.cli
+argv = ["simulate", "--motion", "farfield/2/a", "--freq", "2", "--delay", "2ms",
+        "--preset", "linear", "--json", "--engine", "native"]
+with contextlib.redirect_stdout(io.StringIO()):
+    first = rths.cli.main(argv)
+after_main = gc.get_freeze_count()
+sys.argv = ["rths", *argv]
+with contextlib.redirect_stdout(io.StringIO()) as out:
+    second = rths.cli.console_main()
+print(json.dumps({"codes": [first, second], "after_main": after_main,
+                  "after_program": gc.get_freeze_count(),
+                  "stable": json.loads(out.getvalue())["stable"]}))
+"""
+    doc = _modules_after(code)
+    assert doc["codes"] == [0, 0] and doc["stable"] is True
+    assert doc["after_main"] == 0
+    assert doc["after_program"] > 0

@@ -11,6 +11,7 @@ written or read) is printed the same way, naming the file.
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import importlib.util
 import pkgutil
@@ -103,6 +104,23 @@ def main(argv: list[str] | None = None) -> int:
     return int(code or 0)
 
 
+def console_main() -> int:
+    """The ``rths`` program (and ``python -m rths``): :func:`main` on ``sys.argv``, then exit.
+
+    At exit CPython's finalization runs full garbage collections over every
+    object still alive, numba's typing registries first among them: 0.15 s
+    measured, more than ``import numpy``. Nothing alive then needs collecting
+    (rths's exit release of the FMUs is an atexit handler, which runs before
+    the collections; no object of rths has a finalizer to run), so the
+    survivors are moved to the permanent generation (:func:`gc.freeze`) and
+    those collections skip them. :func:`main` itself, called from Python,
+    leaves the collector as it is.
+    """
+    code = main()
+    gc.freeze()
+    return code
+
+
 def _describe_os_error(exc: OSError) -> str:
     why = exc.strerror or str(exc)
     if exc.filename is None:
@@ -113,4 +131,4 @@ def _describe_os_error(exc: OSError) -> str:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    sys.exit(console_main())
