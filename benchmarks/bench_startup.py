@@ -23,8 +23,10 @@ median of ``--repeat``:
 counted exclusively (a phase inside another is subtracted from it):
 
 - ``import numpy``, ``import numba`` (done first, explicitly, so that they are
-  not hidden inside rths's imports), then ``import rths.cli`` + building the
-  parser + parsing the command (the rest of the imports);
+  not hidden inside rths's imports), ``rths.physics._kernel`` (numba's
+  ``numba.np`` implementations, imported there behind rths's BLAS probe),
+  then ``import rths.cli`` + building the parser + parsing the command (the
+  rest of the imports);
 - the motion read (the built-in index and record of :mod:`rths.motions.suites`: h5py);
 - the FMU cache lookup (``rths.fmi.build.ensure_fmus``);
 - the FMU load (``FmuInstance.__init__``: extraction, model description,
@@ -34,7 +36,8 @@ counted exclusively (a phase inside another is subtracted from it):
   (``Dispatcher.compile`` that did not hit the cache: there should be none on
   a warm cache);
 - the runs (``FmuEngine.run`` / ``NativeEngine.run`` less the phases above);
-- the rest (argument checks, printing, interpreter exit not included).
+- the rest (argument checks, printing), and the interpreter's exit (from
+  the end of the command to the end of the process; start: ``python -c pass``).
 
 The first wall run of each command warms the caches (FMU build, numba) and is
 discarded.
@@ -65,6 +68,8 @@ import numpy
 T1 = time.perf_counter()
 import numba
 T2 = time.perf_counter()
+import rths.physics._kernel  # numba's arraymath & co. behind rths's BLAS probe
+T2b = time.perf_counter()
 phases = {}       # name -> [exclusive seconds, calls]
 stack = []        # open phases: [name, start, time of nested phases]
 loaded = {}       # numba kernel -> seconds of its cache load
@@ -150,12 +155,18 @@ inner = sum(v[0] for v in phases.values())
 result = {
     "import numpy": T1 - T0,
     "import numba": T2 - T1,
-    "import rths.cli + parse": T3 - T2,
+    "import rths.physics._kernel (numba.np.*)": T2b - T2,
+    "import rths.cli + parse": T3 - T2b,
     **{k: v[0] for k, v in phases.items()},
     "rest of the command": handler - inner,
 }
+if hasattr(rths.cli, "console_main"):  # what the program does on its way out
+    import gc
+
+    gc.freeze()
 print(json.dumps({"code": code, "phases": result, "calls": {k: v[1] for k, v in phases.items()},
-                  "loaded": loaded, "heavy_at_parse": heavy}))
+                  "loaded": loaded, "heavy_at_parse": heavy, "end": time.time()}))
+sys.stdout.flush()
 """
 
 
@@ -221,6 +232,7 @@ def main() -> None:
                 print(f"  {name:48s} {best:7.3f} s  {med:7.3f} s  {best / base_best:4.1f}x")
     for eng in engines:
         argv = [*COMMAND, *VARIANTS["linear"], "--engine", eng]
+        start = time.time()
         done = subprocess.run(
             [py, "-c", _CHILD, json.dumps(argv)],
             check=True,
@@ -228,14 +240,18 @@ def main() -> None:
             text=True,
             env=env,
         )
+        ended = time.time()
         report = json.loads(done.stdout.strip().splitlines()[-1])
+        report["phases"]["interpreter exit"] = ended - report.pop("end")
+        report["phases"] = {"interpreter start": bare_best, **report["phases"]}
+        wall = ended - start
         total = sum(report["phases"].values())
         print(f"\nwhere the time goes, in-process: rths {' '.join(argv)} (one process)")
         for name, sec in report["phases"].items():
             calls = report["calls"].get(name)
             n = f" ({calls} calls)" if calls and calls > 1 else ""
             print(f"  {name + n:48s} {sec * 1e3:8.1f} ms  {sec / base_best:4.2f}x numpy")
-        print(f"  {'total (interpreter start and exit not included)':48s} {total * 1e3:8.1f} ms")
+        print(f"  {'total':48s} {total * 1e3:8.1f} ms  (this process: {wall * 1e3:.0f} ms wall)")
         for kernel, sec in report["loaded"].items():
             print(f"    numba cache load: {kernel:38s} {sec * 1e3:8.1f} ms")
         heavy = ", ".join(report["heavy_at_parse"]) or "none"
