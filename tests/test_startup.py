@@ -119,10 +119,10 @@ def test_every_command_is_found_by_its_module():
         assert command in choices
         assert len(choices) < len(sub.choices)  # one module's commands, not all
     # an unknown name: the full parser, so that argparse lists every command
-    unknown = rths.cli.build_parser("no-such-command")
-    assert next(a for a in unknown._actions if a.dest == "command").choices.keys() == (
-        sub.choices.keys()
-    )
+    for unknown in ("no-such-command", "fit.x", "_options", "__init__"):
+        parser = rths.cli.build_parser(unknown)
+        choices = next(a for a in parser._actions if a.dest == "command").choices
+        assert choices.keys() == sub.choices.keys()
 
 
 def test_command_of():

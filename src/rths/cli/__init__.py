@@ -33,8 +33,9 @@ def _subcommand_modules(command: str | None) -> list[str]:
     None or an unknown name: every module (the full help, or argparse's
     "invalid choice" listing them all).
     """
-    if command is not None and not command.startswith("_"):
-        name = COMMAND_MODULES.get(command, command)
+    name = COMMAND_MODULES.get(command, command) if command else None
+    # a plain module name only: find_spec("rths.cli.a.b") would import rths.cli.a
+    if name and name.isidentifier() and not name.startswith("_"):
         if importlib.util.find_spec(f"{__name__}.{name}") is not None:
             return [name]
     return sorted(m.name for m in pkgutil.iter_modules(__path__) if not m.name.startswith("_"))
