@@ -11,7 +11,9 @@ written or read) is printed the same way, naming the file.
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
+import importlib.util
 import pkgutil
 import re
 import sys
@@ -19,19 +21,42 @@ import sys
 from .. import __version__
 from ..errors import RthsInputError
 
+#: Subcommands not named after their module (the others are: ``rths simulate`` is
+#: ``simulate.py``), so that :func:`main` imports the one module a command needs.
+COMMAND_MODULES = {"critical-delay": "critical", "delay-sweep": "critical"}
 
-def build_parser() -> argparse.ArgumentParser:
-    """Build the parser with every subcommand module found in this package."""
+
+def _subcommand_modules(command: str | None) -> list[str]:
+    """The modules of this package whose ``register`` to call for ``command``.
+
+    A known command: its module alone, so that ``rths simulate`` does not
+    import what ``rths study`` or ``rths assess`` need (pyarrow, scipy.stats, ...).
+    None or an unknown name: every module (the full help, or argparse's
+    "invalid choice" listing them all).
+    """
+    name = COMMAND_MODULES.get(command, command) if command else None
+    # a plain module name only: find_spec("rths.cli.a.b") would import rths.cli.a
+    if name and name.isidentifier() and not name.startswith("_"):
+        if importlib.util.find_spec(f"{__name__}.{name}") is not None:
+            return [name]
+    return sorted(m.name for m in pkgutil.iter_modules(__path__) if not m.name.startswith("_"))
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """Build the parser with every subcommand module found in this package.
+
+    ``command``: only the subcommand module of that command (see
+    :data:`COMMAND_MODULES`), when there is one; the parser then knows that
+    command alone.
+    """
     parser = argparse.ArgumentParser(
         prog="rths",
         description="Reliability of real-time hybrid simulation under actuator delay.",
     )
     parser.add_argument("--version", action="version", version=f"rths {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
-        if info.name.startswith("_"):
-            continue
-        module = importlib.import_module(f"{__name__}.{info.name}")
+    for name in _subcommand_modules(command):
+        module = importlib.import_module(f"{__name__}.{name}")
         register = getattr(module, "register", None)
         if register is not None:
             register(sub)
@@ -67,10 +92,18 @@ def join_negative_values(argv: list[str]) -> list[str]:
     return out
 
 
+def command_of(argv: list[str]) -> str | None:
+    """The subcommand named by ``argv`` (its first word), None before any option."""
+    if argv and not argv[0].startswith("-"):
+        return argv[0]
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code (0 ok, 2 bad input)."""
-    parser = build_parser()
-    args = parser.parse_args(join_negative_values(sys.argv[1:] if argv is None else list(argv)))
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(command_of(argv))
+    args = parser.parse_args(join_negative_values(argv))
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
@@ -102,6 +135,23 @@ def main(argv: list[str] | None = None) -> int:
     return int(code or 0)
 
 
+def console_main() -> int:
+    """The ``rths`` program (and ``python -m rths``): :func:`main` on ``sys.argv``, then exit.
+
+    At exit CPython's finalization runs full garbage collections over every
+    object still alive, numba's typing registries first among them: 0.15 s
+    measured, more than ``import numpy``. Nothing alive then needs collecting
+    (rths's exit release of the FMUs is an atexit handler, which runs before
+    the collections; no object of rths has a finalizer to run), so the
+    survivors are moved to the permanent generation (:func:`gc.freeze`) and
+    those collections skip them. :func:`main` itself, called from Python,
+    leaves the collector as it is.
+    """
+    code = main()
+    gc.freeze()
+    return code
+
+
 def _describe_os_error(exc: OSError) -> str:
     why = exc.strerror or str(exc)
     if exc.filename is None:
@@ -112,4 +162,4 @@ def _describe_os_error(exc: OSError) -> str:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    sys.exit(console_main())
