@@ -16,6 +16,7 @@ import pytest
 from conftest import synthetic_motion
 
 from rths.errors import RthsInputError
+from rths.fmi import bridge
 from rths.fmi import build as fmus
 from rths.fmi import ssp as fmi_ssp
 from rths.fmi.engine import FmuEngine, fmu_parameters, get_system
@@ -457,17 +458,32 @@ print(cosim._release_pythonfmu_states() if sys.argv[1] == "count" else "done")
 """
 
 
+#: pythonfmu's own binaries (what rths's FMUs keep without a C compiler): the exit bug's home
+_STOCK = {"RTHS_FMI_BRIDGE": "0"}
+
+
 def test_every_loaded_pythonfmu_library_is_released_before_exit(fmu_paths, tmp_path):
     import subprocess
     import sys
 
     script = tmp_path / "exit_script.py"
     script.write_text(_EXIT_SCRIPT, encoding="utf-8")
-    proc = subprocess.run(
-        [sys.executable, str(script), "count"], capture_output=True, text=True, timeout=120
+    counts = {}
+    for name, extra in (("stock", _STOCK), ("bridged", {})):
+        proc = subprocess.run(
+            [sys.executable, str(script), "count"],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            env={**os.environ, **extra},
+        )
+        assert proc.returncode == 0, proc.stderr
+        counts[name] = proc.stdout.split()
+    assert counts["stock"] == ["3"]  # three FMUs, three pythonfmu binaries
+    # rths's FMI export layer has no exit-time code: nothing to release
+    assert counts["bridged"] == (
+        ["3"] if bridge.compile_bridge(fmus.cache_root() / "bridge") is None else ["0"]
     )
-    assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.split() == ["3"]  # three FMUs, three pythonfmu binaries
 
 
 @pytest.mark.slow
@@ -494,7 +510,7 @@ def test_exit_does_not_touch_freed_pythonfmu_state_under_valgrind(fmu_paths, tmp
             capture_output=True,
             text=True,
             timeout=600,
-            env={**os.environ, "PYTHONMALLOC": "malloc"},
+            env={**os.environ, "PYTHONMALLOC": "malloc", **_STOCK},
         )
         assert proc.returncode in (0, -6, 134), proc.stderr[-2000:]
         reports[variant] = log.read_text(encoding="utf-8", errors="replace")

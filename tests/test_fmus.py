@@ -170,7 +170,7 @@ def test_capability_flags(fmu_paths, motion_fmu):
         assert f["needsExecutionTool"] == "false"
 
 
-def test_bundled_code_is_unique_per_fmu_and_needs_no_numba(fmu_paths, motion_fmu):
+def test_bundled_code_is_unique_per_fmu_and_numba_is_optional(fmu_paths, motion_fmu):
     tops = []
     for model, path in {**fmu_paths, "GroundMotion": motion_fmu[0]}.items():
         with zipfile.ZipFile(path) as zf:
@@ -182,7 +182,11 @@ def test_bundled_code_is_unique_per_fmu_and_needs_no_numba(fmu_paths, motion_fmu
         own.discard("pythonfmu")
         assert own == {fmus.physics_package(model)}
         assert not any(n.startswith("resources/rths/") for n in names)
-        assert "import" not in kernel and "def kernel(func)" in kernel
+        if model == "GroundMotion":  # plain Python: no JIT at start-up
+            assert "import" not in kernel and "def kernel(func)" in kernel
+        else:  # rths's own: numba when the host has it, plain Python otherwise
+            assert kernel == (fmus._PACKAGE_DIR / "physics" / "_kernel.py").read_text()
+            assert "except ImportError" in kernel
         tops += [module, fmus.physics_package(model)]
     assert len(tops) == len(set(tops))  # PythonFMU #228: no two FMUs share a module name
 
@@ -198,7 +202,7 @@ def test_cache_rebuilds_when_sources_change(tmp_path, monkeypatch):
     shutil.copytree(fmus._SOURCE_DIR, sources)
     kernels = tmp_path / "kernels"
     kernels.mkdir()
-    for name in fmus.KERNEL_FILES:
+    for name in fmus.SUBSTRUCTURE_KERNEL_FILES:
         (kernels / name).parent.mkdir(exist_ok=True)
         shutil.copy2(fmus._PACKAGE_DIR / name, kernels / name)
     monkeypatch.setattr(fmus, "_SOURCE_DIR", sources)
@@ -228,12 +232,26 @@ def test_cache_rebuilds_when_sources_change(tmp_path, monkeypatch):
         text = zf.read("resources/rths_specimen_physics/physics/boucwen.py").decode()
         assert text.endswith("# changed too\n")
 
-    # and so does pythonfmu's version
+    # a bundled support module of the fast paths changes
+    support = sources / "single_support.py"
+    support.write_text(support.read_text() + "\n# changed as well\n")
+    h3 = fmus.source_hash()
+    assert h3 not in (h0, h1, h2)
+    fourth = fmus.build_fmus()
+    with zipfile.ZipFile(fourth["Structure"]) as zf:
+        text = zf.read("resources/rths_structure_physics/single_support.py").decode()
+        assert text.endswith("# changed as well\n")
+
+    # and so do pythonfmu's version and whether the FMI export layer is wanted
+    monkeypatch.setenv("RTHS_FMI_BRIDGE", "0")
+    assert fmus.source_hash() not in (h0, h1, h2, h3)
+    monkeypatch.delenv("RTHS_FMI_BRIDGE")
     import pythonfmu
 
     monkeypatch.setattr(pythonfmu, "__version__", "0.0.0-test")
-    assert fmus.source_hash() not in (h0, h1, h2)
-    assert sorted(p.name for p in (tmp_path / "cache").iterdir()) == sorted([h0, h1, h2])
+    assert fmus.source_hash() not in (h0, h1, h2, h3)
+    built = {p.name for p in (tmp_path / "cache").iterdir()} - {"bridge"}
+    assert sorted(built) == sorted([h0, h1, h2, h3])
 
 
 def test_build_leaves_no_modules_behind(fmu_paths, tmp_path):

@@ -40,7 +40,6 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
-import shlex
 import shutil
 import subprocess
 import sys
@@ -52,10 +51,13 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import RthsInputError, writing
+from .toolchain import cache_root, find_c_compiler, fmi2_headers
 
 #: Bump when the way FMUs are assembled changes (it enters the cache hash).
 #: 2: the kernels moved into ``physics/`` of the bundled package.
-BUILD_FORMAT = 2
+#: 3: the substructure FMUs bundle rths's ``_kernel.py``, the lane loops and the
+#: fast-path support modules, and run on rths's FMI export layer.
+BUILD_FORMAT = 3
 
 #: The substructure FMUs: model name -> slave module (globally unique names).
 SUBSTRUCTURES = {
@@ -68,10 +70,22 @@ GROUNDMOTION = ("GroundMotion", "rths_groundmotion_fmu")
 #: Kernel files copied from the rths package into every FMU, by their path in
 #: rths (the same path in the bundled package: the kernels import ``..errors``).
 KERNEL_FILES = ("errors.py", "physics/integrators.py", "physics/actuators.py", "physics/boucwen.py")
-#: Where the identity kernel decorator goes in the bundled package.
+#: Where the kernel decorator goes in the bundled package.
 _KERNEL_MODULE = "physics/_kernel.py"
+#: What the substructure FMUs bundle beyond :data:`KERNEL_FILES`: rths's own
+#: ``_kernel.py`` (numba when the host has it) and the lane loops, which their
+#: steps run at L = 1 (``slaves/single_support.py``).
+SUBSTRUCTURE_KERNEL_FILES = (*KERNEL_FILES, "physics/lanes.py", _KERNEL_MODULE)
+#: Support modules of the substructure slaves (``slaves/``), bundled beside the kernels.
+SUBSTRUCTURE_SUPPORT = (
+    "fmi_support.py",
+    "buffer_support.py",
+    "fast_step_support.py",
+    "single_support.py",
+    "single_steps.py",
+)
 
-#: The bundled ``_kernel.py``: no numba in an FMU, no JIT at start-up.
+#: The ``_kernel.py`` bundled into GroundMotion.fmu: no numba, no JIT at start-up.
 IDENTITY_KERNEL = '''"""Kernel decorator of the FMU copy of the rths kernels: the identity.
 
 The FMU runs the kernels as plain Python (standard library only), so it
@@ -136,11 +150,13 @@ def physics_package(model: str) -> str:
 def _slave_sources() -> dict[str, bytes]:
     """Every source file that goes into the FMUs, by a stable name."""
     files = {}
-    for module in [*SUBSTRUCTURES.values(), GROUNDMOTION[1], "fmi_support"]:
+    for module in [*SUBSTRUCTURES.values(), GROUNDMOTION[1]]:
         files[f"slaves/{module}.py"] = (_SOURCE_DIR / f"{module}.py").read_bytes()
-    for name in KERNEL_FILES:
+    for name in SUBSTRUCTURE_SUPPORT:
+        files[f"slaves/{name}"] = (_SOURCE_DIR / name).read_bytes()
+    for name in SUBSTRUCTURE_KERNEL_FILES:
         files[f"kernels/{name}"] = (_PACKAGE_DIR / name).read_bytes()
-    files[f"kernels/{_KERNEL_MODULE}"] = IDENTITY_KERNEL.encode()
+    files["kernels/identity/_kernel.py"] = IDENTITY_KERNEL.encode()
     for name in _C_FILES:
         files[f"c/{name}"] = (_C_DIR / name).read_bytes()
     return files
@@ -155,16 +171,42 @@ def source_hash() -> str:
     digest.update(f"python={sys.version_info[0]}.{sys.version_info[1]};".encode())
     for name, content in sorted(_slave_sources().items()):
         digest.update(name.encode() + b"\0" + hashlib.sha256(content).digest())
+    # a bridged and a stock set never share a directory
+    digest.update(f"bridge={bridge_key()};".encode())
     return digest.hexdigest()[:16]
 
 
-def cache_root() -> Path:
-    """Directory holding the built FMU sets: ``$RTHS_FMU_CACHE`` or ``~/.cache/rths/fmus``."""
-    env = os.environ.get("RTHS_FMU_CACHE")
-    if env:
-        return Path(env).expanduser()
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "rths" / "fmus"
+def bridge_wanted() -> bool:
+    """rths's pythonfmu FMUs run on its FMI export layer unless ``RTHS_FMI_BRIDGE=0``."""
+    return os.environ.get("RTHS_FMI_BRIDGE", "1").strip() not in ("0", "no", "off", "false")
+
+
+def bridge_key() -> str:
+    """What of the export layer enters a cache hash: its :func:`~rths.fmi.bridge.bridge_hash`,
+    or ``off``."""
+    if not bridge_wanted():
+        return "off"
+    from . import bridge  # lazy: only to hash or build
+
+    return bridge.bridge_hash()
+
+
+def bridged(path: Path) -> Path:
+    """``path`` with its Linux binary replaced by the bridge (:mod:`rths.fmi.bridge`), in place.
+
+    The bridge copies consecutive fmi2SetReal/fmi2GetReal ranges without Python
+    (the slaves' ``RealBuffers``) and calls their compiled fmi2DoStep. Where it
+    cannot be compiled (no C compiler, not Linux x86-64) or with
+    ``RTHS_FMI_BRIDGE=0``, pythonfmu's own binary stays: same results, slower.
+    """
+    if not bridge_wanted():
+        return path
+    from . import bridge
+
+    library = bridge.compile_bridge(cache_root() / "bridge")
+    if library is None:
+        return path
+    return bridge.with_bridge(path, path, library)
 
 
 def _is_fmu_module(name: str) -> bool:
@@ -196,7 +238,12 @@ def _isolated_imports() -> Iterator[None]:
 
 
 def _stage(model: str, module: str, staging: Path) -> tuple[Path, Path]:
-    """Copy the slave script and its physics package into ``staging``."""
+    """Copy the slave script and its physics package into ``staging``.
+
+    The substructures get :data:`SUBSTRUCTURE_KERNEL_FILES` and
+    :data:`SUBSTRUCTURE_SUPPORT`; GroundMotion the kernels, the identity
+    ``_kernel.py`` and ``fmi_support.py``.
+    """
     script = staging / f"{module}.py"
     shutil.copy2(_SOURCE_DIR / f"{module}.py", script)
     package = staging / physics_package(model)
@@ -206,10 +253,13 @@ def _stage(model: str, module: str, staging: Path) -> tuple[Path, Path]:
     )
     (package / "physics").mkdir()
     (package / "physics" / "__init__.py").write_text('"""The bundled physics kernels."""\n')
-    for name in KERNEL_FILES:
+    substructure = model in SUBSTRUCTURES
+    for name in SUBSTRUCTURE_KERNEL_FILES if substructure else KERNEL_FILES:
         shutil.copy2(_PACKAGE_DIR / name, package / name)
-    (package / _KERNEL_MODULE).write_text(IDENTITY_KERNEL)
-    shutil.copy2(_SOURCE_DIR / "fmi_support.py", package / "fmi_support.py")
+    if not substructure:
+        (package / _KERNEL_MODULE).write_text(IDENTITY_KERNEL)
+    for name in SUBSTRUCTURE_SUPPORT if substructure else ("fmi_support.py",):
+        shutil.copy2(_SOURCE_DIR / name, package / name)
     return script, package
 
 
@@ -283,7 +333,7 @@ def _build_set(target: Path, paths: dict[str, Path], cached: bool, force: bool) 
     work = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
     try:
         for model, module in SUBSTRUCTURES.items():
-            _build_one(model, module, work / f"{model}.fmu")
+            bridged(_build_one(model, module, work / f"{model}.fmu"))
         if target.exists():
             if cached and not force and all(p.is_file() for p in paths.values()):
                 return paths  # a concurrent build finished first
@@ -312,27 +362,6 @@ def ensure_fmus() -> dict[str, Path]:
     paths = build_fmus()
     _ENSURED[key] = paths
     return paths
-
-
-def find_c_compiler() -> list[str] | None:
-    """The C compiler command: ``$CC`` if set (and found), else ``cc``, ``gcc`` or ``clang``."""
-    env = os.environ.get("CC", "").strip()
-    if env:
-        words = shlex.split(env)
-        path = shutil.which(words[0])
-        return [path, *words[1:]] if path else None
-    for name in ("cc", "gcc", "clang"):
-        path = shutil.which(name)
-        if path:
-            return [path]
-    return None
-
-
-def fmi2_headers() -> Path:
-    """The directory of the FMI 2.0 headers that fmpy ships (``fmi2Functions.h``)."""
-    import fmpy  # lazy: only to build the C FMU
-
-    return Path(fmpy.__file__).resolve().parent / "c-code"
 
 
 def build_servohydraulic_fmu(out: str | os.PathLike, fmi_version: int = 2) -> Path:
@@ -472,6 +501,9 @@ def build_groundmotion_fmu(
 
 __all__ = [
     "BUILD_FORMAT",
+    "bridge_key",
+    "bridge_wanted",
+    "bridged",
     "NO_COMPILER",
     "SERVOHYDRAULIC",
     "SERVOHYDRAULIC3",

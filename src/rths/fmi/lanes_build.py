@@ -81,39 +81,8 @@ def lanes_source_hash() -> str:
     for name, content in sorted(_sources().items()):
         digest.update(name.encode() + b"\0" + hashlib.sha256(content).digest())
     # a bridged and a stock set never share a directory
-    digest.update(f"bridge={_bridge_key()};".encode())
+    digest.update(f"bridge={build.bridge_key()};".encode())
     return digest.hexdigest()[:16]
-
-
-def _bridge_wanted() -> bool:
-    """Lane FMUs run on rths's FMI export layer unless ``RTHS_FMI_BRIDGE=0``."""
-    return os.environ.get("RTHS_FMI_BRIDGE", "1").strip() not in ("0", "no", "off", "false")
-
-
-def _bridge_key() -> str:
-    if not _bridge_wanted():
-        return "off"
-    from . import bridge
-
-    return bridge.bridge_hash()
-
-
-def _bridged(path: Path) -> Path:
-    """``path`` with its Linux binary replaced by the bridge (:mod:`rths.fmi.bridge`), in place.
-
-    The bridge passes consecutive fmi2SetReal/fmi2GetReal ranges without
-    building Python lists (the lane slaves' ``RealBuffers`` fast paths): a
-    lane-step costs about half. Where it cannot be compiled (no C compiler,
-    not Linux x86-64) pythonfmu's own binary stays: same results, slower.
-    """
-    if not _bridge_wanted():
-        return path
-    from . import bridge
-
-    library = bridge.compile_bridge(build.cache_root() / "bridge")
-    if library is None:
-        return path
-    return bridge.with_bridge(path, path, library)
 
 
 def _build_lane_fmu(model: str, lanes: int, out: Path) -> Path:
@@ -172,7 +141,7 @@ def build_lane_fmus(
             # built aside and renamed: another process never sees half an FMU
             work = Path(tempfile.mkdtemp(prefix=f".{path.stem}.", dir=target))
             try:
-                built = _bridged(_build_lane_fmu(model, lanes, work / path.name))
+                built = build.bridged(_build_lane_fmu(model, lanes, work / path.name))
                 os.replace(built, path)
             finally:
                 shutil.rmtree(work, ignore_errors=True)

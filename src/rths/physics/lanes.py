@@ -77,23 +77,29 @@ def structure_lanes(S, st, dead, real, started, ag_off, r_off, x_off, lanes, n):
 
 
 @kernel
-def actuator_lane(Al, sent, raw, counts, states, l, command, n):
-    """Advance one lane's actuator by ``n`` steps (command held); returns x_m.
+def actuator_lane(Al, sent, raw, counts, states, l, command, force, n):
+    """Advance one lane's actuator by ``n`` steps (command and force held); returns x_m.
 
-    ``states[l]`` is the lane's actuator state array (:func:`rths.physics.actuators.initial_state`);
-    lanes carry no specimen force (the servo-hydraulic plant is not a lane model).
+    ``states[l]`` is the lane's actuator state array
+    (:func:`rths.physics.actuators.initial_state`); ``force`` [N] the specimen's
+    force at the start of the step (read by the servo-hydraulic plant only).
     """
     count = int(counts[l])
     measured = 0.0
     for _ in range(n):
-        measured, count = actuator_step(Al, sent, raw, count, states[l], command, 0.0)
+        measured, count = actuator_step(Al, sent, raw, count, states[l], command, force)
     counts[l] = count
     return measured
 
 
 @kernel
-def actuator_lanes(A, sent, raw, counts, lags, dead, real, c_off, m_off, lanes, n):
-    """:func:`actuator_lane` for every live lane; x_m goes into ``real``."""
+def actuator_lanes(A, sent, raw, counts, lags, dead, real, c_off, m_off, f_off, lanes, n):
+    """:func:`actuator_lane` for every live lane; x_m goes into ``real``.
+
+    ``f_off`` is the value reference of lane 0's specimen force input, or -1
+    when the FMU has none (the force is then 0: only the servo-hydraulic plant
+    reads it).
+    """
     for l in range(lanes):
         if dead[l] != 0.0:
             continue
@@ -102,7 +108,8 @@ def actuator_lanes(A, sent, raw, counts, lags, dead, real, c_off, m_off, lanes, 
             dead[l] = 1.0
             real[m_off + l] = math.nan
             continue
-        real[m_off + l] = actuator_lane(A[l], sent[l], raw[l], counts, lags, l, command, n)
+        force = real[f_off + l] if f_off >= 0 else 0.0
+        real[m_off + l] = actuator_lane(A[l], sent[l], raw[l], counts, lags, l, command, force, n)
 
 
 @kernel

@@ -112,7 +112,7 @@ def compile_bridge(out_dir: str | os.PathLike) -> Path | None:
         :func:`unavailable_reason`.
     """
     global _reason
-    from ..build import find_c_compiler, fmi2_headers
+    from ..toolchain import find_c_compiler, fmi2_headers
 
     if not (sys.platform.startswith("linux") and sys.maxsize > 2**32):
         return _fail(f"the bridge is built for Linux 64-bit only, not {sys.platform}")
@@ -207,7 +207,7 @@ def with_bridge(
         ``fmu_path`` is not a pythonfmu FMI 2.0 co-simulation FMU with a Linux
         binary, or the bridge cannot be built (the reason).
     """
-    from ..build import cache_root
+    from ..toolchain import cache_root
 
     source, out = Path(fmu_path), Path(out_path)
     if bridge is None:

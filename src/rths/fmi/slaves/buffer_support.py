@@ -21,6 +21,7 @@ Otherwise the bridge takes pythonfmu's list protocol (``set_real``/
 parameters, outputs that cannot be set, unknown references).
 
 :class:`RealBuffers` works over :class:`lanes_support.LaneSlave`'s flat store
+(and :class:`single_support.SingleSlave`'s)
 (``_store``, ``_input_end``, ``_stored_end``): it accepts exactly the ranges
 ``LaneSlave.set_real``/``get_real`` take as one slice, so both paths give the
 same values bit for bit (``fmi_real_store`` exposes exactly those ranges:
@@ -36,6 +37,21 @@ equivalent, ``lane_buffers=True``, for FMUs built before).
 from __future__ import annotations
 
 from array import array
+
+
+def runs(kinds, accept) -> list[int]:
+    """For each value reference, the end of the run of variables ``accept`` takes that
+    starts there (0 where it takes none): a range [lo, hi) is one run iff hi <= end[lo]."""
+    n = len(kinds)
+    end = [0] * n
+    stop = n
+    for vr in range(n - 1, -1, -1):
+        if not accept(kinds[vr]):
+            stop = vr
+            end[vr] = 0
+        else:
+            end[vr] = stop
+    return end
 
 
 class RealBuffers:

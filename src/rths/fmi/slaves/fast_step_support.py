@@ -1,6 +1,7 @@
-"""The compiled doStep of the lane slaves: a common step without Python.
+"""The compiled doStep of rths's slaves: a common step without Python.
 
-Bundled into every lane FMU next to :mod:`lanes_support`. rths's FMI export
+Bundled into every lane FMU next to :mod:`lanes_support`, and into the
+single-system FMUs next to :mod:`single_support`. rths's FMI export
 layer (:mod:`rths.fmi.bridge`) asks a slave once per Python instance
 (construction, every reset) for ``fmi_fast_step()`` -> ``(function address,
 context address)`` or None. The function is a numba ``cfunc``::
@@ -14,6 +15,10 @@ behaviour and messages) whenever anything uncommon holds:
 
 - the context is not ready: before initialisation, after a failure
   (``_fmi_failed``), or an array it needs is not a C-contiguous float64 array;
+- (single-system slaves) the physics of the step fails: a non-finite input,
+  a diverged structure or specimen. The slave's step then leaves its state
+  as it was and the clock is put back (:func:`undo`): the Python ``do_step``
+  takes the same step and gives today's message;
 - a ``restart_<l>`` input is not 0 (a restart is pending; a pending restart
   with every ``restart_<l>`` at 0 restarts nothing on the Python path either);
 - the communication step is not exactly one fixed step within
@@ -57,8 +62,9 @@ COMPILED = not _kernel.PURE_PYTHON
 # then one per lane-0 value reference
 C_SIZE, C_READY, C_CLOCK, C_STORE, C_STORE_N, C_RESTART, C_LANES, C_NARRAYS = range(8)
 C_ARRAYS = 8
-# clock slots: next communication point (NaN: none yet), steps, fixed step (NaN: any)
-K_EXPECTED, K_STEPS, K_DT = range(3)
+# clock slots: next communication point (NaN: none yet), steps, fixed step (NaN: any),
+# the point before the last compiled step (for undo)
+K_EXPECTED, K_STEPS, K_DT, K_PREVIOUS = range(4)
 
 #: Status of the fast step: done, declined (take the Python path), raised.
 DONE, DECLINE, RAISED = 0, 1, 2
@@ -77,14 +83,15 @@ def wanted() -> bool:
 class ArrayClock(fs.StepClock):
     """:class:`fmi_support.StepClock` with its state in a float64 ``array``.
 
-    ``state`` is (next communication point or NaN, steps, dt or NaN): the
-    compiled fast step reads and advances the same numbers.
+    ``state`` is (next communication point or NaN, steps, dt or NaN, the point
+    before the last compiled step): the compiled fast step reads and advances
+    the same numbers.
     """
 
     __slots__ = ("state",)
 
     def __init__(self, dt: float | None):
-        self.state = array("d", [math.nan, 0.0, math.nan])
+        self.state = array("d", [math.nan, 0.0, math.nan, math.nan])
         super().__init__(dt)
 
     @property
@@ -114,6 +121,24 @@ class ArrayClock(fs.StepClock):
         self.state[K_STEPS] = float(value)
 
 
+def new_array(values):
+    """A float store of ``values``: numpy array when compiled, list otherwise."""
+    if COMPILED:
+        import numpy as np
+
+        return np.array(values, dtype=np.float64)
+    return [float(v) for v in values]
+
+
+def new_table(rows):
+    """Per-lane rows (packed parameters, states): 2-D array when compiled, list of lists."""
+    if COMPILED:
+        import numpy as np
+
+        return np.array(rows, dtype=np.float64)
+    return [list(map(float, r)) for r in rows]
+
+
 def _address(buffer) -> int:
     if isinstance(buffer, array):
         return buffer.buffer_info()[0]
@@ -132,7 +157,8 @@ def _float64_c(a) -> bool:
 
 
 class FastStep:
-    """Mixin of :class:`lanes_support.LaneSlave`: the bridge's compiled fast step.
+    """Mixin of :class:`lanes_support.LaneSlave` and :class:`single_support.SingleSlave`:
+    the bridge's compiled fast step.
 
     A slave declares :attr:`fast_arrays` (its attributes the lane loop needs, in
     the order of its compiled call) and :attr:`fast_offsets` (variables whose
@@ -145,6 +171,8 @@ class FastStep:
 
     fast_arrays: tuple[str, ...] = ()
     fast_offsets: tuple[str, ...] = ()
+    #: What the messages call the compiled step.
+    fast_name = "lane step"
     _fast_ctx = None
     # per slave class: the compiled cfunc (kept: its code lives as long as it does),
     # False when it could not be compiled
@@ -157,11 +185,10 @@ class FastStep:
     def fmi_fast_step(self):
         """``(function address, context address)`` of the compiled doStep, or None.
 
-        None without numba, with ``RTHS_FMI_FAST_STEP=0``, for a slave with
-        checked inputs (the lane slaves have none: a lane with a non-finite
-        input stops by itself), or when the step cannot be compiled.
+        None without numba, with ``RTHS_FMI_FAST_STEP=0``, or when the step
+        cannot be compiled.
         """
-        if not COMPILED or not wanted() or self.checked_inputs or not self.fast_arrays:
+        if not COMPILED or not wanted() or not self.fast_arrays:
             return None
         cls = type(self)
         if cls.__dict__.get("_fast_cfunc") is None:
@@ -172,7 +199,7 @@ class FastStep:
                 try:
                     import sys
 
-                    sys.stderr.write(f"[WARNING] rths lane FMU: no compiled fast step ({exc!r})\n")
+                    sys.stderr.write(f"[WARNING] rths FMU: no compiled fast step ({exc!r})\n")
                 except Exception:  # stderr may be closed in an embedding host
                     pass
         if not cls._fast_cfunc:
@@ -220,11 +247,11 @@ class FastStep:
         path fails it when its step raises. Returns False (fmi2Discard)."""
         if status == RAISED:
             message = (
-                "the compiled lane step raised an exception (an arithmetic error in a lane's "
-                "kernels); the lanes are left as that step left them"
+                f"the compiled {self.fast_name} raised an exception (an arithmetic error in "
+                "the kernels); the state is left as that step left it"
             )
         else:
-            message = f"the compiled lane step returned the unknown status {status}"
+            message = f"the compiled {self.fast_name} returned the unknown status {status}"
         try:
             return fs.fail(self, current_time, message)
         finally:
@@ -310,7 +337,7 @@ if COMPILED:
         one internal step with nothing else to do; 1 (nothing changed) otherwise."""
         if ctx[C_READY] != 1:
             return DECLINE
-        clock = carray(_f64p(ctx[C_CLOCK]), (3,))
+        clock = carray(_f64p(ctx[C_CLOCK]), (4,))
         # StepClock.substeps: only a single fixed step (or any step, dt None)
         if not h > 0.0 or h == math.inf:
             return DECLINE
@@ -328,9 +355,27 @@ if COMPILED:
             for lane in range(ctx[C_LANES]):
                 if store[lo + lane] != 0.0:
                     return DECLINE
+        clock[K_PREVIOUS] = expected
         clock[K_EXPECTED] = t + h
         clock[K_STEPS] += 1.0
         return DONE
+
+    @njit
+    def undo(ctx):
+        """Put the clock back to before the step :func:`admit` took (a single-system
+        slave whose physics declined the step: the Python ``do_step`` takes it)."""
+        clock = carray(_f64p(ctx[C_CLOCK]), (4,))
+        clock[K_EXPECTED] = clock[K_PREVIOUS]
+        clock[K_STEPS] -= 1.0
+
+    @njit
+    def settle(ctx, done):
+        """The status of a single-system slave's step that :func:`admit` took: DONE, or
+        the clock put back (:func:`undo`) and DECLINE when its physics declined it."""
+        if done:
+            return DONE
+        undo(ctx)
+        return DECLINE
 
     @njit
     def begin(address, t, h):

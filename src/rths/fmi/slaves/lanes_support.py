@@ -27,9 +27,9 @@ from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Variability
 from pythonfmu.variables import Real, String
 
 from . import fmi_support as fs
-from .buffer_support import RealBuffers
+from .buffer_support import RealBuffers, runs
 from .errors import RthsInputError
-from .fast_step_support import ArrayClock, FastStep
+from .fast_step_support import ArrayClock, FastStep, new_array, new_table  # noqa: F401 - the slaves'
 from .physics import _kernel
 
 #: True when the lane loops run compiled (numba in the host Python, and
@@ -45,24 +45,6 @@ def lanes_of(module_name: str) -> int:
     if match is None:
         raise RuntimeError(f"{module_name!r} is not a lane slave module name")
     return int(match.group(1))
-
-
-def new_array(values):
-    """A float store of ``values``: numpy array when compiled, list otherwise."""
-    if COMPILED:
-        import numpy as np
-
-        return np.array(values, dtype=np.float64)
-    return [float(v) for v in values]
-
-
-def new_table(rows):
-    """Per-lane rows (packed parameters, states): 2-D array when compiled, list of lists."""
-    if COMPILED:
-        import numpy as np
-
-        return np.array(rows, dtype=np.float64)
-    return [list(map(float, r)) for r in rows]
 
 
 class LaneSlave(RealBuffers, FastStep, fs.RthsSlave):
@@ -259,21 +241,8 @@ class LaneSlave(RealBuffers, FastStep, fs.RthsSlave):
         self._vr_list = list(range(n))
         # for each value reference: the end of the run of same-class variables it
         # starts, so that a range [lo, hi) is one class iff hi <= end[lo]
-        self._input_end = self._runs(lambda k: k == _INPUT)
-        self._stored_end = self._runs(lambda k: k in (_STORED, _INPUT, _PARAMETER, _TUNABLE))
-
-    def _runs(self, accept):
-        kinds = self._kinds
-        n = len(kinds)
-        end = [0] * n
-        stop = n
-        for vr in range(n - 1, -1, -1):
-            if not accept(kinds[vr]):
-                stop = vr
-                end[vr] = 0
-            else:
-                end[vr] = stop
-        return end
+        self._input_end = runs(kinds, lambda k: k == _INPUT)
+        self._stored_end = runs(kinds, lambda k: k in (_STORED, _INPUT, _PARAMETER, _TUNABLE))
 
     def lane(self, name, lane=0):
         """Value of the Real variable ``<name>_<lane>``."""

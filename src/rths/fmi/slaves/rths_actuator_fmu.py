@@ -20,16 +20,25 @@ specimen and ``restoring_force`` is not read).
 A communication step of N whole ``step_size`` takes N internal steps with the
 command held at the value set for the step (zero-order hold: the command
 history then steps once per communication step); any other step is refused.
+
+``command``, ``restoring_force`` and ``measured_displacement`` live in the
+flat store of :class:`single_support.SingleSlave`; one internal step is the
+lane loop :func:`lanes.actuator_lanes` at L = 1 (:func:`single_steps.actuator_advance`), called by
+the Python ``do_step`` and, with numba and rths's FMI export layer, by the
+compiled ``fmi2DoStep`` (:mod:`fast_step_support`).
 """
 
 from __future__ import annotations
 
 from pythonfmu.default_experiment import DefaultExperiment
+from rths_actuator_physics import fast_step_support as _fss
 from rths_actuator_physics import fmi_support as fs
-from rths_actuator_physics.physics import actuators
+from rths_actuator_physics import single_steps as steps
+from rths_actuator_physics import single_support as ss
+from rths_actuator_physics.physics import actuators, lanes
 from rths_actuator_physics.physics.integrators import DEFAULT_DT
 
-_step = actuators.actuator_step
+_lane = lanes.actuator_lane
 
 #: The servo-hydraulic plant's parameters: name, unit, description.
 _PLANT = (
@@ -45,7 +54,7 @@ _PLANT = (
 )
 
 
-class Actuator(fs.RthsSlave):
+class Actuator(ss.SingleSlave):
     """Delayed actuator of a real-time hybrid simulation (rths)."""
 
     model_name = "Actuator"
@@ -94,16 +103,14 @@ class Actuator(fs.RthsSlave):
             "s",
             "Fixed step of the command history; the communication step must be a whole multiple of it",
         )
-        fs.input(self, "command", 0.0, "m", "Command displacement x_c at the end of the step")
-        fs.output(
-            self,
+        self.stored_input("command", 0.0, "m", "Command displacement x_c at the end of the step")
+        self.stored_output(
             "measured_displacement",
             "m",
             "Displacement x_m the actuator imposes on the specimen at the end of the step",
         )
         # the servo-hydraulic plant (declared after the others: their value references stay)
-        fs.input(
-            self,
+        self.stored_input(
             "restoring_force",
             0.0,
             "N",
@@ -119,11 +126,17 @@ class Actuator(fs.RthsSlave):
         )
         for name, unit, text in _PLANT:
             fs.parameter(self, name, actuators.PLANT_PARAMETERS[name], unit, text)
+        self.finish_variables()
         self._A = None
-        self._sent = None
-        self._raw = None
-        self._count = 0
-        self._state = None
+
+    # the compiled doStep (fast_step_support): the arrays and offsets of _advance
+    fast_arrays = ("_A", "_sent", "_raw", "_counts", "_lags", "_dead")
+    fast_offsets = ("command", "measured_displacement", "restoring_force")
+
+    @classmethod
+    def _compile_fast_step(cls):
+        """The compiled doStep (fast_step_support), cached on disk beside single_steps."""
+        return steps.actuator_fast_step()
 
     # -- the physics (the FMI life cycle is fs.RthsSlave's)
     def initialise(self):
@@ -136,23 +149,25 @@ class Actuator(fs.RthsSlave):
             **{name: getattr(self, name) for name in actuators.PLANT_PARAMETERS},
         )
         A = actuators.pack(model, self.step_size, self.specimen_stiffness)
-        self._A = A
-        # plain lists: the kernel only indexes them
-        self._sent = [0.0] * actuators.history_length(A)
-        self._raw = [0.0] * actuators.RAW_LENGTH
+        self._A = _fss.new_table([A]) if _fss.COMPILED else [A]
+        self._sent = _fss.new_table([[0.0] * actuators.history_length(A)])
+        self._raw = _fss.new_table([[0.0] * actuators.RAW_LENGTH])
+        self._counts = _fss.new_array([0.0])  # commands sent so far
+        self._lags = _fss.new_table([actuators.initial_state(A)])  # the plant state
+        self._dead = _fss.new_array([0.0])
         # t_0: the structure is at rest, its history starts with the command 0
-        self._state = actuators.initial_state(A)
-        measured, self._count = _step(A, self._sent, self._raw, 0, self._state, 0.0, 0.0)
-        self.measured_displacement = measured
+        self.measured_displacement = _lane(
+            self._A[0], self._sent[0], self._raw[0], self._counts, self._lags, 0, 0.0, 0.0, 1
+        )
         return A[actuators.A_DT]
 
     def step(self, current_time, n):
-        command = self.command
-        A, sent, raw = self._A, self._sent, self._raw
-        count, state, force = self._count, self._state, self.restoring_force
-        # N internal steps with the command held (zero-order hold)
+        c, m, f = (self.offset(name) for name in self.fast_offsets)
+        # N internal steps with the command held (zero-order hold); the command is
+        # finite (checked_inputs), so the lane loop steps
         for _ in range(n):
-            measured, count = _step(A, sent, raw, count, state, command, force)
-        self._count = count
-        self.measured_displacement = measured
+            steps.actuator_advance(
+                self._A, self._sent, self._raw, self._counts, self._lags, self._dead,
+                self._store, c, m, f,
+            )  # fmt: skip
         return True

@@ -37,7 +37,7 @@ if _fss.COMPILED:
         _all_lanes(
             _fss.table(ctx, 0), _fss.table(ctx, 1), _fss.table(ctx, 2), _fss.vector(ctx, 3),
             _fss.table(ctx, 4), _fss.vector(ctx, 5), store, _fss.offset(ctx, 0),
-            _fss.offset(ctx, 1), lanes, 1,
+            _fss.offset(ctx, 1), -1, lanes, 1,
         )  # fmt: skip
 
 
@@ -138,7 +138,7 @@ class Actuator(_ls.LaneSlave):
         """t_0 of lane ``lane``: its structure is at rest, its history starts with command 0."""
         self._store[self.offset("measured_displacement") + lane] = _lane(
             self._A[lane], self._sent[lane], self._raw[lane], self._counts, self._lags,
-            lane, 0.0, 1,
+            lane, 0.0, 0.0, 1,
         )  # fmt: skip
 
     def _widen(self, length):
@@ -185,7 +185,7 @@ class Actuator(_ls.LaneSlave):
         if _ls.COMPILED:
             _all_lanes(
                 self._A, self._sent, self._raw, self._counts, self._lags, self._dead, store,
-                c, m, LANES, n,
+                c, m, -1, LANES, n,
             )  # fmt: skip
             return True
         A, sent, raw, counts, lags, dead = (
@@ -198,7 +198,7 @@ class Actuator(_ls.LaneSlave):
             try:
                 if not abs(command) < math.inf:
                     raise ValueError(command)
-                value = _lane(A[lane], sent[lane], raw[lane], counts, lags, lane, command, n)
+                value = _lane(A[lane], sent[lane], raw[lane], counts, lags, lane, command, 0.0, n)
             except (ArithmeticError, ValueError):
                 dead[lane] = 1.0
                 value = math.nan

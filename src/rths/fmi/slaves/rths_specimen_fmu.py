@@ -13,6 +13,12 @@ default, means "use the preset"). ``omega`` is the circular frequency in the
 degradation energy; left NaN it is sqrt(stiffness / mass). rths's master sets
 ``omega`` itself (the structure's 2 pi f), so the FMU packs exactly the
 native engine's coefficients.
+
+``displacement``, ``restoring_force`` and ``hysteretic_displacement`` live in
+the flat store of :class:`single_support.SingleSlave`; a step is the lane loop
+:func:`lanes.specimen_lanes` at L = 1 (:func:`single_steps.specimen_advance`), called by the Python
+``do_step`` and, with numba and rths's FMI export layer, by the compiled
+``fmi2DoStep`` (:mod:`fast_step_support`).
 """
 
 from __future__ import annotations
@@ -20,20 +26,22 @@ from __future__ import annotations
 import math
 
 from pythonfmu.default_experiment import DefaultExperiment
+from rths_specimen_physics import fast_step_support as _fss
 from rths_specimen_physics import fmi_support as fs
+from rths_specimen_physics import single_steps as steps
+from rths_specimen_physics import single_support as ss
 from rths_specimen_physics.errors import RthsInputError
-from rths_specimen_physics.physics import boucwen
+from rths_specimen_physics.physics import boucwen, lanes
 from rths_specimen_physics.physics.integrators import DEFAULT_DT
 
 _isfinite = math.isfinite
-_step = boucwen.specimen_step
 _KIND = boucwen.P_KIND
 _SCALE = boucwen.P_SCALE
 _SUBSTEP = boucwen.P_SUBSTEP
 
 #: More Runge-Kutta sub-steps than this in one step means the run has diverged
 #: (an increment of 2e4 yield displacements): fail instead of computing for hours.
-MAX_SUBSTEPS = 1_000_000
+MAX_SUBSTEPS = lanes.MAX_SUBSTEPS
 
 _DESCRIPTIONS = {
     "alpha": "Post-yield to elastic stiffness ratio",
@@ -52,7 +60,7 @@ _DESCRIPTIONS = {
 }
 
 
-class Specimen(fs.RthsSlave):
+class Specimen(ss.SingleSlave):
     """Generalized Bouc-Wen specimen of a real-time hybrid simulation (rths)."""
 
     model_name = "Specimen"
@@ -123,14 +131,12 @@ class Specimen(fs.RthsSlave):
             "1",
             "Longest Runge-Kutta sub-step of the hysteresis, in model units; NaN: z_u / 100",
         )
-        fs.input(self, "displacement", 0.0, "m", "Displacement x_m imposed on the specimen")
-        fs.output(self, "restoring_force", "N", "Restoring force r of the specimen")
-        fs.output(
-            self,
+        self.stored_input("displacement", 0.0, "m", "Displacement x_m imposed on the specimen")
+        self.stored_output("restoring_force", "N", "Restoring force r of the specimen")
+        self.stored_output(
             "hysteretic_displacement",
             "m",
             "Hysteretic displacement z in physical units (z_model u_y / z_u)",
-            getter=self._hysteretic_displacement,
         )
         fs.output(
             self,
@@ -139,10 +145,17 @@ class Specimen(fs.RthsSlave):
             "Energy dissipated and stored by the hysteretic spring",
             getter=self._hysteretic_energy,
         )
+        self.finish_variables()
         self._P = None
-        self._z = 0.0
-        self._eps = 0.0
-        self._xm = 0.0
+
+    # the compiled doStep (fast_step_support): the arrays and offsets of _advance
+    fast_arrays = ("_P", "_zs", "_eps", "_xms", "_dead")
+    fast_offsets = ("displacement", "restoring_force", "hysteretic_displacement")
+
+    @classmethod
+    def _compile_fast_step(cls):
+        """The compiled doStep (fast_step_support), cached on disk beside single_steps."""
+        return steps.specimen_fast_step()
 
     # -- the physics (the FMI life cycle is fs.RthsSlave's)
     def initialise(self):
@@ -160,7 +173,7 @@ class Specimen(fs.RthsSlave):
                 raise RthsInputError(f"mass must be finite and > 0, got {mass!r}")
             omega = math.sqrt(k / mass) if k > 0.0 else k
         substep = self.substep
-        self._P = boucwen.pack(
+        P = boucwen.pack(
             parameters,
             k,
             omega,
@@ -168,31 +181,36 @@ class Specimen(fs.RthsSlave):
             self.energy_normalisation,
             None if substep != substep else substep,
         )
-        self._z = 0.0
-        self._eps = 0.0
-        self._xm = 0.0
+        self._P = _fss.new_table([P]) if _fss.COMPILED else [P]
+        # z and eps in model units, and the previous displacement x_m
+        self._zs = _fss.new_array([0.0])
+        self._eps = _fss.new_array([0.0])
+        self._xms = _fss.new_array([0.0])
+        self._dead = _fss.new_array([0.0])
         self.restoring_force = 0.0
+        self.hysteretic_displacement = 0.0 * P[_SCALE]
         return None  # rate-independent: any communication step
 
     def step(self, current_time, n):
         xm = self.displacement
-        P = self._P
-        if P[_KIND] != 0.0 and abs(xm - self._xm) > MAX_SUBSTEPS * P[_SUBSTEP] * P[_SCALE]:
+        P = self._P[0]
+        previous = float(self._xms[0])
+        if P[_KIND] != 0.0 and abs(xm - previous) > MAX_SUBSTEPS * P[_SUBSTEP] * P[_SCALE]:
             return fs.fail(
                 self,
                 current_time,
-                f"displacement increment {xm - self._xm!r} m needs more than {MAX_SUBSTEPS} "
+                f"displacement increment {xm - previous!r} m needs more than {MAX_SUBSTEPS} "
                 "Runge-Kutta sub-steps: the run has diverged",
             )
-        r, self._z, self._eps = _step(P, self._z, self._eps, self._xm, xm)
-        self._xm = xm
-        self.restoring_force = r
+        d, r, h = (self.offset(name) for name in self.fast_offsets)
+        if not steps.specimen_advance(
+            self._P, self._zs, self._eps, self._xms, self._dead, self._store, d, r, h
+        ):
+            return fs.fail(self, current_time, "the specimen step diverged")
         return True
 
-    def _hysteretic_displacement(self):
-        P = self._P
-        return 0.0 if P is None else self._z * P[_SCALE]
-
     def _hysteretic_energy(self):
-        P = self._P
-        return 0.0 if P is None else boucwen.hysteretic_energy(P, self._eps)
+        if self._P is None:
+            return 0.0
+        P = tuple(float(v) for v in self._P[0])
+        return boucwen.hysteretic_energy(P, float(self._eps[0]))

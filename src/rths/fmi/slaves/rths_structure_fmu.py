@@ -20,6 +20,12 @@ A communication step of N whole ``step_size`` repeats 1.-2. N times with the
 inputs held at their values of t_i (zero-order hold: the FMI meaning of an
 input between communication points); ``displacement`` is then x at
 t_i + N step_size. Any other step is refused (:func:`fmi_support.refuse_step`).
+
+The inputs and ``displacement`` live in the flat store of
+:class:`single_support.SingleSlave`; one internal step is the lane loop
+:func:`lanes.structure_lanes` at L = 1 (:func:`single_steps.structure_advance`), called by the
+Python ``do_step`` and, with numba and rths's FMI export layer, by the
+compiled ``fmi2DoStep`` (:mod:`fast_step_support`).
 """
 
 from __future__ import annotations
@@ -27,17 +33,18 @@ from __future__ import annotations
 import math
 
 from pythonfmu.default_experiment import DefaultExperiment
+from rths_structure_physics import fast_step_support as _fss
 from rths_structure_physics import fmi_support as fs
+from rths_structure_physics import single_steps as steps
+from rths_structure_physics import single_support as ss
 from rths_structure_physics.physics import integrators
 
-_isfinite = math.isfinite
 _start = integrators.structure_start
-_predict = integrators.structure_predict
 _correct = integrators.structure_correct
 _DT = integrators.S_DT
 
 
-class Structure(fs.RthsSlave):
+class Structure(ss.SingleSlave):
     """SDOF structure of a real-time hybrid simulation (rths)."""
 
     model_name = "Structure"
@@ -78,23 +85,20 @@ class Structure(fs.RthsSlave):
             "s",
             "Fixed integration step; the communication step must be a whole multiple of it",
         )
-        fs.input(
-            self,
+        self.stored_input(
             "ground_acceleration",
             0.0,
             "m/s2",
             "Ground acceleration a_g at the start of the step",
         )
-        fs.input(
-            self,
+        self.stored_input(
             "restoring_force",
             0.0,
             "N",
             "Restoring force r of the specimen at the start of the step",
         )
         inputs = ("ground_acceleration", "restoring_force")
-        fs.output(
-            self,
+        self.stored_output(
             "displacement",
             "m",
             "Displacement x at the end of the step: the command sent to the actuator",
@@ -117,46 +121,60 @@ class Structure(fs.RthsSlave):
             depends=inputs,
             initial="calculated",
         )
+        self.finish_variables()
         self._S = None
-        self._state = None
+        self._st = None
+        self._dead = None
+        self._started = None
+
+    # the compiled doStep (fast_step_support): the arrays and offsets of _advance
+    fast_arrays = ("_S", "_st", "_dead", "_started")
+    fast_offsets = ("ground_acceleration", "restoring_force", "displacement")
+
+    @classmethod
+    def _compile_fast_step(cls):
+        """The compiled doStep (fast_step_support), cached on disk beside single_steps."""
+        return steps.structure_fast_step()
 
     # -- the physics (the FMI life cycle is fs.RthsSlave's)
     def initialise(self):
-        self._S = integrators.pack(
+        packed = integrators.pack(
             self.integrator,
             self.step_size,
             self.natural_frequency,
             self.damping_ratio,
             self.mass,
         )
-        self._state = None
+        self._S = _fss.new_table([packed]) if _fss.COMPILED else [tuple(packed)]
+        # (x, v, a, x_old, v_star); started: 0 before the first step
+        self._st = _fss.new_table([[0.0] * 5])
+        self._dead = _fss.new_array([0.0])
+        self._started = _fss.new_array([0.0])
         self.displacement = 0.0
-        return self._S[_DT]
+        return packed[_DT]
 
     def step(self, current_time, n):
-        r = self.restoring_force
-        ag = self.ground_acceleration
-        S = self._S
-        state = self._state
+        S, st, dead, started, store = self._S, self._st, self._dead, self._started, self._store
+        ag, r, x = (self.offset(name) for name in self.fast_offsets)
+        dt = float(S[0][_DT])
+        x_start = store[x]  # the output stays x_i when a later internal step fails
         t = current_time
         try:
             # N internal steps with the inputs held (zero-order hold); N = 1 is
             # the master stepping at step_size
             for k in range(n):
-                state = _start(S, 0.0, 0.0, r, ag) if state is None else _correct(S, state, r, ag)
-                if not _isfinite(state[2]):
-                    # keep the uncorrected state: `acceleration` still shows the culprit
+                if not steps.structure_advance(S, st, dead, store, started, ag, r, x):
+                    # the uncorrected state is kept: `acceleration` shows the culprit
+                    store[x] = x_start
                     return fs.fail(
                         self,
                         t,
-                        f"the acceleration {state[2]!r} is not finite: the structure has diverged",
+                        f"the acceleration {self._acceleration()!r} is not finite: "
+                        "the structure has diverged",
                     )
-                state = _predict(S, state)
-                self._state = state
-                t = current_time + (k + 1) * S[_DT]
+                t = current_time + (k + 1) * dt
         except Exception as exc:  # reported at the internal step's time
             return fs.fail(self, t, fs.describe(exc))
-        self.displacement = state[0]
         return True
 
     # -- direct-feedthrough outputs
@@ -164,14 +182,14 @@ class Structure(fs.RthsSlave):
         """The state at the current communication point completed with the current inputs."""
         r = self.restoring_force
         ag = self.ground_acceleration
-        S = self._S
-        if S is None:  # not initialised yet: at rest
+        if self._S is None:  # not initialised yet: at rest
             mass = self.mass
             a0 = -ag - r / mass if mass > 0.0 else math.nan
             return 0.0, 0.0, a0
-        if self._state is None:
+        S = tuple(float(v) for v in self._S[0])
+        if self._started[0] == 0.0:
             return _start(S, 0.0, 0.0, r, ag)
-        return _correct(S, self._state, r, ag)
+        return _correct(S, tuple(float(v) for v in self._st[0]), r, ag)
 
     def _velocity(self):
         return self._corrected()[1]
