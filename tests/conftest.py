@@ -52,6 +52,23 @@ def quake() -> np.ndarray:
 
 
 @pytest.fixture(scope="session")
+def stock_fmu_paths(fmu_paths, tmp_path_factory):
+    """The substructure FMUs with pythonfmu's own binary (``RTHS_FMI_BRIDGE=0``: what a
+    machine without a C compiler gets), beside ``fmu_paths`` in the session's cache."""
+    from rths.fmi import build as fmus
+
+    old = os.environ.get("RTHS_FMI_BRIDGE")
+    os.environ["RTHS_FMI_BRIDGE"] = "0"
+    try:
+        yield fmus.ensure_fmus()
+    finally:
+        if old is None:
+            os.environ.pop("RTHS_FMI_BRIDGE", None)
+        else:
+            os.environ["RTHS_FMI_BRIDGE"] = old
+
+
+@pytest.fixture(scope="session")
 def fmu_paths(tmp_path_factory):
     """The substructure FMUs, built once per test session into a temporary cache."""
     from rths.fmi import build as fmus

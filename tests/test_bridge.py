@@ -47,9 +47,9 @@ def library(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def bridged(fmu_paths, library, tmp_path_factory):
+def bridged(stock_fmu_paths, library, tmp_path_factory):
     out = tmp_path_factory.mktemp("bridged")
-    return {m: bridge.with_bridge(fmu_paths[m], out / f"{m}.fmu", library) for m in MODELS}
+    return {m: bridge.with_bridge(stock_fmu_paths[m], out / f"{m}.fmu", library) for m in MODELS}
 
 
 def system(ag, f, preset, actuator, integrator="CR", uy=0.01):
@@ -71,10 +71,10 @@ def _needed(path) -> list[str]:
     return [ln.split("[")[1].rstrip("]") for ln in proc.stdout.splitlines() if "(NEEDED)" in ln]
 
 
-def test_bridge_exports_what_pythonfmu_exports_and_needs_no_libpython(library, fmu_paths):
+def test_bridge_exports_what_pythonfmu_exports_and_needs_no_libpython(library, stock_fmu_paths):
     if shutil.which("nm") is None or shutil.which("readelf") is None:
         pytest.skip("binutils (nm, readelf) not installed")
-    with zipfile.ZipFile(fmu_paths["Structure"]) as fmu:
+    with zipfile.ZipFile(stock_fmu_paths["Structure"]) as fmu:
         stock = Path(library).parent / "stock.so"
         stock.write_bytes(fmu.read("binaries/linux64/Structure.so"))
     fmi_stock = {s for s in _exports(stock) if s.startswith("fmi2")}
@@ -86,8 +86,11 @@ def test_bridge_exports_what_pythonfmu_exports_and_needs_no_libpython(library, f
     assert not any("python" in lib for lib in _needed(stock))  # as pythonfmu's binary
 
 
-def test_bridged_copy_replaces_only_the_linux_binary(fmu_paths, bridged, library):
-    with zipfile.ZipFile(fmu_paths["Specimen"]) as a, zipfile.ZipFile(bridged["Specimen"]) as b:
+def test_bridged_copy_replaces_only_the_linux_binary(stock_fmu_paths, bridged, library):
+    with (
+        zipfile.ZipFile(stock_fmu_paths["Specimen"]) as a,
+        zipfile.ZipFile(bridged["Specimen"]) as b,
+    ):
         assert a.namelist() == b.namelist()
         for name in a.namelist():
             if name == "binaries/linux64/Specimen.so":
@@ -534,8 +537,8 @@ CASES = [
 
 
 @pytest.mark.parametrize("coupling", ["gauss-seidel", "jacobi"])
-def test_bridged_single_fmus_equal_stock_bit_for_bit(fmu_paths, bridged, motion, coupling):
-    stock_engine = FmuEngine(coupling, fmus=fmu_paths)
+def test_bridged_single_fmus_equal_stock_bit_for_bit(stock_fmu_paths, bridged, motion, coupling):
+    stock_engine = FmuEngine(coupling, fmus=stock_fmu_paths)
     bridge_engine = FmuEngine(coupling, fmus=bridged)
     assert bridge_engine.system() is not stock_engine.system()  # both sets in one process
     for preset, actuator, integrator in CASES:
@@ -564,12 +567,12 @@ def test_bridged_instances_reset_and_run_again(bridged, motion):
     assert other.structure.component.value != engine.system().structure.component.value
 
 
-def test_an_fmu_error_mid_run_is_reported_the_same(fmu_paths, bridged, motion):
+def test_an_fmu_error_mid_run_is_reported_the_same(stock_fmu_paths, bridged, motion):
     s = system(motion, 1.0, "linear", Actuator(0.01))
     bad = motion.copy()
     bad[100] = np.nan
     errors = []
-    for fmus in (fmu_paths, bridged):
+    for fmus in (stock_fmu_paths, bridged):
         with pytest.raises(CosimError) as info:
             FmuEngine(fmus=fmus).run(dataclasses.replace(s, ground_acceleration=bad))
         errors.append(info.value)
@@ -584,15 +587,15 @@ def test_an_fmu_error_mid_run_is_reported_the_same(fmu_paths, bridged, motion):
     )
     assert got.time == pytest.approx(100 * DT) and "not finite" in str(got)
     # the failed instances are replaced and the next run is the stock one
-    assert FmuEngine(fmus=bridged).run(s).summary == FmuEngine(fmus=fmu_paths).run(s).summary
+    assert FmuEngine(fmus=bridged).run(s).summary == FmuEngine(fmus=stock_fmu_paths).run(s).summary
 
 
-def test_invalid_parameters_are_rejected_the_same(fmu_paths, bridged):
+def test_invalid_parameters_are_rejected_the_same(stock_fmu_paths, bridged):
     from rths.fmi.engine import get_system
     from rths.fmi.instance import CosimInputError
 
     messages = []
-    for fmus in (fmu_paths, bridged):
+    for fmus in (stock_fmu_paths, bridged):
         cosim = get_system(fmus)
         with pytest.raises(CosimInputError) as info:
             cosim.structure.initialize({"natural_frequency": -1.0})

@@ -350,12 +350,12 @@ def _build_set(target: Path, paths: dict[str, Path], cached: bool, force: bool) 
     return paths
 
 
-_ENSURED: dict[Path, dict[str, Path]] = {}
+_ENSURED: dict[tuple[Path, bool], dict[str, Path]] = {}
 
 
 def ensure_fmus() -> dict[str, Path]:
     """The cached FMU set for the current sources, built on first use in this process."""
-    key = cache_root()
+    key = (cache_root(), bridge_wanted())
     known = _ENSURED.get(key)
     if known is not None and all(p.is_file() for p in known.values()):
         return known
