@@ -162,7 +162,7 @@ class Actuator(ss.SingleSlave):
         return A[actuators.A_DT]
 
     def step(self, current_time, n):
-        c, m, f = (self.offset(name) for name in self.fast_offsets)
+        c, m, f = self.fast_vrs
         # N internal steps with the command held (zero-order hold); the command is
         # finite (checked_inputs), so the lane loop steps
         for _ in range(n):

@@ -202,7 +202,7 @@ class Specimen(ss.SingleSlave):
                 f"displacement increment {xm - previous!r} m needs more than {MAX_SUBSTEPS} "
                 "Runge-Kutta sub-steps: the run has diverged",
             )
-        d, r, h = (self.offset(name) for name in self.fast_offsets)
+        d, r, h = self.fast_vrs
         if not steps.specimen_advance(
             self._P, self._zs, self._eps, self._xms, self._dead, self._store, d, r, h
         ):

@@ -155,7 +155,7 @@ class Structure(ss.SingleSlave):
 
     def step(self, current_time, n):
         S, st, dead, started, store = self._S, self._st, self._dead, self._started, self._store
-        ag, r, x = (self.offset(name) for name in self.fast_offsets)
+        ag, r, x = self.fast_vrs
         dt = float(S[0][_DT])
         x_start = store[x]  # the output stays x_i when a later internal step fails
         t = current_time

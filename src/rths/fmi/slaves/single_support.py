@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from . import fmi_support as fs
 from .buffer_support import RealBuffers, runs
-from .fast_step_support import ArrayClock, FastStep, new_array
+from .fast_step_support import COMPILED, ArrayClock, FastStep, new_array, wanted
 
 _OTHER, _INPUT, _STORED = range(3)
 
@@ -65,8 +65,6 @@ class SingleSlave(RealBuffers, FastStep, fs.RthsSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        # the clock's state in an array that the compiled fast step shares
-        self._clock = ArrayClock(None)
         self._store = []  # a list while variables are registered
         self._kinds = []
         self._vr = {}
@@ -105,6 +103,18 @@ class SingleSlave(RealBuffers, FastStep, fs.RthsSlave):
         self._store = new_array(self._store + [0.0] * grow)
         self._input_end = runs(self._kinds, lambda k: k == _INPUT)
         self._stored_end = runs(self._kinds, lambda k: k != _OTHER)
+        #: the value references of :attr:`fast_offsets`, for the Python step's call
+        self.fast_vrs = tuple(self._vr[name] for name in self.fast_offsets)
+
+    def fmi_fast_step(self):
+        """:meth:`FastStep.fmi_fast_step`, with the clock's state moved into an array
+        that the compiled step shares (only then: pythonfmu's binary never asks, and
+        its Python ``do_step`` keeps the plain clock)."""
+        if COMPILED and wanted() and not isinstance(self._clock, ArrayClock):
+            clock = ArrayClock(self._clock.dt)
+            clock.expected, clock.steps = self._clock.expected, self._clock.steps
+            self._clock = clock
+        return super().fmi_fast_step()
 
     def offset(self, name: str) -> int:
         """Value reference of the stored variable ``name`` (its store slot)."""

@@ -1,0 +1,271 @@
+"""The single-system FMUs' compiled fmi2DoStep (``single_steps``, called by the bridge).
+
+Structure.fmu, Actuator.fmu and Specimen.fmu run on rths's FMI export layer:
+their inputs and outputs are copied directly and a common step is the lane
+loop at L = 1 as a numba ``cfunc``, without Python. Anything uncommon (a
+non-finite input, a diverged structure, a step other than one fixed step, a
+time jump, a failure) declines to the Python ``do_step``, which takes the same
+step with today's messages. Compared bit for bit with the fast step switched
+off (``RTHS_FMI_FAST_STEP=0``, read when the bridge asks a new Python
+instance), with pythonfmu's own binary and with the native engine, counting
+the Python ``do_step`` calls to show which path ran.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import dataclasses
+import importlib
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import synthetic_motion
+
+from rths.fmi import bridge
+from rths.fmi.engine import FmuEngine
+from rths.fmi.instance import CosimError, FmuInstance
+from rths.physics import _kernel
+from rths.physics.actuators import Actuator
+from rths.physics.boucwen import PRESETS
+from rths.simulation.engine import NativeEngine
+from rths.simulation.system import ResolvedSpecimen, Structure, System
+
+DT = 1.0 / 1024.0
+MODELS = ("structure", "actuator", "specimen")
+
+pytestmark = pytest.mark.skipif(_kernel.PURE_PYTHON, reason="the fast step needs numba")
+
+
+@pytest.fixture(scope="module")
+def fast_paths(fmu_paths):
+    """The session's FMUs: bridged (the default) unless no bridge can be built here."""
+    if bridge.compile_bridge(fmu_paths["Structure"].parents[1] / "bridge") is None:
+        pytest.skip(f"no FMI bridge: {bridge.unavailable_reason()}")
+    return fmu_paths
+
+
+def system(ag, f, preset, actuator, integrator="CR", uy=0.01):
+    omega = 2.0 * math.pi * f
+    specimen = ResolvedSpecimen(
+        preset, PRESETS[preset], omega**2, omega, None if preset == "linear" else uy, "model"
+    )
+    return System(Structure(f, 0.03, 1.0), specimen, actuator, integrator, DT, ag)
+
+
+def _use(engine: FmuEngine, monkeypatch, fast: bool) -> dict[str, int]:
+    """Switch the fast step for the next runs of ``engine``'s instances and count their
+    Python ``do_step`` calls per model."""
+    monkeypatch.setenv("RTHS_FMI_FAST_STEP", "1" if fast else "0")
+    cosim = engine.system()
+    for inst in cosim.instances:
+        inst.fresh = False  # reset at the next configure: the bridge asks again
+    counts = dict.fromkeys(MODELS, 0)
+    for model in MODELS:
+        module = importlib.import_module(f"rths_{model}_physics.fast_step_support")
+        original = module.FastStep.__dict__["do_step"]
+
+        def counted(self, t, h, _original=original, _model=model):
+            counts[_model] += 1
+            return _original(self, t, h)
+
+        monkeypatch.setattr(module.FastStep, "do_step", counted)
+    return counts
+
+
+def _cases(ag):
+    """Presets, integrators, actuator models and compensations, the servo-hydraulic
+    plant, and a structure that diverges (its run stops)."""
+    return [
+        system(ag, 1.3, "linear", Actuator(0.008)),
+        system(ag, 1.3, "stiffness-moderate", Actuator(0.003, "pure-delay", "polynomial-2"), "Newmark-explicit"),
+        system(ag, 0.9, "strength-significant", Actuator(0.004, "first-order-lag"), "central-difference"),
+        system(ag, 2.0, "none", Actuator(0.002, "pure-delay", "inverse")),
+        system(ag, 1.0, "linear", Actuator(0.001, model="servo-hydraulic")),
+        system(ag, 1.0, "stiffness-slight", Actuator(0.0, model="servo-hydraulic")),
+        system(ag, 150.0, "linear", Actuator(0.02)),  # unstable: overflows
+    ]  # fmt: skip
+
+
+def test_fast_step_equals_the_python_path_and_native(fast_paths, monkeypatch):
+    """Summaries and histories: fast step on == off bit for bit, and the native
+    engine's summaries; with the fast step no Python ``do_step`` runs at all."""
+    ag = synthetic_motion(duration=6.0, dt=DT, seed=3, pga_g=0.4)
+    systems = _cases(ag)
+    engine = FmuEngine(fmus=fast_paths)
+    native = NativeEngine()
+    runs = {}
+    for fast in (True, False):
+        counts = _use(engine, monkeypatch, fast)
+        got = [engine.run(s, record=True) for s in systems]
+        runs[fast] = got, dict(counts)
+    (on, calls_on), (off, calls_off) = runs[True], runs[False]
+    for a, b in zip(on, off, strict=True):
+        assert a.summary == b.summary
+        assert np.array_equal(a.history, b.history, equal_nan=True)
+    assert calls_on == dict.fromkeys(MODELS, 0)
+    steps = sum(r.summary["steps"] for r in off)
+    assert all(calls_off[m] >= steps - 2 * len(systems) for m in MODELS)
+    assert not on[-1].summary["stable"]
+    # the native engine's numbers (z and the energy pass through metres and J, as with
+    # pythonfmu's binary: the last bit may differ)
+    for s, got in zip(systems, on, strict=True):
+        want = native.run(s).summary
+        for key, value in want.items():
+            if ("hysteretic" in key or "energy" in key) and value is not None:
+                assert got.summary[key] == pytest.approx(value, rel=1e-12, abs=1e-300)
+            else:
+                assert got.summary[key] == value, key
+
+
+def test_fast_step_equals_pythonfmus_binary(fast_paths, stock_fmu_paths, monkeypatch):
+    """An exact run (x_exact) and a delayed run through the bridged, fast-stepped FMUs
+    and through pythonfmu's own binary: the same summaries bit for bit."""
+    ag = synthetic_motion(duration=4.0, dt=DT, seed=8, pga_g=0.5)
+    fast, stock = FmuEngine(fmus=fast_paths), FmuEngine(fmus=stock_fmu_paths)
+    for s in _cases(ag)[:6]:
+        exact = fast.run(s.with_actuator(Actuator()), record=True).history[0]
+        assert fast.run(s, x_exact=exact).summary == stock.run(s, x_exact=exact).summary
+
+
+def test_a_non_finite_input_declines_to_todays_error(fast_paths, monkeypatch):
+    """A NaN ground acceleration mid-run: the fast step declines (nothing changed), the
+    Python step fails the FMU with today's message, at the same time, on and off."""
+    ag = synthetic_motion(duration=2.0, dt=DT, seed=4, pga_g=0.3)
+    bad = ag.copy()
+    bad[300] = np.nan
+    s = dataclasses.replace(system(ag, 1.0, "none", Actuator(0.004)), ground_acceleration=bad)
+    errors = {}
+    for fast in (True, False):
+        engine = FmuEngine(fmus=fast_paths)
+        counts = _use(engine, monkeypatch, fast)
+        with pytest.raises(CosimError) as info:
+            engine.run(s)
+        errors[fast] = info.value
+        if fast:
+            assert counts["structure"] == 1  # the declined step only
+    on, off = errors[True], errors[False]
+    assert str(on) == str(off)
+    assert (on.fmu, on.function, on.status, on.time) == (
+        off.fmu,
+        off.function,
+        off.status,
+        off.time,
+    )
+    assert on.time == pytest.approx(300 * DT) and "ground_acceleration = nan is not finite" in str(
+        on
+    )
+
+
+OUTPUTS = {
+    "Structure": ("displacement", "velocity", "acceleration"),
+    "Actuator": ("measured_displacement",),
+}
+
+
+def _drive(path, fast: bool, monkeypatch, steps, inputs, parameters):
+    """Drive one single-system FMU through ``steps`` ((t, h) pairs) with ``inputs`` held;
+    per step the status and, on failure, the CosimError text; and its outputs."""
+    monkeypatch.setenv("RTHS_FMI_FAST_STEP", "1" if fast else "0")
+    inst = FmuInstance(path, "probe")
+    inst.initialize(parameters)
+    vrs, _ = inst.refs(*inputs)
+    inst.fmu.setReal(list(vrs), list(inputs.values()))
+    out = []
+    for t, h in steps:
+        status = inst.do_step(inst.component, t, h, 1)
+        out.append((status, str(inst.fail("fmi2DoStep", status, t)) if status else None))
+    outputs = [inst.get(name) for name in OUTPUTS[path.stem]]
+    inst.free()
+    return out, outputs
+
+
+@pytest.mark.parametrize("model", ["Structure", "Actuator"])
+def test_uncommon_steps_decline_to_python_with_todays_messages(fast_paths, monkeypatch, model):
+    """Two fixed steps in one (declined, then stepped twice by Python), a wrong step
+    size, a time jump, a step after a failure: the same statuses, values and messages
+    whether the fast step is on or off."""
+    inputs, parameters = {
+        "Structure": ({"ground_acceleration": 1.5, "restoring_force": 0.25}, {"natural_frequency": 2.0}),
+        "Actuator": ({"command": 0.01}, {"delay": 0.004}),
+    }[model]  # fmt: skip
+    parameters = {**parameters, "step_size": DT}
+    path = fast_paths[model]
+    for steps, check in (
+        ([(0.0, DT), (DT, DT), (2 * DT, 2 * DT), (4 * DT, DT)], None),
+        ([(0.0, DT), (DT, 1.5 * DT), (DT, DT)], "not a whole multiple"),
+        ([(0.0, DT), (5 * DT, DT), (6 * DT, DT)], "does not follow the previous one"),
+    ):
+        on = _drive(path, True, monkeypatch, steps, inputs, parameters)
+        off = _drive(path, False, monkeypatch, steps, inputs, parameters)
+        assert on == off
+        statuses = [s for s, _ in on[0]]
+        if check is None:
+            assert statuses == [0] * 4
+        else:
+            assert statuses[1] == 4 and check in on[0][1][1]
+            assert statuses[2] != 0 and "earlier failure" in on[0][2][1]
+
+
+def test_a_diverging_structure_declines_to_todays_message(fast_paths, monkeypatch):
+    """A restoring force of 1e308 N: the acceleration overflows, the fast step declines
+    and the Python step reports the divergence with the same message and state."""
+    inputs = {"ground_acceleration": 0.0, "restoring_force": 1e308}
+    parameters = {"step_size": DT, "natural_frequency": 1.0, "mass": 1e-10}
+    steps = [(0.0, DT), (DT, DT)]
+    on = _drive(fast_paths["Structure"], True, monkeypatch, steps, inputs, parameters)
+    off = _drive(fast_paths["Structure"], False, monkeypatch, steps, inputs, parameters)
+    assert on == off
+    assert on[0][0][0] != 0 and "the structure has diverged" in on[0][0][1]
+
+
+def test_fast_step_is_offered_only_when_compiled_and_wanted(fast_paths, monkeypatch):
+    FmuEngine(fmus=fast_paths).system()
+    module = sys.modules["rths_specimen_fmu"]
+    slave = module.Specimen(instance_name="p", resources="", logger=None, visible=False)
+    monkeypatch.setenv("RTHS_FMI_FAST_STEP", "1")
+    fn, ctx = slave.fmi_fast_step()
+    assert fn == module.Specimen._fast_cfunc.address and ctx != 0
+    # not ready before initialisation: a call declines, nothing changes
+    step = ctypes.CFUNCTYPE(ctypes.c_int32, ctypes.c_int64, ctypes.c_double, ctypes.c_double)(fn)
+    assert step(ctx, 0.0, DT) == 1
+    monkeypatch.setenv("RTHS_FMI_FAST_STEP", "0")
+    assert slave.fmi_fast_step() is None
+    # pythonfmu's binary never asks: the plain clock, the Python step
+    other = module.Specimen(instance_name="q", resources="", logger=None, visible=False)
+    assert type(other._clock).__name__ == "StepClock"
+
+
+_PURE = """
+import math, sys
+sys.path.insert(0, sys.argv[1])
+import test_single_fast_step as t
+from conftest import synthetic_motion
+from rths.fmi.engine import FmuEngine
+from rths.simulation.engine import NativeEngine
+ag = synthetic_motion(duration=1.0, dt=t.DT, seed=2, pga_g=0.3)
+cases = t._cases(ag)[:5]
+engine = FmuEngine()
+same = [engine.run(s).summary["peak_displacement"] == NativeEngine().run(s).summary["peak_displacement"] for s in cases]
+import rths_structure_fmu as m
+slave = m.Structure(instance_name="x", resources="", logger=None, visible=False)
+print(all(same), type(slave._store).__name__, slave.fmi_fast_step())
+"""
+
+
+def test_pure_python_single_fmus_have_no_fast_step_and_still_work(fast_paths, tmp_path):
+    script = tmp_path / "pure.py"
+    script.write_text(_PURE, encoding="utf-8")
+    env = dict(os.environ, RTHS_PURE_PYTHON="1")
+    done = subprocess.run(
+        [sys.executable, str(script), os.path.dirname(__file__)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip().splitlines()[-1] == "True list None"
