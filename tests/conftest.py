@@ -59,8 +59,8 @@ def stock_fmu_paths(fmu_paths, tmp_path_factory):
 
     old = os.environ.get("RTHS_FMI_BRIDGE")
     os.environ["RTHS_FMI_BRIDGE"] = "0"
-    try:
-        yield fmus.ensure_fmus()
+    try:  # only while they are built: the session's other FMUs stay bridged
+        return fmus.ensure_fmus()
     finally:
         if old is None:
             os.environ.pop("RTHS_FMI_BRIDGE", None)
