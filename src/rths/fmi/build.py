@@ -21,8 +21,13 @@ FMUs
 Every FMU bundles its own copy of the kernels as a uniquely named package
 (``rths_structure_physics``, ...) laid out like rths itself (``errors.py``,
 ``physics/boucwen.py``, ... so that the kernels' relative imports resolve
-unchanged), with ``physics/_kernel.py`` replaced by an identity decorator: the FMUs need neither numba nor rths itself, only a Python with the
-same ABI as pythonfmu's binary (the one that built them) in the host process.
+unchanged). The substructures bundle rths's own ``physics/_kernel.py`` (numba
+when the host has it, plain Python otherwise), the lane loops their steps run
+at L = 1 and the fast-path support modules (:data:`SUBSTRUCTURE_SUPPORT`), and
+run on rths's FMI export layer (:func:`bridged`) where it can be compiled;
+GroundMotion.fmu has an identity ``_kernel.py``. No FMU needs rths itself,
+only a Python with the same ABI as pythonfmu's binary (the one that built them)
+in the host process.
 
 Cache
 -----
