@@ -269,3 +269,53 @@ def test_pure_python_single_fmus_have_no_fast_step_and_still_work(fast_paths, tm
     )
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout.strip().splitlines()[-1] == "True list None"
+
+
+# ----------------------------------------------------------------------------- lanes
+_PLANT_LANE = {"model": "servo-hydraulic", "delay": 0.001, "specimen_stiffness": 39.5}
+
+
+def _single_actuator(path, parameters, commands, forces):
+    """x_m after each step of Actuator.fmu driven with ``commands`` and ``forces``."""
+    inst = FmuInstance(path, "single")
+    inst.initialize({"step_size": DT, **parameters})
+    out = []
+    for i, (c, f) in enumerate(zip(commands, forces, strict=True)):
+        inst.fmu.setReal(list(inst.refs("command", "restoring_force")[0]), [c, f])
+        assert inst.do_step(inst.component, i * DT, DT, 1) == 0
+        out.append(inst.get("measured_displacement")[0])
+    inst.free()
+    return out
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_lane_actuators_carry_the_specimen_force(fast_paths, monkeypatch, fast):
+    """Actuator-L2.fmu with a servo-hydraulic lane (its restoring_force_0 set each step)
+    beside a pure-delay lane: each lane's x_m equals Actuator.fmu driven the same way,
+    bit for bit, with the lanes' fast step on and off."""
+    from rths.fmi.lanes_build import ensure_lane_fmus
+
+    monkeypatch.setenv("RTHS_FMI_FAST_STEP", "1" if fast else "0")
+    rng = np.random.default_rng(11)
+    n = 400
+    commands = np.cumsum(rng.normal(0.0, 1e-4, (2, n)), axis=1)
+    forces = np.cumsum(rng.normal(0.0, 5e-3, (2, n)), axis=1)
+    lanes = FmuInstance(ensure_lane_fmus(2)["Actuator"], "lanes")
+    lane_parameters = {f"{k}_0": v for k, v in _PLANT_LANE.items()}
+    lanes.initialize({"step_size_0": DT, "step_size_1": DT, "delay_1": 0.004, **lane_parameters})
+    vrs = list(lanes.refs("command_0", "command_1")[0]) + list(
+        lanes.refs("restoring_force_0", "restoring_force_1")[0]
+    )
+    got = []
+    for i in range(n):
+        lanes.fmu.setReal(vrs, [*commands[:, i], *forces[:, i]])
+        assert lanes.do_step(lanes.component, i * DT, DT, 1) == 0
+        got.append(lanes.get("measured_displacement_0", "measured_displacement_1"))
+    lanes.free()
+    got = np.array(got).T
+    plant = _single_actuator(fast_paths["Actuator"], _PLANT_LANE, commands[0], forces[0])
+    delay = _single_actuator(fast_paths["Actuator"], {"delay": 0.004}, commands[1], forces[1])
+    assert got[0].tolist() == plant and got[1].tolist() == delay
+    assert np.ptp(plant) > 0.0 and plant != _single_actuator(
+        fast_paths["Actuator"], {**_PLANT_LANE, "specimen_stiffness": 0.0}, commands[0], forces[0]
+    )  # the force was read

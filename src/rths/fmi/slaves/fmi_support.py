@@ -70,6 +70,20 @@ UNITS = {
     "N/(m.s3)": {"kg": 1, "s": -5},
 }
 
+#: The servo-hydraulic plant's parameters as FMU variables (Actuator.fmu and its
+#: lane variant): name, unit, description.
+PLANT_VARIABLES = (
+    ("a1b0", "N/(m.s3)", "Servo-valve gain a1*beta0 of a1b0/(s^2 + b1 s + b2)"),
+    ("b1", "1/s", "Servo-valve coefficient beta1"),
+    ("b2", "1/s2", "Servo-valve coefficient beta2"),
+    ("a3", "1/s", "Actuator pole a3 of 1/(s + a3)"),
+    ("a2", "N/m", "Control-structure interaction a2 (feedback a2 s)"),
+    ("m_e", "kg", "Mass of the benchmark's specimen on the actuator"),
+    ("zeta_e", "1", "Damping ratio of the benchmark's specimen"),
+    ("k_e", "N/m", "Stiffness of the benchmark's specimen"),
+    ("gain", "1", "Pre-gain on the reference of the proportional controller"),
+)
+
 #: Relative tolerance on the communication step of a fixed-step FMU. Masters
 #: with an integer-nanosecond clock (libcosim) cannot represent 1/1024 s and
 #: send 976562 ns: 5e-7 relative.

@@ -40,19 +40,6 @@ from rths_actuator_physics.physics.integrators import DEFAULT_DT
 
 _lane = lanes.actuator_lane
 
-#: The servo-hydraulic plant's parameters: name, unit, description.
-_PLANT = (
-    ("a1b0", "N/(m.s3)", "Servo-valve gain a1*beta0 of a1b0/(s^2 + b1 s + b2)"),
-    ("b1", "1/s", "Servo-valve coefficient beta1"),
-    ("b2", "1/s2", "Servo-valve coefficient beta2"),
-    ("a3", "1/s", "Actuator pole a3 of 1/(s + a3)"),
-    ("a2", "N/m", "Control-structure interaction a2 (feedback a2 s)"),
-    ("m_e", "kg", "Mass of the benchmark's specimen on the actuator"),
-    ("zeta_e", "1", "Damping ratio of the benchmark's specimen"),
-    ("k_e", "N/m", "Stiffness of the benchmark's specimen"),
-    ("gain", "1", "Pre-gain on the reference of the proportional controller"),
-)
-
 
 class Actuator(ss.SingleSlave):
     """Delayed actuator of a real-time hybrid simulation (rths)."""
@@ -124,7 +111,7 @@ class Actuator(ss.SingleSlave):
             "Stiffness k the specimen force is scaled by (load (k_e/k) r); 0: the benchmark's "
             "linear specimen, restoring_force unused",
         )
-        for name, unit, text in _PLANT:
+        for name, unit, text in fs.PLANT_VARIABLES:
             fs.parameter(self, name, actuators.PLANT_PARAMETERS[name], unit, text)
         self.finish_variables()
         self._A = None

@@ -7,6 +7,11 @@ meaning; one communication step advances every lane with
 numba when the host has it). All lanes share one ``step_size``. A lane sent a
 non-finite command stops (its ``measured_displacement`` is NaN); the others
 go on.
+
+The servo-hydraulic plant reads each lane's ``restoring_force_<l>`` (the
+specimen's force at the start of the step, set by the master as for the
+single FMU) with its ``specimen_stiffness_<l>`` and plant parameters
+(declared after the older variables: their value references stay).
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ _actuators = importlib.import_module(_PACKAGE + ".physics.actuators")
 _integrators = importlib.import_module(_PACKAGE + ".physics.integrators")
 _lanes = importlib.import_module(_PACKAGE + ".physics.lanes")
 _fss = importlib.import_module(_PACKAGE + ".fast_step_support")
+_fs = importlib.import_module(_PACKAGE + ".fmi_support")
 
 _step = _actuators.actuator_step
 _lane = _lanes.actuator_lane
@@ -37,8 +43,27 @@ if _fss.COMPILED:
         _all_lanes(
             _fss.table(ctx, 0), _fss.table(ctx, 1), _fss.table(ctx, 2), _fss.vector(ctx, 3),
             _fss.table(ctx, 4), _fss.vector(ctx, 5), store, _fss.offset(ctx, 0),
-            _fss.offset(ctx, 1), -1, lanes, 1,
+            _fss.offset(ctx, 1), _fss.offset(ctx, 2), lanes, 1,
         )  # fmt: skip
+
+
+def _padded(rows, width=0):
+    """``rows`` as lists of one length (at least ``width``), padded with zeros."""
+    width = max(width, *(len(r) for r in rows))
+    return [list(r) + [0.0] * (width - len(r)) for r in rows]
+
+
+def _put(table, lane, row):
+    """``table`` with row ``lane`` set to ``row`` (zero-padded), widened when ``row`` is
+    longer (a lane that becomes a servo-hydraulic plant): the table, or a new one."""
+    if not _ls.COMPILED:
+        table[lane] = tuple(row) if isinstance(table[lane], tuple) else list(row)
+        return table
+    if len(row) > table.shape[1]:
+        table = _ls.new_table(_padded(table.tolist(), len(row)))
+    table[lane, :] = 0.0
+    table[lane, : len(row)] = row
+    return table
 
 
 class Actuator(_ls.LaneSlave):
@@ -59,7 +84,9 @@ class Actuator(_ls.LaneSlave):
             start_time=0.0, step_size=_integrators.DEFAULT_DT
         )
         self.lane_parameter("delay", 0.0, "s", "Actuator delay tau >= 0")
-        self.lane_string_parameter("model", "pure-delay", "pure-delay or first-order-lag")
+        self.lane_string_parameter(
+            "model", "pure-delay", "pure-delay, first-order-lag or servo-hydraulic"
+        )
         self.lane_string_parameter(
             "compensation", "none", "none, polynomial-0 .. polynomial-3, or inverse"
         )
@@ -80,12 +107,27 @@ class Actuator(_ls.LaneSlave):
             "m",
             "Displacement x_m imposed on the specimen at the end of the step (NaN: stopped)",
         )
+        # the servo-hydraulic plant (after the others: their value references stay)
+        self.lane_input(
+            "restoring_force",
+            0.0,
+            "N",
+            "Specimen restoring force r at the start of the step (servo-hydraulic plant)",
+        )
+        self.lane_parameter(
+            "specimen_stiffness",
+            0.0,
+            "N/m",
+            "Stiffness k the specimen force is scaled by; 0: restoring_force unused",
+        )
+        for name, unit, text in _fs.PLANT_VARIABLES:
+            self.lane_parameter(name, _actuators.PLANT_PARAMETERS[name], unit, text)
         self.finish_variables()
         self._A = None
 
     # the compiled doStep (fast_step_support): the arrays and offsets of step()'s call
     fast_arrays = ("_A", "_sent", "_raw", "_counts", "_lags", "_dead")
-    fast_offsets = ("command", "measured_displacement")
+    fast_offsets = ("command", "measured_displacement", "restoring_force")
 
     @classmethod
     def _compile_fast_step(cls):
@@ -111,11 +153,13 @@ class Actuator(_ls.LaneSlave):
             model=self.string("model", lane),
             compensation=self.string("compensation", lane),
             compensation_delay=None if tau_c < 0.0 else float(tau_c),
+            **{name: float(self.lane(name, lane)) for name in _actuators.PLANT_PARAMETERS},
         )
-        if model.model == "servo-hydraulic":
-            # the plant needs the specimen's force, which lanes do not carry
-            raise ValueError("the servo-hydraulic actuator model has no lane FMU")
-        return _actuators.pack(model, float(self.lane("step_size", lane)))
+        return _actuators.pack(
+            model,
+            float(self.lane("step_size", lane)),
+            float(self.lane("specimen_stiffness", lane)),
+        )
 
     def initialise(self):
         dt = self.same_step("step_size")
@@ -123,12 +167,14 @@ class Actuator(_ls.LaneSlave):
         # one ring length for every lane: a longer ring keeps more of the history and
         # reads the same samples
         length = max(_actuators.history_length(A) for A in packed)
-        self._A = _ls.new_table(packed) if _ls.COMPILED else packed
+        # the servo-hydraulic plant's rows are longer (its coefficients): padded with zeros
+        self._A = _ls.new_table(_padded(packed)) if _ls.COMPILED else packed
         self._sent = _ls.new_table([[0.0] * length for _ in range(LANES)])
         self._raw = _ls.new_table([[0.0] * _actuators.RAW_LENGTH for _ in range(LANES)])
         self._counts = _ls.new_array([0.0] * LANES)
-        # each lane's actuator state (first-order lag in slot 0), kept by the caller
-        self._lags = _ls.new_table([_actuators.initial_state(A) for A in packed])
+        # each lane's actuator state (first-order lag in slot 0; the plant's state and
+        # coefficients), rows padded to the longest: a kernel reads only its model's slots
+        self._lags = _ls.new_table(_padded([_actuators.initial_state(A) for A in packed]))
         self._dead = _ls.new_array([0.0] * LANES)
         for lane in range(LANES):
             self._first(lane)
@@ -163,16 +209,14 @@ class Actuator(_ls.LaneSlave):
         A = self._pack(lane)
         if _actuators.history_length(A) > len(self._sent[0]):
             self._widen(_actuators.history_length(A))
-        self._A[lane] = A
+        self._A = _put(self._A, lane, A)
         sent, raw = self._sent[lane], self._raw[lane]
         for k in range(len(sent)):
             sent[k] = 0.0
         for k in range(len(raw)):
             raw[k] = 0.0
         self._counts[lane] = 0.0
-        state = _actuators.initial_state(A)
-        for k in range(len(state)):
-            self._lags[lane][k] = state[k]
+        self._lags = _put(self._lags, lane, _actuators.initial_state(A))
         self._dead[lane] = 0.0
         self._first(lane)
 
@@ -181,11 +225,11 @@ class Actuator(_ls.LaneSlave):
             for lane in self.take_restarts():
                 self.restart(lane)
         store = self._store
-        c, m = self.offset("command"), self.offset("measured_displacement")
+        c, m, f = (self.offset(k) for k in self.fast_offsets)
         if _ls.COMPILED:
             _all_lanes(
                 self._A, self._sent, self._raw, self._counts, self._lags, self._dead, store,
-                c, m, -1, LANES, n,
+                c, m, f, LANES, n,
             )  # fmt: skip
             return True
         A, sent, raw, counts, lags, dead = (
@@ -198,7 +242,8 @@ class Actuator(_ls.LaneSlave):
             try:
                 if not abs(command) < math.inf:
                     raise ValueError(command)
-                value = _lane(A[lane], sent[lane], raw[lane], counts, lags, lane, command, 0.0, n)
+                force = store[f + lane]
+                value = _lane(A[lane], sent[lane], raw[lane], counts, lags, lane, command, force, n)
             except (ArithmeticError, ValueError):
                 dead[lane] = 1.0
                 value = math.nan
