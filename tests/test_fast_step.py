@@ -289,6 +289,26 @@ def test_pure_python_lanes_have_no_fast_step_and_still_work(lane_cache, tmp_path
     assert done.stdout.strip().splitlines()[-1] == "True None"
 
 
+def test_lanes_on_pythonfmus_binary_run_with_numba(lane_cache, tmp_path):
+    """Lane FMUs with pythonfmu's own binary (what a machine without a C compiler gets):
+    they instantiate (pythonfmu runs a slave script's source a second time, where a
+    numba function cached on disk cannot be made) and equal the native engine."""
+    script = tmp_path / "stock.py"
+    script.write_text(_PURE, encoding="utf-8")
+    env = dict(os.environ, RTHS_FMI_BRIDGE="0")
+    env.pop("RTHS_PURE_PYTHON", None)
+    done = subprocess.run(
+        [sys.executable, str(script), os.path.dirname(__file__)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    last = done.stdout.strip().splitlines()[-1]
+    assert last.startswith("True (")  # the slaves offer a fast step; nothing asks for it
+
+
 # ----------------------------------------------------------------------------- bridge
 PROBE = """
 import ctypes

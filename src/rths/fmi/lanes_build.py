@@ -153,7 +153,7 @@ _ENSURED: dict[tuple, dict[str, Path]] = {}
 
 def ensure_lane_fmus(lanes: int) -> dict[str, Path]:
     """The cached lane FMU set with ``lanes`` lanes, built on first use in this process."""
-    key = (build.cache_root(), require_lanes(lanes))
+    key = (build.cache_root(), require_lanes(lanes), build.bridge_wanted())
     known = _ENSURED.get(key)
     if known is not None and all(p.is_file() for p in known.values()):
         return known

@@ -35,16 +35,14 @@ _lane = _lanes.actuator_lane
 _all_lanes = _lanes.actuator_lanes
 
 
-if _fss.COMPILED:
-
-    @_fss.njit(cache=True)
-    def _fast_lanes(ctx, store, lanes):
-        """One step of every lane over the arrays of the fast step's context."""
-        _all_lanes(
-            _fss.table(ctx, 0), _fss.table(ctx, 1), _fss.table(ctx, 2), _fss.vector(ctx, 3),
-            _fss.table(ctx, 4), _fss.vector(ctx, 5), store, _fss.offset(ctx, 0),
-            _fss.offset(ctx, 1), _fss.offset(ctx, 2), lanes, 1,
-        )  # fmt: skip
+def _lanes_step(ctx, store, lanes):
+    """One step of every lane over the arrays of the fast step's context (compiled as
+    ``_fast_lanes`` by ``_compile_fast_step``)."""
+    _all_lanes(
+        _fss.table(ctx, 0), _fss.table(ctx, 1), _fss.table(ctx, 2), _fss.vector(ctx, 3),
+        _fss.table(ctx, 4), _fss.vector(ctx, 5), store, _fss.offset(ctx, 0),
+        _fss.offset(ctx, 1), _fss.offset(ctx, 2), lanes, 1,
+    )  # fmt: skip
 
 
 def _padded(rows, width=0):
@@ -132,6 +130,10 @@ class Actuator(_ls.LaneSlave):
     @classmethod
     def _compile_fast_step(cls):
         """The compiled doStep (fast_step_support), cached on disk beside this module."""
+        global _fast_lanes
+        # compiled here, not at import: pythonfmu's binary runs this script's source a
+        # second time without a file name, where numba's on-disk cache refuses a function
+        _fast_lanes = _fss.njit(cache=True)(_lanes_step)
 
         @_fss.cfunc(_fss.SIGNATURE, nopython=True, cache=True)
         def fast_step(address, t, h):

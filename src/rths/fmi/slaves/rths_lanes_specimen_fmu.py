@@ -30,16 +30,14 @@ _all_lanes = _lanes.specimen_lanes
 _KIND, _SUBSTEP, _SCALE = _boucwen.P_KIND, _boucwen.P_SUBSTEP, _boucwen.P_SCALE
 
 
-if _fss.COMPILED:
-
-    @_fss.njit(cache=True)
-    def _fast_lanes(ctx, store, lanes):
-        """One step of every lane over the arrays of the fast step's context."""
-        _all_lanes(
-            _fss.table(ctx, 0), _fss.vector(ctx, 1), _fss.vector(ctx, 2), _fss.vector(ctx, 3),
-            _fss.vector(ctx, 4), store, _fss.offset(ctx, 0), _fss.offset(ctx, 1),
-            _fss.offset(ctx, 2), lanes, _KIND, _SUBSTEP, _SCALE,
-        )  # fmt: skip
+def _lanes_step(ctx, store, lanes):
+    """One step of every lane over the arrays of the fast step's context (compiled as
+    ``_fast_lanes`` by ``_compile_fast_step``)."""
+    _all_lanes(
+        _fss.table(ctx, 0), _fss.vector(ctx, 1), _fss.vector(ctx, 2), _fss.vector(ctx, 3),
+        _fss.vector(ctx, 4), store, _fss.offset(ctx, 0), _fss.offset(ctx, 1),
+        _fss.offset(ctx, 2), lanes, _KIND, _SUBSTEP, _SCALE,
+    )  # fmt: skip
 
 
 class Specimen(_ls.LaneSlave):
@@ -103,6 +101,10 @@ class Specimen(_ls.LaneSlave):
     @classmethod
     def _compile_fast_step(cls):
         """The compiled doStep (fast_step_support), cached on disk beside this module."""
+        global _fast_lanes
+        # compiled here, not at import: pythonfmu's binary runs this script's source a
+        # second time without a file name, where numba's on-disk cache refuses a function
+        _fast_lanes = _fss.njit(cache=True)(_lanes_step)
 
         @_fss.cfunc(_fss.SIGNATURE, nopython=True, cache=True)
         def fast_step(address, t, h):
