@@ -1,8 +1,8 @@
 """Every way rths steps FMUs against the native engine: one matrix.
 
-Paths (columns): rths's single-system FMUs through :class:`~rths.fmi.master.CosimSystem`,
-compiled and interpreted; the same FMUs with rths's FMI export layer (the
-bridge); a user's C FMUs (the three substructures in C, ``benchmarks/c``),
+Paths (columns): rths's single-system FMUs through :class:`~rths.fmi.master.CosimSystem`
+(on rths's FMI export layer with their compiled fast step), compiled and
+interpreted master; the same FMUs on pythonfmu's own binary; a user's C FMUs (the three substructures in C, ``benchmarks/c``),
 compiled and interpreted; the lane FMUs (a lane pool of fewer lanes than runs,
 so lanes restart), compiled and interpreted, with and without the bridge.
 Cases (rows): every Bouc-Wen preset, integrator, actuator model and
@@ -29,16 +29,14 @@ import numpy as np
 import pytest
 from conftest import synthetic_motion
 
-from rths.fmi import bridge
 from rths.fmi import lanes as lane_master
 from rths.fmi.engine import FmuEngine
-from rths.fmi.instance import CosimError
 from rths.fmi.lanes_build import ensure_lane_fmus
 from rths.fmi.master import CosimSystem, jacobi_actuator
 from rths.physics import integrators
 from rths.physics.actuators import COMPENSATIONS, Actuator
 from rths.physics.boucwen import PRESETS
-from rths.simulation.engine import HISTORY_ROWS, NativeEngine
+from rths.simulation.engine import HISTORY_ROWS, SUMMARY_FIELDS, NativeEngine
 from rths.simulation.system import ResolvedSpecimen, Structure, System
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
@@ -56,17 +54,8 @@ ACTUATORS = [
     Actuator(0.0052, "first-order-lag", "inverse", compensation_delay=0.004),
     Actuator(0.0037, compensation="polynomial-2", compensation_delay=0.0049),
 ]
-#: C FMU fields: a CosimRun's that are the native summary's as they are
-C_FIELDS = (
-    "steps",
-    "stable",
-    "peak_displacement",
-    "peak_measured_displacement",
-    "peak_restoring_force",
-    "max_abs_error",
-    "sum_sq_error",
-    "sum_sq_exact",
-)
+#: C FMU fields: a CosimRun's that are the native summary's as they are (its first 8)
+C_FIELDS = SUMMARY_FIELDS[:8]
 
 
 #: single-system FMU fields that come back from physical units (z u_y / z_u, the
@@ -114,20 +103,6 @@ def native():
         out.append((run.summary, run.history))
     assert not out[-1][0]["stable"] and all(s["stable"] for s, _ in out[:-1])
     return out
-
-
-@pytest.fixture(scope="module")
-def library(tmp_path_factory):
-    path = bridge.compile_bridge(tmp_path_factory.mktemp("bridge-lib"))
-    if path is None:
-        pytest.skip(bridge.unavailable_reason())
-    return path
-
-
-@pytest.fixture(scope="module")
-def bridged(fmu_paths, library, tmp_path_factory):
-    out = tmp_path_factory.mktemp("bridged")
-    return {m: bridge.with_bridge(fmu_paths[m], out / f"{m}.fmu", library) for m in MODELS}
 
 
 @pytest.fixture(scope="module")
@@ -190,13 +165,15 @@ def run_lanes(lanes, compiled, bridge_on, systems, monkeypatch):
     return [(r.summary, None) for r in got]
 
 
-#: path: (runner, the FMUs' fixture or the lane count, compiled, bridge). The lane
+#: path: (runner, the FMUs' fixture or the lane count, compiled, bridge). rths's FMUs
+#: are on the FMI export layer with the compiled fast step (``fmu_paths``) or on
+#: pythonfmu's own binary (``stock_fmu_paths``, what a host without a C compiler gets). The lane
 #: counts are ones no other test module uses: lane FMUs of one L share their Python
 #: modules within a process, bridged or not.
 PATHS = {
     "fmu-compiled": (run_single, "fmu_paths", True),
     "fmu-interpreted": (run_single, "fmu_paths", False),
-    "fmu-bridge": (run_single, "bridged", True),
+    "fmu-stock": (run_single, "stock_fmu_paths", True),  # pythonfmu's own binary
     "c-fmu-compiled": (run_c, "c_paths", True),
     "c-fmu-interpreted": (run_c, "c_paths", False),
     "lanes-compiled": (run_lanes, 6, True, True),
@@ -214,16 +191,7 @@ def run_path(request, monkeypatch, path, coupling, systems):
     return runner(request.getfixturevalue(where), compiled, coupling, systems)
 
 
-# the stock pythonfmu binary does not instantiate a lane FMU (fmi2Instantiate: "module
-# 'rths_lanes_structure_l7_fmu' has no attribute ''"), on main too: a bug outside the step
-_STOCK_LANES = pytest.mark.xfail(
-    raises=CosimError, strict=True, reason="lane FMUs without the bridge do not instantiate"
-)
-
-
-@pytest.mark.parametrize(
-    "path", [pytest.param(p, marks=_STOCK_LANES) if p == "lanes-no-bridge" else p for p in PATHS]
-)
+@pytest.mark.parametrize("path", list(PATHS))
 def test_gauss_seidel_equals_native_bit_for_bit(request, monkeypatch, native, path):
     got = run_path(request, monkeypatch, path, "gauss-seidel", CASES)
     assert len(got) == len(native)
@@ -247,7 +215,7 @@ def jacobi_cases():
     return out
 
 
-@pytest.mark.parametrize("paths", [("fmu-compiled", "fmu-interpreted", "fmu-bridge"),
+@pytest.mark.parametrize("paths", [("fmu-compiled", "fmu-interpreted", "fmu-stock"),
                                    ("c-fmu-compiled", "c-fmu-interpreted")])  # fmt: skip
 def test_jacobi_paths_agree_and_account_for_the_loop_delay(
     request, monkeypatch, jacobi_cases, paths
