@@ -16,6 +16,8 @@ import pytest
 
 import rths.cli
 
+pytestmark = [pytest.mark.procs]  # each check runs in a fresh interpreter (tests/conftest.py)
+
 SIMULATE = ["simulate", "--motion", "farfield/2/a", "--freq", "2", "--delay", "2ms"]
 
 #: Never needed by ``rths simulate`` without --plot: the study, report and
