@@ -397,3 +397,17 @@ def test_a_task_composes_its_parts_and_prepares_its_own_run():
     # a target PGA scales to that PGA
     pga = parse_study(BASE + "scale_to_pga = [0.3]\n").tasks()[0]
     assert pga.load_motion()[1].pga / G == pytest.approx(0.3)
+
+
+def test_the_key_table_fills_every_study_attribute_and_feeds_every_axis():
+    import dataclasses
+
+    from rths.batch.study import _KEYS, Study
+
+    filled = [f for key in _KEYS for f in (key.fields or (key.name,))]
+    assert len(filled) == len(set(filled))
+    given = {"path", "text", "engine_given"}  # what parse_study sets beside the keys
+    init = {f.name for f in dataclasses.fields(Study) if f.init and not f.name.startswith("_")}
+    assert set(filled) == init - given
+    study = parse_study(BASE)
+    assert {key.axis for key in _KEYS if key.axis} == set(study.axes)

@@ -1,7 +1,9 @@
 """Batches of runs: the study file (schema, tasks) and running it (backends, store).
 
 ``study``
-    the study TOML schema, its validation and its expansion into tasks.
+    the study file: its keys as one table, their validation (``parse_study``).
+``studytypes``
+    the typed study and its expansion into tasks, task ids.
 ``orchestration``
     :func:`~rths.batch.orchestration.run_study`: running a study's tasks,
     resumable (and the names callers import).

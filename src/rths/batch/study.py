@@ -37,56 +37,49 @@ and the key. Times accept a number of seconds or a string with a unit
 
 Relative file paths in ``motions`` are relative to the study file's directory.
 
-Task ids
---------
-A task id is the first 16 hex digits of the SHA-256 of the task's inputs as
-canonical JSON (:meth:`Task.inputs`): everything that determines its numbers
-(the motion, and for a motion file the SHA-256 of its bytes; the scaling; the
-structure; the specimen; the actuator; the integrator and step; the targets,
-search bound and probe delays). The engine, the study's name and the task's
-position are not inputs, so editing a study (adding a preset, say) keeps the
-ids, and the finished results, of the tasks it already had.
-
-The Bouc-Wen overrides (``params``) and the mass are hashed only when they
-differ from the defaults (no overrides, 1 kg): a study that does not use them
-keeps the ids it had before rths knew these keys.
+The keys are one table, :data:`_KEYS`: per key, what it takes, its default,
+its checks, the :class:`Study` attributes and the axis of the task product it
+feeds; :func:`parse_study` is a loop over it. The typed study, its tasks and
+their ids are in :mod:`rths.batch.studytypes` (re-exported here).
 """
 
 from __future__ import annotations
 
 import hashlib
-import itertools
 import json
 import math
 import os
 import sys
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
-from functools import cached_property
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from ..errors import LANES_WHY, MAX_LANES, RthsInputError, require_count, require_delay
 from ..fmi.userfmu import ROLES as FMU_ROLES
-from ..fmi.userfmu import UserFmu, check_map, check_params, user_fmus_inputs
-from ..motions import (
-    MAX_UNDERSAMPLING,
-    SETS,
-    Motion,
-    check_steps,
-    fema_normalized,
-    load_motion,
-    resolve_suite,
-    scale_to_pga,
-)
+from ..fmi.userfmu import UserFmu, check_map, check_params
+from ..motions import MAX_UNDERSAMPLING, SETS, check_steps, resolve_suite
 from ..motions.suites import _builtin_index
-from ..physics.actuators import COMPENSATIONS, MODELS, PLANT_PARAMETERS, Actuator
+from ..physics.actuators import COMPENSATIONS, MODELS, PLANT_PARAMETERS
 from ..physics.boucwen import ENERGY_NORMALISATIONS, PARAMETER_NAMES, PRESETS, preset_parameters
 from ..physics.integrators import DEFAULT_DT, INTEGRATORS, check_resolution
-from ..simulation.engines import ENGINES, Engine
-from ..simulation.run import PreparedRun, Specimen, prepare
-from ..simulation.system import Structure, require_damping_ratio
+from ..simulation.engines import ENGINES
+from ..simulation.system import require_damping_ratio
 from ..units import parse_time
+from .studytypes import (
+    DEFAULT_MASS,
+    TASK_FORMAT,
+    ActuatorSpec,
+    MotionRef,
+    MotionScaling,
+    SearchSpec,
+    SpecimenSpec,
+    Study,
+    Task,
+    probe_column,
+    probe_ductility_column,
+    task_id,
+)
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -105,581 +98,13 @@ __all__ = [
     "load_study",
     "parse_study",
     "probe_column",
+    "probe_ductility_column",
+    "task_id",
 ]
-
-#: Version of the task-input layout hashed into task ids. Bump it when a change
-#: of rths makes old results of the same inputs wrong, so that resumed studies
-#: recompute them instead of reusing them.
-TASK_FORMAT = 1
-
-# Every top-level key a study file may have: its kind, and whether it is required.
-_TOP_KEYS = {
-    "name": "string",
-    "description": "string",
-    "motions": "list of suite specs",
-    "scales": "list of numbers",
-    "scale_to_pga": "list of numbers",
-    "fema_normalize": "boolean",
-    "frequencies": "list of numbers",
-    "presets": "list of strings",
-    "yield_displacements": "list of numbers",
-    "strength_ratios": "list of numbers",
-    "damping": "list of numbers",
-    "mass": "number",
-    "params": "table of Bouc-Wen parameters",
-    "actuators": "list of tables",
-    "targets": "list of numbers",
-    "engine": "string",
-    "dt": "time",
-    "integrator": "string",
-    "max_delay": "time",
-    "energy_normalisation": "string",
-    "probe_delays": "list of times",
-    "search_grid": "list of times",
-    "rtol": "number",
-    "fmus": "tables [fmus.actuator], [fmus.structure], [fmus.specimen] of user FMUs",
-    "lanes": "whole number >= 1",
-}
-_FMU_KEYS = ("file", "map", "parameters", "exact_parameters")
-_ACTUATOR_KEYS = ("model", "compensation", "compensation_delay", *PLANT_PARAMETERS)
 
 _DEFAULT_DAMPING = 0.02
 _DEFAULT_TARGET_PCT = 10.0
 _DEFAULT_MAX_DELAY = 0.05
-_DEFAULT_MASS = 1.0
-
-
-# --------------------------------------------------------------------------
-# Data types
-# --------------------------------------------------------------------------
-@dataclass(frozen=True)
-class ActuatorSpec:
-    """An actuator of a study: model and compensation; the delay is searched.
-
-    Attributes
-    ----------
-    model : str
-        One of :data:`rths.physics.actuators.MODELS`.
-    compensation : str
-        One of :data:`rths.physics.actuators.COMPENSATIONS`.
-    compensation_delay : float or None
-        tau_c [s] the compensator assumes; None means it tracks the actuator's
-        delay (perfectly tuned compensation).
-    plant : tuple of (name, value)
-        Servo-hydraulic plant parameters given by the study (the others keep
-        the benchmark's nominal values), sorted by name.
-    """
-
-    model: str = "pure-delay"
-    compensation: str = "none"
-    compensation_delay: float | None = None
-    plant: tuple[tuple[str, float], ...] = ()
-
-    def actuator(self, delay: float = 0.0) -> Actuator:
-        """The :class:`rths.physics.actuators.Actuator` with ``delay`` [s]."""
-        return Actuator(
-            delay, self.model, self.compensation, self.compensation_delay, **dict(self.plant)
-        )
-
-    @property
-    def label(self) -> str:
-        """``pure-delay``, ``pure-delay+inverse``, ``...+inverse@2ms`` (fixed tau_c)."""
-        label = self.actuator().label
-        if self.compensation_delay is not None:
-            label += f"@{self.compensation_delay * 1e3:g}ms"
-        if self.plant:
-            label += "[" + ",".join(f"{k}={v:g}" for k, v in self.plant) + "]"
-        return label
-
-
-@dataclass(frozen=True)
-class MotionRef:
-    """A ground motion of a study, as resolved when the study is loaded.
-
-    Attributes
-    ----------
-    spec : str
-        What :func:`rths.motions.load_motion` loads: a built-in ID or an
-        absolute file path.
-    record_id : str
-        The ID reported in the results: the built-in ID, or the file path
-        relative to the study file's directory.
-    record : int
-        Record number: FEMA P695 record number for built-ins; for files the
-        1-based position among the study's motion files (so that every file
-        is its own cluster in :func:`rths.stats.cluster_keys`).
-    component : str or None
-        ``a``/``b`` for built-ins, None for files.
-    sha256 : str or None
-        SHA-256 of a file's bytes (None for built-ins): a task's id changes
-        when its record file does.
-    """
-
-    spec: str
-    record_id: str
-    record: int
-    component: str | None
-    sha256: str | None
-
-
-@dataclass(frozen=True)
-class MotionScaling:
-    """How a task scales its ground motion.
-
-    The record is first FEMA P695 normalised (``fema_normalize``), then
-    scaled by ``scale`` or to the PGA ``scale_to_pga_g``; exactly one of
-    these two is set.
-
-    Attributes
-    ----------
-    scale : float or None
-        Factor applied to the record [-] (None with ``scale_to_pga_g``).
-    scale_to_pga_g : float or None
-        Target PGA [g] (None with ``scale``).
-    fema_normalize : bool
-        Apply the record's FEMA P695 normalisation factor first.
-    """
-
-    scale: float | None = 1.0
-    scale_to_pga_g: float | None = None
-    fema_normalize: bool = False
-
-    def apply(self, motion: Motion) -> Motion:
-        """``motion`` scaled as this says (the record as loaded when nothing is to do)."""
-        m = fema_normalized(motion) if self.fema_normalize else motion
-        if self.scale_to_pga_g is not None:
-            return scale_to_pga(m, self.scale_to_pga_g)
-        if self.scale is not None and self.scale != 1.0:
-            return m.scaled(self.scale)
-        return m
-
-
-@dataclass(frozen=True)
-class SpecimenSpec:
-    """The specimen a task asks for: preset, overrides and strength.
-
-    Its u_y is resolved against the motion only when the task is prepared
-    (:meth:`Task.prepare`), so a spec is what a study file says, not yet a
-    :class:`rths.simulation.system.ResolvedSpecimen`.
-
-    Attributes
-    ----------
-    preset : str
-        One of :data:`rths.physics.boucwen.PRESETS`.
-    params : tuple of (str, float)
-        Bouc-Wen overrides in the order of :data:`rths.physics.boucwen.PARAMETER_NAMES`
-        (empty for ``linear``); a tuple, so that a task stays hashable.
-    yield_displacement : float or None
-        u_y [m] given by the study (None with ``strength_ratio``).
-    strength_ratio : float or None
-        R [-] given by the study (None with ``yield_displacement``).
-    energy_normalisation : {"model", "dimensionless"}
-    """
-
-    preset: str
-    params: tuple[tuple[str, float], ...] = ()
-    yield_displacement: float | None = None
-    strength_ratio: float | None = None
-    energy_normalisation: str = "model"
-
-    @property
-    def overrides(self) -> dict[str, float]:
-        """The Bouc-Wen overrides as a dict (empty for ``linear``)."""
-        return dict(self.params)
-
-    def specimen(self) -> Specimen:
-        """The :class:`rths.simulation.Specimen` this asks for."""
-        return Specimen(
-            preset=self.preset,
-            overrides=self.overrides,
-            yield_displacement=self.yield_displacement,
-            strength_ratio=self.strength_ratio,
-            energy_normalisation=self.energy_normalisation,
-        )
-
-
-@dataclass(frozen=True)
-class SearchSpec:
-    """The critical-delay search of a task (:func:`rths.simulation.criticaldelay.find_critical_delays`).
-
-    Attributes
-    ----------
-    targets_pct : tuple of float
-        MAX-error targets [%].
-    max_delay : float
-        Search bound [s].
-    probe_delays : tuple of float
-        Delays [s] at which the MAX error (and ductility) is recorded.
-    grid : tuple of float or None
-        Bracketing grid [s] (None: the search's default).
-    rtol : float or None
-        Relative tolerance on the critical delay (None: the search's default).
-    """
-
-    targets_pct: tuple[float, ...]
-    max_delay: float
-    probe_delays: tuple[float, ...] = ()
-    grid: tuple[float, ...] | None = None
-    rtol: float | None = None
-
-    def options(self) -> dict[str, Any]:
-        """The optional keyword arguments of ``find_critical_delays`` this sets."""
-        kwargs: dict[str, Any] = {}
-        if self.grid is not None:
-            kwargs["grid"] = self.grid
-        if self.rtol is not None:
-            kwargs["rtol"] = self.rtol
-        return kwargs
-
-
-def _alias(part: str, name: str) -> property:
-    """A read-only shorthand ``task.<name>`` for ``task.<part>.<name>``."""
-    return property(
-        lambda self: getattr(getattr(self, part), name),
-        doc=f"Shorthand for ``{part}.{name}``.",
-    )
-
-
-@dataclass(frozen=True)
-class Task:
-    """One point of a study: a motion through one configuration, all targets.
-
-    A task composes typed parts: the motion (:class:`MotionRef`) and how it
-    is scaled (:class:`MotionScaling`), the structure
-    (:class:`rths.simulation.system.Structure`), the specimen asked for
-    (:class:`SpecimenSpec`), the actuator (:class:`ActuatorSpec`), the
-    integrator and step, and the search (:class:`SearchSpec`).
-    :meth:`prepare` is the one way to build its run; the flat names of older
-    versions (``task.natural_frequency``, ``task.targets_pct``, ...) remain
-    as read-only shorthands for the parts' attributes.
-
-    Lengths in m, times in s, frequencies in Hz, MAX-error targets in %.
-    """
-
-    index: int
-    study: str
-    motion: MotionRef
-    scaling: MotionScaling
-    structure: Structure
-    specimen: SpecimenSpec
-    actuator: ActuatorSpec
-    integrator: str
-    dt: float
-    search: SearchSpec
-    engine: str
-    fmus: tuple[UserFmu, ...] = ()
-
-    scale = _alias("scaling", "scale")
-    scale_to_pga_g = _alias("scaling", "scale_to_pga_g")
-    fema_normalize = _alias("scaling", "fema_normalize")
-    natural_frequency = _alias("structure", "natural_frequency")
-    damping_ratio = _alias("structure", "damping_ratio")
-    mass = _alias("structure", "mass")
-    preset = _alias("specimen", "preset")
-    params = _alias("specimen", "params")
-    overrides = _alias("specimen", "overrides")
-    yield_displacement = _alias("specimen", "yield_displacement")
-    strength_ratio = _alias("specimen", "strength_ratio")
-    energy_normalisation = _alias("specimen", "energy_normalisation")
-    targets_pct = _alias("search", "targets_pct")
-    max_delay = _alias("search", "max_delay")
-    probe_delays = _alias("search", "probe_delays")
-    search_grid = _alias("search", "grid")
-    rtol = _alias("search", "rtol")
-
-    @cached_property
-    def task_id(self) -> str:
-        """The hash of :meth:`inputs` (:func:`task_id`)."""
-        return task_id(self.inputs())
-
-    def inputs(self) -> dict[str, Any]:
-        """The inputs that determine the task's numbers (what its id hashes).
-
-        Built-ins are named by their ID; files by their content (plus the
-        name shown in the results), so that moving a study with its records
-        keeps its ids but editing a record file does not reuse stale results.
-        """
-        m, sc, st, sp, a, se = (
-            self.motion,
-            self.scaling,
-            self.structure,
-            self.specimen,
-            self.actuator,
-            self.search,
-        )
-        inputs = {
-            "format": TASK_FORMAT,
-            "motion": m.record_id if m.sha256 is None else m.sha256,
-            "record_id": m.record_id,
-            "scale": sc.scale,
-            "scale_to_pga_g": sc.scale_to_pga_g,
-            "fema_normalize": bool(sc.fema_normalize),
-            "natural_frequency": st.natural_frequency,
-            "damping_ratio": st.damping_ratio,
-            "preset": sp.preset,
-            "yield_displacement": sp.yield_displacement,
-            "strength_ratio": sp.strength_ratio,
-            "actuator": {
-                "model": a.model,
-                "compensation": a.compensation,
-                "compensation_delay": a.compensation_delay,
-            },
-            "energy_normalisation": sp.energy_normalisation,
-            "integrator": self.integrator,
-            "dt": self.dt,
-            "targets_pct": list(se.targets_pct),
-            "max_delay": se.max_delay,
-            "probe_delays": list(se.probe_delays),
-            "search_grid": None if se.grid is None else list(se.grid),
-            "rtol": se.rtol,
-        }
-        # Keys added after TASK_FORMAT 1: hashed only when they differ from the
-        # default, so that the tasks of studies that do not use them keep their
-        # ids (and their finished results) instead of being recomputed.
-        if sp.params:
-            inputs["params"] = dict(sp.params)
-        if st.mass != _DEFAULT_MASS:
-            inputs["mass"] = st.mass
-        if a.model == "servo-hydraulic":
-            # every plant value, so that a change of the nominal values changes the id
-            inputs["actuator"]["plant"] = a.actuator().plant_parameters
-        # user FMUs: their content (SHA-256), map and parameters, never their path
-        if self.fmus:
-            inputs["fmus"] = user_fmus_inputs(self.user_fmus)
-        return inputs
-
-    @property
-    def user_fmus(self) -> dict[str, UserFmu]:
-        """``{role: UserFmu}`` of the task's user FMUs (empty without)."""
-        return {u.role: u for u in self.fmus}
-
-    def load_motion(self, load: Callable[[str], Motion] = load_motion) -> tuple[Motion, Motion]:
-        """The task's motion: (as loaded, scaled as the task says).
-
-        Parameters
-        ----------
-        load : callable
-            Loads a motion from :attr:`MotionRef.spec` (default
-            :func:`rths.motions.load_motion`; a study's workers pass a cached one).
-        """
-        loaded = load(self.motion.spec)
-        return loaded, self.scaling.apply(loaded)
-
-    def prepare(
-        self, engine: str | Engine | None = None, motion: Motion | None = None
-    ) -> PreparedRun:
-        """The task's run, ready for the search: u_y resolved, exact run computed.
-
-        Parameters
-        ----------
-        engine : str or Engine, optional
-            Engine name or instance (default: the task's :attr:`engine`).
-        motion : Motion, optional
-            The scaled motion if already loaded (the second item of
-            :meth:`load_motion`); loaded otherwise.
-
-        Raises
-        ------
-        RthsInputError
-            A motion that cannot be loaded, a specimen that cannot be
-            resolved, an exact run that diverges.
-        """
-        if motion is None:
-            _, motion = self.load_motion()
-        if engine is None and self.fmus:
-            from ..fmi.engine import FmuEngine  # lazy: fmpy only with FMUs
-
-            engine = FmuEngine(user=self.user_fmus)
-        return prepare(
-            motion.resampled(self.dt).acceleration,
-            self.dt,
-            self.structure,
-            self.specimen.specimen(),
-            self.integrator,
-            self.engine if engine is None else engine,
-        )
-
-
-@dataclass(frozen=True)
-class Study:
-    """A validated study file.
-
-    Attributes mirror the file's keys with defaults filled in; times in s,
-    lengths in m, PGA in g, targets in %, mass in kg. ``motions`` holds the
-    resolved motions (duplicates across suites removed, first occurrence kept).
-    ``params`` holds the Bouc-Wen overrides as ``(name, value)`` pairs in the
-    order of :data:`rths.physics.boucwen.PARAMETER_NAMES`, ``lambda`` spelt ``lambda_``.
-    """
-
-    path: Path
-    text: str
-    name: str
-    description: str
-    suites: tuple[str, ...]
-    motions: tuple[MotionRef, ...]
-    scales: tuple[float, ...] | None
-    scale_to_pga: tuple[float, ...] | None
-    fema_normalize: bool
-    frequencies: tuple[float, ...]
-    presets: tuple[str, ...]
-    yield_displacements: tuple[float, ...] | None
-    strength_ratios: tuple[float, ...] | None
-    damping: tuple[float, ...]
-    actuators: tuple[ActuatorSpec, ...]
-    targets: tuple[float, ...]
-    engine: str
-    dt: float
-    integrator: str
-    max_delay: float
-    energy_normalisation: str
-    probe_delays: tuple[float, ...]
-    search_grid: tuple[float, ...] | None
-    rtol: float | None
-    params: tuple[tuple[str, float], ...] = ()
-    mass: float = _DEFAULT_MASS
-    fmus: tuple[UserFmu, ...] = ()
-    #: systems per lane FMU call on the fmu engine (None: the default,
-    #: :func:`rths.batch.lanes.resolve_lanes`); 1 = the single-system FMUs
-    lanes: int | None = None
-    #: whether the file says ``engine`` (else :attr:`engine` is the API's default,
-    #: native, and ``rths study`` chooses its own: :data:`rths.cli.study.DEFAULT_ENGINE`)
-    engine_given: bool = field(default=True, compare=False)
-    _tasks: list[Task] = field(default_factory=list, repr=False, compare=False)
-
-    @property
-    def axes(self) -> dict[str, int]:
-        """Length of every axis of the product, in :meth:`tasks` order (motions last)."""
-        strengths = self.yield_displacements or self.strength_ratios or (None,)
-        scalings = self.scale_to_pga or self.scales or (1.0,)
-        return {
-            "actuators": len(self.actuators),
-            "presets": len(self.presets),
-            "frequencies": len(self.frequencies),
-            "damping": len(self.damping),
-            "strengths": len(strengths),
-            "scalings": len(scalings),
-            "motions": len(self.motions),
-        }
-
-    @property
-    def task_count(self) -> int:
-        """Number of tasks, counted without expanding them (``len(self.tasks())``)."""
-        return math.prod(self.axes.values())
-
-    def tasks(self, engine: str | None = None) -> list[Task]:
-        """Expand the study into its tasks, in a fixed order.
-
-        The order (the order of the rows of ``results.parquet``) is the
-        nested loop actuators > presets > frequencies > damping > strengths >
-        scalings > motions, motions innermost: each configuration's records
-        are consecutive.
-
-        Parameters
-        ----------
-        engine : {"native", "fmu"}, optional
-            Engine the tasks run on (default: the study's). Not part of the ids.
-        """
-        engine = self.engine if engine is None else _check_engine(engine, "--engine")
-        if self.fmus and engine != "fmu":
-            roles = ", ".join(u.role for u in self.fmus)
-            raise RthsInputError(
-                f"the native engine cannot run the study's user FMUs ({roles}): user FMUs run "
-                "on the FMU engine; use --engine fmu"
-            )
-        if self._tasks and self._tasks[0].engine == engine:
-            return list(self._tasks)
-        if self.yield_displacements is not None:
-            strengths = [(u, None) for u in self.yield_displacements]
-        elif self.strength_ratios is not None:
-            strengths = [(None, r) for r in self.strength_ratios]
-        else:
-            strengths = [(None, None)]
-        if self.scale_to_pga is not None:
-            scalings = [(None, p) for p in self.scale_to_pga]
-        else:
-            scalings = [(s, None) for s in (self.scales or (1.0,))]
-        tasks = []
-        product = itertools.product(
-            self.actuators,
-            self.presets,
-            self.frequencies,
-            self.damping,
-            strengths,
-            scalings,
-            self.motions,
-        )
-        for index, (act, preset, freq, zeta, (uy, ratio), (scale, pga), motion) in enumerate(
-            product
-        ):
-            # The linear specimen has no Bouc-Wen parameters: its tasks run (and
-            # are identified) without the overrides, whatever ``params`` says.
-            params = () if PRESETS[preset] is None else self.params
-            tasks.append(
-                Task(
-                    index=index,
-                    study=self.name,
-                    motion=motion,
-                    scaling=MotionScaling(scale, pga, self.fema_normalize),
-                    structure=Structure(freq, zeta, self.mass),
-                    specimen=SpecimenSpec(preset, params, uy, ratio, self.energy_normalisation),
-                    actuator=act,
-                    integrator=self.integrator,
-                    dt=self.dt,
-                    search=SearchSpec(
-                        self.targets, self.max_delay, self.probe_delays, self.search_grid, self.rtol
-                    ),
-                    engine=engine,
-                    fmus=self.fmus,
-                )
-            )
-        self._tasks[:] = tasks
-        return list(tasks)
-
-    @property
-    def digest(self) -> str:
-        """SHA-256 of the ordered task ids: the study's identity.
-
-        Comments, formatting and key order of the file do not change it;
-        anything that changes a task's inputs, or the set or order of tasks, does.
-        """
-        h = hashlib.sha256()
-        # ids do not depend on the engine: reuse whichever expansion is cached
-        for t in self._tasks or self.tasks():
-            h.update(t.task_id.encode("ascii"))
-        return h.hexdigest()
-
-
-# --------------------------------------------------------------------------
-# Task inputs and ids
-# --------------------------------------------------------------------------
-def task_id(inputs: dict[str, Any]) -> str:
-    """First 16 hex digits of the SHA-256 of ``inputs`` as canonical JSON.
-
-    Floats are written by ``repr`` (shortest round-trip form), so equal values
-    always give equal ids; 64 bits make a collision within a study of a
-    million tasks a ~1e-8 event.
-    """
-    text = json.dumps(inputs, sort_keys=True, separators=(",", ":"), allow_nan=False)
-    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
-
-
-def probe_column(delay: float) -> str:
-    """Results column of the MAX error at a probe delay [s]: ``max_error_pct_at_5ms``.
-
-    The delay is written in ms with ``%g``; a decimal point becomes ``p``
-    (2.5 ms -> ``max_error_pct_at_2p5ms``) so that the name is a plain identifier.
-    """
-    return f"max_error_pct_at_{delay * 1e3:g}ms".replace(".", "p").replace("-", "m")
-
-
-def probe_ductility_column(delay: float) -> str:
-    """Results column of the ductility demand of the delayed run at a probe delay [s].
-
-    ``ductility_at_5ms``: the peak displacement of the run with that delay over
-    u_y, the ductility a laboratory observes after its test (the seed's
-    Table 4 rows). Named like :func:`probe_column`.
-    """
-    return f"ductility_at_{delay * 1e3:g}ms".replace(".", "p").replace("-", "m")
 
 
 # --------------------------------------------------------------------------
@@ -690,6 +115,7 @@ class _Checker:
 
     def __init__(self, path: Path):
         self.path = path
+        self.base = path.parent.resolve()  # what relative paths are relative to
 
     def fail(self, key: str, message: str) -> RthsInputError:
         return RthsInputError(f"{self.path}: {key}: {message}")
@@ -795,12 +221,6 @@ def _show(value: Any) -> str:
     return f"{kind} ({text})"
 
 
-def _check_engine(value: str, key: str) -> str:
-    if value not in ENGINES:
-        raise RthsInputError(f"{key}: unknown engine {value!r}; known: {', '.join(ENGINES)}")
-    return value
-
-
 def _is_builtin_item(item: str) -> bool:
     return item in SETS or any(item.startswith(f"{s}/") for s in SETS)
 
@@ -886,6 +306,262 @@ def _parse_params(
     return tuple((name, values[name]) for name in PARAMETER_NAMES if name in values)
 
 
+# --------------------------------------------------------------------------
+# The keys of a study file
+# --------------------------------------------------------------------------
+# A key's parser: (checker, key, value, the values of the keys before it) -> value
+_Parse = Callable[["_Checker", str, Any, dict[str, Any]], Any]
+# A rule across keys, run once its key is known (given or defaulted)
+_Rule = Callable[["_Checker", dict[str, Any]], None]
+
+
+@dataclass(frozen=True)
+class _Key:
+    """One top-level key of a study file.
+
+    Attributes
+    ----------
+    name : str
+        The key as the file spells it.
+    kind : str
+        What it takes (documentation).
+    parse : callable
+        ``parse(check, name, value, got) -> value``: the key's type and value
+        checks; ``got`` holds the values of the keys above it in :data:`_KEYS`.
+    default : Any
+        Its value when absent; a callable ``default(check, got)`` for the
+        defaults that depend on other keys.
+    required : str or None
+        An example value if the key is required (the error shows it).
+    fields : tuple of str
+        The :class:`Study` attributes it fills (default: its name).
+    axis : str or None
+        The axis of the task product it feeds (a key of :attr:`Study.axes`).
+    excludes : str or None
+        A key that must not be given with this one.
+    rules : tuple of callable
+        ``rule(check, got)``: checks across keys, run once this key is known.
+    """
+
+    name: str
+    kind: str
+    parse: _Parse
+    default: Any = None
+    required: str | None = None
+    fields: tuple[str, ...] = ()
+    axis: str | None = None
+    excludes: str | None = None
+    rules: tuple[_Rule, ...] = ()
+
+    def value(self, check: _Checker, doc: dict[str, Any], got: dict[str, Any]) -> Any:
+        """The key's value in ``doc`` (checked) or its default."""
+        if self.excludes is not None and self.name in doc and self.excludes in doc:
+            raise check.fail(self.excludes, f"give either {self.name} or {self.excludes}, not both")
+        if self.name in doc:
+            return self.parse(check, self.name, doc[self.name], got)
+        if self.required is not None:
+            raise check.fail(self.name, f"required, e.g. {self.name} = {self.required}")
+        return self.default(check, got) if callable(self.default) else self.default
+
+
+def _numbers(example: str, minimum: float | None, strict: bool = True) -> _Parse:
+    """The parser of a list of numbers, each > ``minimum`` (>= unless ``strict``)."""
+    return lambda c, k, v, got: c.numbers(k, v, example, minimum, strict)
+
+
+def _string(choices: Sequence[str] | None = None) -> _Parse:
+    """The parser of a string (one of ``choices``)."""
+    return lambda c, k, v, got: c.string(k, v, choices)
+
+
+def _motions(c: _Checker, key: str, value: Any, got: dict[str, Any]) -> tuple:
+    """(the suite specs, the motions they resolve to)."""
+    suites = c.array(key, value, '["farfield"]')
+    for i, s in enumerate(suites):
+        c.string(f"{key}[{i}]", s)
+    suites = c.unique(key, suites)
+    return suites, _resolve_motions(c, suites, c.base)
+
+
+def _scales(c: _Checker, key: str, value: Any, got: dict[str, Any]) -> tuple[float, ...]:
+    scales = c.numbers(key, value, "[1.0]", None)
+    if any(s == 0.0 for s in scales):
+        raise c.fail(key, "scale factors must be non-zero")
+    return scales
+
+
+def _presets(c: _Checker, key: str, value: Any, got: dict[str, Any]) -> tuple[str, ...]:
+    items = c.array(key, value, '["none"]')
+    return c.unique(key, [c.string(f"{key}[{i}]", p, list(PRESETS)) for i, p in enumerate(items)])
+
+
+def _damping(c: _Checker, key: str, value: Any, got: dict[str, Any]) -> tuple[float, ...]:
+    damping = c.numbers(key, value, "[0.02]", 0.0, strict=False)
+    for i, zeta in enumerate(damping):  # the rule of every damping ratio (below 1)
+        try:
+            require_damping_ratio(f"damping[{i}]", zeta)
+        except RthsInputError as exc:
+            raise c.fail(key, str(exc)) from None
+    return damping
+
+
+def _lanes(c: _Checker, key: str, value: Any, got: dict[str, Any]) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise c.fail(key, f"must be a whole number >= 1, got {_show(value)}")
+    try:
+        require_count(key, value, MAX_LANES, LANES_WHY)
+    except RthsInputError as exc:
+        raise c.fail(key, str(exc)) from None
+    if value > 1 and got["engine"] != "fmu":
+        raise c.fail(key, 'lanes run the FMU engine: engine = "fmu" (or lanes = 1)')
+    return value
+
+
+def _probe_delays(c: _Checker, key: str, value: Any, got: dict[str, Any]) -> tuple[float, ...]:
+    # 0 ms probes the actuator without extra delay: for a servo-hydraulic
+    # actuator, the plant's own MAX error
+    probes = c.delays(key, value, '["5ms", "10ms"]', allow_zero=True)
+    columns = [probe_column(d) for d in probes]
+    if len(set(columns)) != len(columns):
+        raise c.fail(key, "two delays give the same column name (same ms value)")
+    return probes
+
+
+def _search_grid(c: _Checker, key: str, value: Any, got: dict[str, Any]) -> tuple[float, ...]:
+    grid = c.delays(key, value, '["2ms", "5ms", "10ms", "20ms"]')
+    if list(grid) != sorted(grid):
+        raise c.fail(key, "must be increasing")
+    if grid[-1] > got["max_delay"]:
+        raise c.fail(key, f"goes beyond max_delay = {got['max_delay']:g} s")
+    return grid
+
+
+def _name_not_empty(c: _Checker, got: dict[str, Any]) -> None:
+    if not got["name"].strip():
+        raise c.fail("name", "must not be empty")
+
+
+def _fema_applies(c: _Checker, got: dict[str, Any]) -> None:
+    if got["fema_normalize"] and got["scale_to_pga"] is not None:
+        raise c.fail("fema_normalize", "scale_to_pga overrides any normalisation; drop one")
+    files = [m.record_id for m in got["motions"] if m.sha256 is not None]
+    if got["fema_normalize"] and files:
+        raise c.fail("fema_normalize", f"only built-in records have a FEMA factor, not {files[0]}")
+
+
+def _strength_given(c: _Checker, got: dict[str, Any]) -> None:
+    if got["yield_displacements"] is None and got["strength_ratios"] is None:
+        nonlinear = [p for p in got["presets"] if PRESETS[p] is not None]
+        if nonlinear:
+            raise c.fail(
+                "strength_ratios",
+                f"the {nonlinear[0]} preset needs a strength: give strength_ratios "
+                "(e.g. [4.0]) or yield_displacements [m]",
+            )
+
+
+def _fmus_on_fmu_engine(c: _Checker, got: dict[str, Any]) -> None:
+    if got["fmus"] and got["engine"] != "fmu":
+        raise c.fail("engine", 'user FMUs ([fmus]) run on the FMU engine: engine = "fmu"')
+
+
+def _resolution(c: _Checker, got: dict[str, Any]) -> None:
+    for f in got["frequencies"]:
+        try:
+            check_resolution(
+                got["integrator"], got["dt"], f, frequency_name="frequencies", dt_name="dt"
+            )
+        except RthsInputError as exc:
+            raise c.fail("frequencies", str(exc)) from None
+
+
+def _records_sampled(c: _Checker, got: dict[str, Any]) -> None:
+    # a step coarser than the records' is refused when the tasks resample; say
+    # it now for the built-in records, whose step is known without loading them
+    dt, index = got["dt"], _builtin_index()
+    for ref in got["motions"]:
+        row = index.get(ref.spec) if ref.sha256 is None else None
+        if row is None:
+            continue
+        if dt > MAX_UNDERSAMPLING * row["dt"] * (1 + 1e-9):
+            raise c.fail(
+                "dt",
+                f"{dt:g} s under-samples {ref.spec} (record step {row['dt']:g} s): at most "
+                f"{MAX_UNDERSAMPLING:g} record steps",
+            )
+        try:  # the bound of every run's steps, before any task
+            check_steps(row["duration"], dt, "dt", ref.spec)
+        except RthsInputError as exc:
+            raise c.fail("dt", str(exc)) from None
+
+
+#: Every top-level key of a study file, in the order they are checked (a key's
+#: parser and rules may use the keys above it).
+_KEYS: tuple[_Key, ...] = (
+    _Key("name", "string", _string(), lambda c, got: c.path.stem, rules=(_name_not_empty,)),
+    _Key("description", "string", _string(), ""),
+    _Key(
+        "motions", "list of suite specs", _motions, required='["farfield"]',
+        fields=("suites", "motions"), axis="motions",
+    ),
+    _Key("scales", "list of numbers", _scales, axis="scalings", excludes="scale_to_pga"),
+    _Key("scale_to_pga", "list of numbers [g]", _numbers("[0.5]", 0.0), axis="scalings"),
+    _Key(
+        "fema_normalize", "boolean", lambda c, k, v, got: c.boolean(k, v), False,
+        rules=(_fema_applies,),
+    ),
+    _Key(
+        "frequencies", "list of numbers [Hz]", _numbers("[1.0]", 0.0),
+        required="[1.0]  # Hz", axis="frequencies",
+    ),
+    _Key("presets", "list of strings", _presets, required='["none"]', axis="presets"),
+    _Key(
+        "yield_displacements", "list of numbers [m]", _numbers("[0.01]", 0.0),
+        axis="strengths", excludes="strength_ratios",
+    ),
+    _Key(
+        "strength_ratios", "list of numbers", _numbers("[4.0]", 0.0), axis="strengths",
+        rules=(_strength_given,),
+    ),
+    _Key("damping", "list of numbers", _damping, (_DEFAULT_DAMPING,), axis="damping"),
+    _Key("mass", "number [kg]", lambda c, k, v, got: c.number(k, v, minimum=0.0), DEFAULT_MASS),
+    _Key(
+        "params", "table of Bouc-Wen parameters",
+        lambda c, k, v, got: _parse_params(c, v, got["presets"]), (),
+    ),
+    _Key(
+        "actuators", "list of tables", lambda c, k, v, got: _parse_actuators(c, v),
+        (ActuatorSpec(),), axis="actuators",
+    ),
+    _Key("targets", "list of numbers [%]", _numbers("[10.0]", 0.0), (_DEFAULT_TARGET_PCT,)),
+    _Key("dt", "time", lambda c, k, v, got: c.time(k, v), DEFAULT_DT),
+    _Key(
+        "fmus", "tables [fmus.actuator], [fmus.structure], [fmus.specimen] of user FMUs",
+        lambda c, k, v, got: _parse_fmus(c, v, c.base, got["dt"]), (),
+    ),
+    _Key(
+        "engine", "string", _string(ENGINES),
+        lambda c, got: "fmu" if got["fmus"] else "native",  # a user FMU implies the FMU engine
+        rules=(_fmus_on_fmu_engine,),
+    ),
+    _Key("lanes", "whole number >= 1", _lanes),
+    _Key(
+        "integrator", "string", _string(list(INTEGRATORS)), "CR",
+        rules=(_resolution, _records_sampled),
+    ),
+    _Key("max_delay", "time", lambda c, k, v, got: c.delay(k, v), _DEFAULT_MAX_DELAY),
+    _Key(
+        "energy_normalisation", "string", _string(ENERGY_NORMALISATIONS), "model",
+    ),
+    _Key("probe_delays", "list of times", _probe_delays, ()),
+    _Key("search_grid", "list of times", _search_grid),
+    _Key("rtol", "number", lambda c, k, v, got: c.number(k, v, minimum=0.0)),
+)  # fmt: skip
+_KEY_NAMES = tuple(key.name for key in _KEYS)
+_FMU_KEYS = ("file", "map", "parameters", "exact_parameters")
+_ACTUATOR_KEYS = ("model", "compensation", "compensation_delay", *PLANT_PARAMETERS)
+
+
 def parse_study(text: str, path: str | Path = "<study>") -> Study:
     """Validate a study given as TOML text.
 
@@ -918,253 +594,50 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise RthsInputError(f"{path}: invalid TOML: {exc}") from None
-    unknown = [k for k in doc if k not in _TOP_KEYS]
+    unknown = [k for k in doc if k not in _KEY_NAMES]
     if unknown:
-        raise check.fail(unknown[0], f"unknown key (known keys: {', '.join(_TOP_KEYS)})")
+        raise check.fail(unknown[0], f"unknown key (known keys: {', '.join(_KEY_NAMES)})")
+    got: dict[str, Any] = {}
+    for key in _KEYS:
+        value = key.value(check, doc, got)
+        got.update(zip(key.fields, value, strict=True) if key.fields else [(key.name, value)])
+        for rule in key.rules:
+            rule(check, got)
+    return Study(path=path, text=text, engine_given="engine" in doc or bool(got["fmus"]), **got)
 
-    def get(key: str) -> Any:
-        return doc.get(key)
 
-    name = check.string("name", get("name")) if "name" in doc else path.stem
-    if not name.strip():
-        raise check.fail("name", "must not be empty")
-    description = check.string("description", get("description")) if "description" in doc else ""
-
-    if "motions" not in doc:
-        raise check.fail("motions", 'required, e.g. motions = ["farfield"]')
-    suites = check.array("motions", get("motions"), '["farfield"]')
-    for i, s in enumerate(suites):
-        check.string(f"motions[{i}]", s)
-    suites = check.unique("motions", suites)
-    motions = _resolve_motions(check, suites, path.parent.resolve())
-
-    if "scales" in doc and "scale_to_pga" in doc:
-        raise check.fail("scale_to_pga", "give either scales or scale_to_pga, not both")
-    scales = scale_to_pga = None
-    if "scales" in doc:
-        scales = check.numbers("scales", get("scales"), "[1.0]", None)
-        if any(s == 0.0 for s in scales):
-            raise check.fail("scales", "scale factors must be non-zero")
-    if "scale_to_pga" in doc:
-        scale_to_pga = check.numbers("scale_to_pga", get("scale_to_pga"), "[0.5]", 0.0)
-    fema = (
-        check.boolean("fema_normalize", get("fema_normalize")) if "fema_normalize" in doc else False
-    )
-    if fema and scale_to_pga is not None:
-        raise check.fail("fema_normalize", "scale_to_pga overrides any normalisation; drop one")
-    if fema:
-        files = [m.record_id for m in motions if m.sha256 is not None]
-        if files:
+def _parse_actuators(check: _Checker, value: Any) -> tuple[ActuatorSpec, ...]:
+    """Validate the ``[[actuators]]`` tables (each a model, a compensation, plant parameters)."""
+    tables = check.array("actuators", value, '[{model = "pure-delay", compensation = "none"}]')
+    specs = []
+    for i, table in enumerate(tables):
+        key = f"actuators[{i}]"
+        if not isinstance(table, dict):
+            raise check.fail(key, f"must be a table, got {_show(table)}")
+        bad = [k for k in table if k not in _ACTUATOR_KEYS]
+        if bad:
             raise check.fail(
-                "fema_normalize", f"only built-in records have a FEMA factor, not {files[0]}"
+                f"{key}.{bad[0]}", f"unknown key (known keys: {', '.join(_ACTUATOR_KEYS)})"
             )
-
-    if "frequencies" not in doc:
-        raise check.fail("frequencies", "required, e.g. frequencies = [1.0]  # Hz")
-    frequencies = check.numbers("frequencies", get("frequencies"), "[1.0]", 0.0)
-
-    if "presets" not in doc:
-        raise check.fail("presets", 'required, e.g. presets = ["none"]')
-    presets_raw = check.array("presets", get("presets"), '["none"]')
-    presets = check.unique(
-        "presets",
-        [check.string(f"presets[{i}]", p, list(PRESETS)) for i, p in enumerate(presets_raw)],
-    )
-
-    if "yield_displacements" in doc and "strength_ratios" in doc:
-        raise check.fail(
-            "strength_ratios", "give either yield_displacements or strength_ratios, not both"
+        model = check.string(f"{key}.model", table.get("model", "pure-delay"), list(MODELS))
+        comp = check.string(f"{key}.compensation", table.get("compensation", "none"), COMPENSATIONS)
+        tau_c = (
+            check.delay(f"{key}.compensation_delay", table["compensation_delay"], allow_zero=True)
+            if "compensation_delay" in table
+            else None
         )
-    uys = ratios = None
-    if "yield_displacements" in doc:
-        uys = check.numbers("yield_displacements", get("yield_displacements"), "[0.01]", 0.0)
-    if "strength_ratios" in doc:
-        ratios = check.numbers("strength_ratios", get("strength_ratios"), "[4.0]", 0.0)
-    if uys is None and ratios is None:
-        nonlinear = [p for p in presets if PRESETS[p] is not None]
-        if nonlinear:
-            raise check.fail(
-                "strength_ratios",
-                f"the {nonlinear[0]} preset needs a strength: give strength_ratios "
-                "(e.g. [4.0]) or yield_displacements [m]",
-            )
-
-    damping = (
-        check.numbers("damping", get("damping"), "[0.02]", 0.0, strict=False)
-        if "damping" in doc
-        else (_DEFAULT_DAMPING,)
-    )
-    for i, zeta in enumerate(damping):  # the rule of every damping ratio (below 1)
-        try:
-            require_damping_ratio(f"damping[{i}]", zeta)
-        except RthsInputError as exc:
-            raise check.fail("damping", str(exc)) from None
-    mass = check.number("mass", get("mass"), minimum=0.0) if "mass" in doc else _DEFAULT_MASS
-    params = _parse_params(check, get("params"), presets) if "params" in doc else ()
-
-    actuators: tuple[ActuatorSpec, ...] = (ActuatorSpec(),)
-    if "actuators" in doc:
-        tables = check.array(
-            "actuators", get("actuators"), '[{model = "pure-delay", compensation = "none"}]'
-        )
-        specs = []
-        for i, table in enumerate(tables):
-            key = f"actuators[{i}]"
-            if not isinstance(table, dict):
-                raise check.fail(key, f"must be a table, got {_show(table)}")
-            bad = [k for k in table if k not in _ACTUATOR_KEYS]
-            if bad:
+        plant = []
+        for name in (p for p in PLANT_PARAMETERS if p in table):
+            if model != "servo-hydraulic":
                 raise check.fail(
-                    f"{key}.{bad[0]}", f"unknown key (known keys: {', '.join(_ACTUATOR_KEYS)})"
+                    f"{key}.{name}", 'a plant parameter needs model = "servo-hydraulic"'
                 )
-            model = (
-                check.string(f"{key}.model", table["model"], list(MODELS))
-                if "model" in table
-                else "pure-delay"
+            zero_ok = name in ("a2", "zeta_e")
+            plant.append(
+                (name, check.number(f"{key}.{name}", table[name], minimum=0.0, strict=not zero_ok))
             )
-            comp = (
-                check.string(f"{key}.compensation", table["compensation"], COMPENSATIONS)
-                if "compensation" in table
-                else "none"
-            )
-            tau_c = (
-                check.delay(
-                    f"{key}.compensation_delay", table["compensation_delay"], allow_zero=True
-                )
-                if "compensation_delay" in table
-                else None
-            )
-            plant = []
-            for plant_name in PLANT_PARAMETERS:
-                if plant_name in table:
-                    if model != "servo-hydraulic":
-                        raise check.fail(
-                            f"{key}.{plant_name}",
-                            'a plant parameter needs model = "servo-hydraulic"',
-                        )
-                    zero_ok = plant_name in ("a2", "zeta_e")
-                    plant.append(
-                        (
-                            plant_name,
-                            check.number(
-                                f"{key}.{plant_name}",
-                                table[plant_name],
-                                minimum=0.0,
-                                strict=not zero_ok,
-                            ),
-                        )
-                    )
-            specs.append(ActuatorSpec(model, comp, tau_c, tuple(sorted(plant))))
-        actuators = check.unique("actuators", specs)
-
-    targets = (
-        check.numbers("targets", get("targets"), "[10.0]", 0.0)
-        if "targets" in doc
-        else (_DEFAULT_TARGET_PCT,)
-    )
-    dt = check.time("dt", get("dt")) if "dt" in doc else DEFAULT_DT
-    fmus = _parse_fmus(check, get("fmus"), path.parent.resolve(), dt) if "fmus" in doc else ()
-    # a user FMU implies the FMU engine
-    default_engine = "fmu" if fmus else "native"
-    engine = check.string("engine", get("engine"), ENGINES) if "engine" in doc else default_engine
-    if fmus and engine != "fmu":
-        raise check.fail("engine", 'user FMUs ([fmus]) run on the FMU engine: engine = "fmu"')
-    lanes = None
-    if "lanes" in doc:
-        value = get("lanes")
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise check.fail("lanes", f"must be a whole number >= 1, got {_show(value)}")
-        try:
-            require_count("lanes", value, MAX_LANES, LANES_WHY)
-        except RthsInputError as exc:
-            raise check.fail("lanes", str(exc)) from None
-        if value > 1 and engine != "fmu":
-            raise check.fail("lanes", 'lanes run the FMU engine: engine = "fmu" (or lanes = 1)')
-        lanes = value
-    integrator = (
-        check.string("integrator", get("integrator"), list(INTEGRATORS))
-        if "integrator" in doc
-        else "CR"
-    )
-    for f in frequencies:
-        try:
-            check_resolution(integrator, dt, f, frequency_name="frequencies", dt_name="dt")
-        except RthsInputError as exc:
-            raise check.fail("frequencies", str(exc)) from None
-    # a step coarser than the records' is refused when the tasks resample; say
-    # it now for the built-in records, whose step is known without loading them
-    index = _builtin_index()
-    for ref in motions:
-        row = index.get(ref.spec) if ref.sha256 is None else None
-        if row is not None and dt > MAX_UNDERSAMPLING * row["dt"] * (1 + 1e-9):
-            raise check.fail(
-                "dt",
-                f"{dt:g} s under-samples {ref.spec} (record step {row['dt']:g} s): at most "
-                f"{MAX_UNDERSAMPLING:g} record steps",
-            )
-        if row is not None:  # the bound of every run's steps, before any task
-            try:
-                check_steps(row["duration"], dt, "dt", ref.spec)
-            except RthsInputError as exc:
-                raise check.fail("dt", str(exc)) from None
-    max_delay = (
-        check.delay("max_delay", get("max_delay")) if "max_delay" in doc else _DEFAULT_MAX_DELAY
-    )
-    energy = (
-        check.string("energy_normalisation", get("energy_normalisation"), ENERGY_NORMALISATIONS)
-        if "energy_normalisation" in doc
-        else "model"
-    )
-    probes: tuple[float, ...] = ()
-    if "probe_delays" in doc:
-        # 0 ms probes the actuator without extra delay: for a servo-hydraulic
-        # actuator, the plant's own MAX error
-        probes = check.delays(
-            "probe_delays", get("probe_delays"), '["5ms", "10ms"]', allow_zero=True
-        )
-        columns = [probe_column(d) for d in probes]
-        if len(set(columns)) != len(columns):
-            raise check.fail("probe_delays", "two delays give the same column name (same ms value)")
-    grid = None
-    if "search_grid" in doc:
-        grid = check.delays("search_grid", get("search_grid"), '["2ms", "5ms", "10ms", "20ms"]')
-        if list(grid) != sorted(grid):
-            raise check.fail("search_grid", "must be increasing")
-        if grid[-1] > max_delay:
-            raise check.fail("search_grid", f"goes beyond max_delay = {max_delay:g} s")
-    rtol = check.number("rtol", get("rtol"), minimum=0.0) if "rtol" in doc else None
-
-    return Study(
-        path=path,
-        text=text,
-        name=name,
-        description=description,
-        suites=tuple(suites),
-        motions=motions,
-        scales=scales,
-        scale_to_pga=scale_to_pga,
-        fema_normalize=fema,
-        frequencies=frequencies,
-        presets=presets,
-        yield_displacements=uys,
-        strength_ratios=ratios,
-        damping=damping,
-        actuators=actuators,
-        targets=targets,
-        engine=engine,
-        dt=dt,
-        integrator=integrator,
-        max_delay=max_delay,
-        energy_normalisation=energy,
-        probe_delays=probes,
-        search_grid=grid,
-        rtol=rtol,
-        params=params,
-        mass=mass,
-        fmus=fmus,
-        lanes=lanes,
-        engine_given="engine" in doc or bool(fmus),
-    )
+        specs.append(ActuatorSpec(model, comp, tau_c, tuple(sorted(plant))))
+    return check.unique("actuators", specs)
 
 
 def _parse_fmus(check: _Checker, value: Any, base: Path, dt: float) -> tuple[UserFmu, ...]:
