@@ -447,3 +447,18 @@ def test_unstable_run_is_flagged_not_raised():
     assert res.summary.stable is False
     assert res.summary.max_error_pct > 1000
     assert math.isfinite(res.summary.max_error_pct)
+
+
+def test_the_bouc_wen_names_indices_and_descriptions_come_from_the_fields():
+    names = [f.name for f in dataclasses.fields(boucwen.BoucWenParameters)]
+    assert list(boucwen.PARAMETER_NAMES) == names
+    assert list(boucwen.PARAMETER_DESCRIPTIONS) == names
+    assert all(boucwen.PARAMETER_DESCRIPTIONS.values())
+    # thirteen distinct values: every P_<NAME> reads its own field in the packed tuple
+    params = PRESETS["none"].with_overrides({"delta_nu": 0.7, "delta_eta": 1.3, "p": 0.3})
+    assert len({getattr(params, n) for n in names}) == len(names)
+    packed = boucwen.pack(params, 10.0, 2.0, 0.01)
+    for name in names:
+        assert packed[getattr(boucwen, "P_" + name.rstrip("_").upper())] == getattr(params, name)
+    assert len(packed) == boucwen.PACKED_SIZE == len(names) + 5
+    assert packed[boucwen.P_STIFFNESS] == 10.0 and packed[boucwen.P_KIND] == boucwen.BOUC_WEN

@@ -63,6 +63,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import RthsInputError
+from ..physics.boucwen import PARAMETER_NAMES
 from . import values as fmi_values
 
 ROLES = ("structure", "actuator", "specimen")
@@ -146,9 +147,6 @@ def _p(unit: str | None = None, type: str = "Real") -> VariableSpec:
     return VariableSpec("parameter", type, unit)
 
 
-_BOUCWEN = ("alpha", "A", "beta", "gamma", "n", "delta_nu", "delta_eta", "p", "q")
-_BOUCWEN += ("zeta_s", "psi", "delta_psi", "lambda_")
-
 #: rths's variables of each role (docs/fmi.md), with what a user FMU must provide.
 VARIABLES: dict[str, dict[str, VariableSpec]] = {
     "structure": {
@@ -185,7 +183,7 @@ VARIABLES: dict[str, dict[str, VariableSpec]] = {
         "preset": _p(type="String"),
         "energy_normalisation": _p(type="String"),
         "substep": _p(),
-        **{name: _p() for name in _BOUCWEN},
+        **{name: _p() for name in PARAMETER_NAMES},  # the Bouc-Wen fields
     },
 }
 

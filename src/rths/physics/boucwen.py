@@ -49,96 +49,48 @@ and on :mod:`rths.physics._kernel` and :mod:`rths.errors`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
 
 from ..errors import RthsInputError, require_finite, require_positive
 from ._kernel import kernel
-
-#: Parameter names, in the order of the seed's Table 1.
-PARAMETER_NAMES = (
-    "alpha",
-    "A",
-    "beta",
-    "gamma",
-    "n",
-    "delta_nu",
-    "delta_eta",
-    "p",
-    "q",
-    "zeta_s",
-    "psi",
-    "delta_psi",
-    "lambda_",
-)
 
 #: Specimen kinds understood by :func:`specimen_step`.
 LINEAR = 0
 BOUC_WEN = 1
 
-# Indices into the packed parameter tuple (see :func:`pack`): the 13
-# parameters in PARAMETER_NAMES order, then k [N/m], u_y / z_u [m per model
-# unit], the energy coefficient c_eps, the longest RK4 sub-step (model units)
-# and the kind (LINEAR, BOUC_WEN). numba reads these module-level ints as
-# compile-time constants.
-(
-    P_ALPHA,
-    P_A,
-    P_BETA,
-    P_GAMMA,
-    P_N,
-    P_DELTA_NU,
-    P_DELTA_ETA,
-    P_P,
-    P_Q,
-    P_ZETA_S,
-    P_PSI,
-    P_DELTA_PSI,
-    P_LAMBDA,
-) = range(13)
-P_STIFFNESS, P_SCALE, P_ENERGY_COEFFICIENT, P_SUBSTEP, P_KIND = 13, 14, 15, 16, 17
-PACKED_SIZE = 18
+
+def _parameter(default: float, description: str) -> Any:
+    """A field of :class:`BoucWenParameters`: its default and its description."""
+    return field(default=default, metadata={"description": description})
 
 
 @dataclass(frozen=True)
 class BoucWenParameters:
     """The 13 parameters of the generalized Bouc-Wen model, in model units.
 
+    The fields, in the order of the seed's Table 1, are the one list of the
+    parameters: :data:`PARAMETER_NAMES`, :data:`PARAMETER_DESCRIPTIONS`, the
+    packed indices ``P_*`` and the FMU variables derive from them.
+    Defaults: the values the seed's Table 2 shares across all its cases.
+
     Attributes
     ----------
-    alpha : float
-        Post-yield to elastic stiffness ratio [1].
-    A : float
-        Hysteresis amplitude; the initial tangent of ``z(x)`` [1].
-    beta, gamma : float
-        Hysteresis shape parameters [model units ** -n].
-    n : float
-        Sharpness of yield [1], > 0.
-    delta_nu, delta_eta : float
-        Strength and stiffness degradation rates per unit energy ``eps``.
-    p, q : float
-        Pinching: growth rate of the slip with energy, and the fraction of
-        ``z_u`` at which pinching is centred.
-    zeta_s : float
-        Total slip (0 turns pinching off).
-    psi, delta_psi, lambda_ : float
-        Pinching spread, its growth rate with energy, and the coupling of
-        spread to slip.
     """
 
-    # defaults: the values the seed's Table 2 shares across all its cases
-    alpha: float = 0.01
-    A: float = 1.0
-    beta: float = 45.0
-    gamma: float = 55.0
-    n: float = 2.0
-    delta_nu: float = 0.0
-    delta_eta: float = 0.0
-    p: float = 0.0
-    q: float = 0.15
-    zeta_s: float = 0.9
-    psi: float = 0.1
-    delta_psi: float = 0.005
-    lambda_: float = 0.5
+    alpha: float = _parameter(0.01, "Post-yield to elastic stiffness ratio")
+    A: float = _parameter(1.0, "Hysteresis amplitude (initial tangent of z(x))")
+    beta: float = _parameter(45.0, "Hysteresis shape parameter beta (model units)")
+    gamma: float = _parameter(55.0, "Hysteresis shape parameter gamma (model units)")
+    n: float = _parameter(2.0, "Sharpness of yield")
+    delta_nu: float = _parameter(0.0, "Strength degradation rate per unit energy")
+    delta_eta: float = _parameter(0.0, "Stiffness degradation rate per unit energy")
+    p: float = _parameter(0.0, "Pinching: growth rate of the slip with energy")
+    q: float = _parameter(0.15, "Pinching: fraction of z_u at which pinching is centred")
+    zeta_s: float = _parameter(0.9, "Pinching: total slip (0 turns pinching off)")
+    psi: float = _parameter(0.1, "Pinching spread")
+    delta_psi: float = _parameter(0.005, "Growth rate of the pinching spread with energy")
+    lambda_: float = _parameter(0.5, "Coupling of the pinching spread to the slip")
 
     @property
     def ultimate_displacement(self) -> float:
@@ -192,6 +144,49 @@ class BoucWenParameters:
             if self.lambda_ < 0.0:
                 raise RthsInputError(f"lambda_ must be >= 0, got {self.lambda_}")
         return self
+
+
+#: Parameter names, in the order of the seed's Table 1 (the dataclass fields).
+PARAMETER_NAMES: tuple[str, ...] = tuple(f.name for f in fields(BoucWenParameters))
+
+#: One line per parameter (the fields' metadata): the FMU variables' descriptions.
+PARAMETER_DESCRIPTIONS: dict[str, str] = {
+    f.name: f.metadata["description"] for f in fields(BoucWenParameters)
+}
+
+if BoucWenParameters.__doc__:  # the Attributes section, from the same fields (None with -OO)
+    BoucWenParameters.__doc__ = BoucWenParameters.__doc__.rstrip(" ") + "".join(
+        f"    {name} : float\n        {text}.\n" for name, text in PARAMETER_DESCRIPTIONS.items()
+    )
+
+
+def _index(name: str) -> int:
+    """The position of parameter ``name`` in the packed tuple (its field's position)."""
+    return PARAMETER_NAMES.index(name)  # ValueError at import if a field is renamed
+
+
+# Indices into the packed parameter tuple (see :func:`pack`): the 13
+# parameters in PARAMETER_NAMES order, then k [N/m], u_y / z_u [m per model
+# unit], the energy coefficient c_eps, the longest RK4 sub-step (model units)
+# and the kind (LINEAR, BOUC_WEN). numba reads these module-level ints as
+# compile-time constants, hence names rather than a lookup in the kernels.
+P_ALPHA = _index("alpha")
+P_A = _index("A")
+P_BETA = _index("beta")
+P_GAMMA = _index("gamma")
+P_N = _index("n")
+P_DELTA_NU = _index("delta_nu")
+P_DELTA_ETA = _index("delta_eta")
+P_P = _index("p")
+P_Q = _index("q")
+P_ZETA_S = _index("zeta_s")
+P_PSI = _index("psi")
+P_DELTA_PSI = _index("delta_psi")
+P_LAMBDA = _index("lambda_")
+P_STIFFNESS, P_SCALE, P_ENERGY_COEFFICIENT, P_SUBSTEP, P_KIND = range(
+    len(PARAMETER_NAMES), len(PARAMETER_NAMES) + 5
+)
+PACKED_SIZE = len(PARAMETER_NAMES) + 5
 
 
 _TABLE2 = BoucWenParameters()
