@@ -182,109 +182,22 @@ def fit_results(
         (:meth:`~rths.stats.fits.FitsDocument.write`) and selection of groups.
     """
     require_seed("seed", seed)  # before any fit: numpy refuses it only in the first group
-    rows = rows.copy()
     excluded = dict(excluded or {})
-    targets = sorted(float(t) for t in pd.unique(rows["target_pct"]))
-    check_target(targets, target_pct, "results hold", "no rows with target", "targets present")
-    target = targets[0] if target_pct is None else float(target_pct)
-    sel = np.isclose(rows["target_pct"].to_numpy(dtype=float), target)
-    excluded["other_target"] = int((~sel).sum())
-    rows = rows.loc[sel]
-
-    plain_by = [b for b in by if b and b != "ductility_bin"]
-    if "ductility_bin" in by and ductility_bins is None:
-        raise RthsInputError(
-            "grouping by ductility_bin needs ductility bin edges (--ductility-bins)"
-        )
-    if ductility_bins is not None:
-        if "ductility" not in rows.columns:
-            raise RthsInputError("results have no 'ductility' column for --ductility-bins")
-        rows["ductility_bin"] = ductility_bin_labels(rows["ductility"], ductility_bins).values
-    by = plain_by + (["ductility_bin"] if ductility_bins is not None else [])
-    unknown = [b for b in by if b not in rows.columns]
-    if unknown:
-        raise RthsInputError(
-            f"cannot group by {', '.join(unknown)}: no such column (columns: "
-            + ", ".join(map(str, rows.columns))
-            + ")"
-        )
-    if len(set(by)) != len(by):
-        raise RthsInputError(f"a grouping column is repeated: {by}")
-
+    rows, target = _select_target(rows, target_pct, excluded)
+    rows, plain_by, by = _grouping(rows, by, ductility_bins)
+    jobs = _group_jobs(rows, plain_by, ductility_bins)
+    bar = _progress_bar(len(jobs) + bool(regression), "fit", progress)
     kw = dict(
         confidence_level=confidence_level,
         n_resamples=n_resamples,
         method=method,
         gof_statistic=gof_statistic,
     )
-    groups: list[GroupEntry] = []
-    skipped: list[dict[str, Any]] = []
-
-    def add(sub: pd.DataFrame, key: dict[str, Any]) -> None:
-        try:
-            fit = fit_group(sub, key, rng=_group_rng(seed, key), **kw)
-        except RthsInputError as exc:
-            skipped.append(
-                {
-                    "group": key,
-                    "n": int(len(sub)),
-                    "n_censored": int(sub["censored"].sum()),
-                    "reason": str(exc),
-                }
-            )
-            return
-        groups.append(GroupEntry.from_dict(fit.to_dict(replicates=replicates)))
-
-    jobs: list[tuple[pd.DataFrame, dict[str, Any]]] = [(rows, {})]
-    # Levels: the by-columns alone, then (with bins) the by-columns x ductility bin.
-    levels = [plain_by] if plain_by else []
-    if ductility_bins is not None:
-        levels.append(plain_by + ["ductility_bin"])
-    for level in levels:
-        parts = [
-            (key if isinstance(key, tuple) else (key,), sub)
-            for key, sub in rows.groupby(level, dropna=False, sort=True)
-        ]
-        # reading order (bins by their lower edge, not as text: "<1", "[1, 2)", ..., ">=8")
-        parts.sort(key=lambda p: tuple(map(group_sort_key, level, p[0])))
-        for key, sub in parts:
-            gkey = {b: _native(v) for b, v in zip(level, key, strict=True)}
-            if "ductility_bin" in gkey and gkey["ductility_bin"] is None:
-                continue  # rows without a ductility belong to no bin
-            jobs.append((sub, gkey))
-    bar = _progress_bar(len(jobs) + bool(regression), "fit", progress)
-    for sub, gkey in jobs:
-        add(sub, gkey)
-        if bar is not None:
-            bar.update(1)
-    if not groups:
-        raise RthsInputError(
-            "no group could be fitted: " + "; ".join(s["reason"] for s in skipped[:3])
-        )
-
-    reg_block = None
+    groups, skipped = _fit_groups(jobs, seed, replicates, bar, **kw)
     notes: list[str] = []
+    reg_block = None
     if regression:
-        if regression not in ("ductility", "ductility+frequency"):
-            raise RthsInputError(
-                f"regression must be ductility, ductility+frequency or none, got {regression!r}"
-            )
-        with_f = regression == "ductility+frequency"
-        try:
-            reg_block = fit_ductility_regression(
-                rows,
-                with_frequency=with_f,
-                sigma_model=sigma_model,
-                confidence_level=confidence_level,
-                n_resamples=n_resamples,
-                method=method,
-                rng=_group_rng(seed, "ductility_regression"),
-                replicates=replicates,
-            )
-        except RthsInputError as exc:
-            if with_f or sigma_model != "constant":
-                raise  # asked for explicitly: the user should hear why it failed
-            notes.append(f"no ductility regression: {exc}")
+        reg_block = _fit_regression(rows, regression, sigma_model, seed, replicates, notes, **kw)
     if bar is not None:
         bar.close()
     return FitsDocument(
@@ -313,6 +226,152 @@ def fit_results(
         else DuctilityRegression.from_dict(reg_block),
         notes=notes,
     )
+
+
+def _select_target(
+    rows: pd.DataFrame, target_pct: float | None, excluded: dict[str, int]
+) -> tuple[pd.DataFrame, float]:
+    """The rows of one MAX-error target [%] (a copy) and that target; counts the others."""
+    targets = sorted(float(t) for t in pd.unique(rows["target_pct"]))
+    check_target(targets, target_pct, "results hold", "no rows with target", "targets present")
+    target = targets[0] if target_pct is None else float(target_pct)
+    sel = np.isclose(rows["target_pct"].to_numpy(dtype=float), target)
+    excluded["other_target"] = int((~sel).sum())
+    return rows.loc[sel].copy(), target
+
+
+def _grouping(
+    rows: pd.DataFrame, by: Sequence[str], ductility_bins: Sequence[float] | None
+) -> tuple[pd.DataFrame, list[str], list[str]]:
+    """Check the grouping columns; add ``ductility_bin`` when binned.
+
+    Returns the rows, the ``by`` columns without ``ductility_bin``, and all
+    the grouping columns (``ductility_bin`` last when there are bins).
+    """
+    plain_by = [b for b in by if b and b != "ductility_bin"]
+    if "ductility_bin" in by and ductility_bins is None:
+        raise RthsInputError(
+            "grouping by ductility_bin needs ductility bin edges (--ductility-bins)"
+        )
+    if ductility_bins is not None:
+        if "ductility" not in rows.columns:
+            raise RthsInputError("results have no 'ductility' column for --ductility-bins")
+        rows["ductility_bin"] = ductility_bin_labels(rows["ductility"], ductility_bins).values
+    by = plain_by + (["ductility_bin"] if ductility_bins is not None else [])
+    unknown = [b for b in by if b not in rows.columns]
+    if unknown:
+        raise RthsInputError(
+            f"cannot group by {', '.join(unknown)}: no such column (columns: "
+            + ", ".join(map(str, rows.columns))
+            + ")"
+        )
+    if len(set(by)) != len(by):
+        raise RthsInputError(f"a grouping column is repeated: {by}")
+    return rows, plain_by, by
+
+
+def _group_jobs(
+    rows: pd.DataFrame, plain_by: list[str], ductility_bins: Sequence[float] | None
+) -> list[tuple[pd.DataFrame, dict[str, Any]]]:
+    """The groups to fit, as (rows, key): pooled, by columns, by columns x ductility bin."""
+    jobs: list[tuple[pd.DataFrame, dict[str, Any]]] = [(rows, {})]
+    # Levels: the by-columns alone, then (with bins) the by-columns x ductility bin.
+    levels = [plain_by] if plain_by else []
+    if ductility_bins is not None:
+        levels.append(plain_by + ["ductility_bin"])
+    for level in levels:
+        parts = [
+            (key if isinstance(key, tuple) else (key,), sub)
+            for key, sub in rows.groupby(level, dropna=False, sort=True)
+        ]
+        # reading order (bins by their lower edge, not as text: "<1", "[1, 2)", ..., ">=8")
+        parts.sort(key=lambda p: tuple(map(group_sort_key, level, p[0])))
+        for key, sub in parts:
+            gkey = {b: _native(v) for b, v in zip(level, key, strict=True)}
+            if "ductility_bin" in gkey and gkey["ductility_bin"] is None:
+                continue  # rows without a ductility belong to no bin
+            jobs.append((sub, gkey))
+    return jobs
+
+
+def _fit_groups(
+    jobs: list[tuple[pd.DataFrame, dict[str, Any]]],
+    seed: int,
+    replicates: bool,
+    bar: Any,
+    **kw: Any,
+) -> tuple[list[GroupEntry], list[dict[str, Any]]]:
+    """Fit every group (:func:`fit_group`); the ones that cannot be fitted are skipped.
+
+    Raises
+    ------
+    RthsInputError
+        If no group could be fitted (the message gives the first reasons).
+    """
+    groups: list[GroupEntry] = []
+    skipped: list[dict[str, Any]] = []
+    for sub, key in jobs:
+        try:
+            fit = fit_group(sub, key, rng=_group_rng(seed, key), **kw)
+        except RthsInputError as exc:
+            skipped.append(
+                {
+                    "group": key,
+                    "n": int(len(sub)),
+                    "n_censored": int(sub["censored"].sum()),
+                    "reason": str(exc),
+                }
+            )
+        else:
+            groups.append(GroupEntry.from_dict(fit.to_dict(replicates=replicates)))
+        if bar is not None:
+            bar.update(1)
+    if not groups:
+        raise RthsInputError(
+            "no group could be fitted: " + "; ".join(s["reason"] for s in skipped[:3])
+        )
+    return groups, skipped
+
+
+def _fit_regression(
+    rows: pd.DataFrame,
+    regression: str,
+    sigma_model: str,
+    seed: int,
+    replicates: bool,
+    notes: list[str],
+    *,
+    confidence_level: float,
+    n_resamples: int,
+    method: str,
+    gof_statistic: str,
+) -> dict[str, Any] | None:
+    """The ductility regression's block, or None with a note when the default one fails.
+
+    A regression asked for explicitly (with frequency, or another sigma
+    model) raises instead: the user should hear why it failed.
+    """
+    if regression not in ("ductility", "ductility+frequency"):
+        raise RthsInputError(
+            f"regression must be ductility, ductility+frequency or none, got {regression!r}"
+        )
+    with_f = regression == "ductility+frequency"
+    try:
+        return fit_ductility_regression(
+            rows,
+            with_frequency=with_f,
+            sigma_model=sigma_model,
+            confidence_level=confidence_level,
+            n_resamples=n_resamples,
+            method=method,
+            rng=_group_rng(seed, "ductility_regression"),
+            replicates=replicates,
+        )
+    except RthsInputError as exc:
+        if with_f or sigma_model != "constant":
+            raise
+        notes.append(f"no ductility regression: {exc}")
+        return None
 
 
 def _progress_bar(total: int, unit: str, enabled: bool):
