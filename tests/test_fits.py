@@ -1,4 +1,4 @@
-"""The typed fits document (rths.stats.fits): JSON round trip, selection, errors, the one JSON cleaner."""
+"""The typed fits document (rths.stats.fitsdocument): JSON round trip, selection, errors, the one JSON cleaner."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import pytest
 from rths import stats
 from rths.errors import RthsInputError
 from rths.stats import reliability
-from rths.stats.fits import (
+from rths.stats.fitsdocument import (
     FITS_FORMAT_VERSION,
     DuctilityRegression,
     FitsDocument,

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from rths.motions import load_motion
-from rths.paper.table4 import PAPER, TABLE4_TOLERANCE, table4_agreement
+from rths.paper.table4runs import PAPER, TABLE4_TOLERANCE, table4_agreement
 from rths.physics import boucwen
 
 DATA = Path(__file__).parent / "data" / "seed_tables.json"

@@ -17,7 +17,7 @@ import pandas as pd
 import pytest
 
 from rths import stats
-from rths.paper import experiments, reproduce, table4
+from rths.paper import experiments, reproduce, table4runs
 from rths.report import build_report, distributions, exceedance_table, fit_table, labels
 
 BINS = [1.0, 2.0, 4.0, 8.0]
@@ -336,7 +336,7 @@ def test_reproduce_markdown_tables_split_per_scale_columns(tmp_path):
         }
         for f in (1.0, 4.0)
     ]
-    table4._write_table(
+    table4runs._write_table(
         tmp_path, "scan", records, title="A scan", label_columns=("natural frequency [Hz]",)
     )
     csv = pd.read_csv(tmp_path / "scan.csv")

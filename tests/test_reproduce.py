@@ -186,7 +186,7 @@ def test_fit_summary_sd_is_the_fitted_lognormals_standard_deviation() -> None:
     from scipy.stats import lognorm
 
     from rths.paper.experiments import _fit_summary
-    from rths.stats.fits import GroupEntry
+    from rths.stats.fitsdocument import GroupEntry
 
     mu, sigma = -6.2, 0.45
     g = GroupEntry(
@@ -239,7 +239,7 @@ def test_table4_md_says_why_its_errors_are_so_large() -> None:
     """The sentence above Table 4: the stated structure's stability limit, against the delays."""
     import pandas as pd
 
-    from rths.paper.table4 import _table4_why
+    from rths.paper.table4runs import _table4_why
     from rths.simulation.criticaldelay import stability_limit_delay
 
     cells = {"1@2ms": {"max_error_pct": 40.0}, "4@8ms": {"max_error_pct": 311.4}}

@@ -19,7 +19,7 @@ from typing import Any
 from .. import stats
 from ..errors import RthsInputError, require_delay, require_positive
 from ..stats import reliability
-from ..stats.fits import describe_group, jsonable
+from ..stats.fitsdocument import describe_group, jsonable
 from ..units import parse_time
 from ._options import add_alias
 

@@ -16,7 +16,7 @@ from pathlib import Path
 # rths.stats loads its modules on first use: pandas only when a fit runs, not at `rths` start-up
 from .. import stats
 from ..errors import RthsInputError, check_writable, require_seed, writing
-from ..stats.fits import FitsDocument, describe_group
+from ..stats.fitsdocument import FitsDocument, describe_group
 from ..units import parse_float_list
 from ._options import add_alias
 

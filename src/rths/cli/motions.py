@@ -30,7 +30,7 @@ from ..motions import (
     scale_to_sa,
 )
 from ..motions.spectra import response_spectrum
-from ..stats.fits import jsonable
+from ..stats.fitsdocument import jsonable
 from ..units import parse_time
 from ._options import add_alias
 

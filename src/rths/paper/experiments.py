@@ -23,7 +23,7 @@ except ModuleNotFoundError:  # Python 3.10
 
 from ..batch.study import load_study, parse_study
 from ..errors import RthsInputError
-from ..stats.fits import FitsDocument, GroupEntry
+from ..stats.fitsdocument import FitsDocument, GroupEntry
 
 __all__ = [
     "EXPERIMENTS",

@@ -18,7 +18,7 @@ from ..simulation.engines import get_engine
 from ..simulation.run import Actuator, RunCase, Specimen, Structure, simulate, simulate_many
 from .experiments import _r
 from .runs import _FIG1_DT, _FIG6_MOTION
-from .table4 import PAPER
+from .table4runs import PAPER
 
 __all__ = [
     "FIG2_SPECIMENS",

@@ -62,7 +62,7 @@ from ..stats.gof import poor_fit
 from .experiments import EXPERIMENTS, QUICK_MOTIONS, _r, _study_numbers, load_experiment_study
 from .figures import FIG2_SPECIMENS, _fig6_numbers, fig1, fig2
 from .index import record, write_index
-from .table4 import (
+from .table4runs import (
     _T4_DELAYS_S,
     _T4_SCALES,
     _convention_sweep,

@@ -48,7 +48,7 @@ except ModuleNotFoundError:  # Python 3.10
 from .. import __version__, stats
 from ..errors import RthsInputError
 from ..stats import reliability
-from ..stats.fits import FitsDocument, GroupEntry
+from ..stats.fitsdocument import FitsDocument, GroupEntry
 from . import distributions, labels
 from .examples import _example_run_figures
 from .servohydraulic import servo_hydraulic_table

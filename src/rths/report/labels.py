@@ -22,7 +22,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from ..stats.fits import ductility_bin_range, group_sort_key, reading_order
+from ..stats.fitsdocument import ductility_bin_range, group_sort_key, reading_order
 
 __all__ = [
     "DASH",
@@ -167,7 +167,7 @@ def group_label(group: Mapping[str, Any]) -> str:
 
 
 def sort_groups(groups: list[Any]) -> list[Any]:
-    """Fit groups (of a fits document) in reading order: :func:`rths.stats.fits.reading_order`.
+    """Fit groups (of a fits document) in reading order: :func:`rths.stats.fitsdocument.reading_order`.
 
     The pooled group first, then per grouping level (the same columns) in the
     order the document has them, each level sorted by

@@ -18,7 +18,7 @@ import pandas as pd
 from ..batch.study import probe_ductility_column
 from ..errors import RthsInputError
 from ..stats import reliability
-from ..stats.fits import FitsDocument
+from ..stats.fitsdocument import FitsDocument
 from .tables import _MS, Column, Table, _num, _p_text
 
 __all__ = ["probe_columns", "table4", "table4_table"]

@@ -20,7 +20,7 @@ import pandas as pd
 
 from ..errors import RthsInputError
 from ..stats import reliability
-from ..stats.fits import FitsDocument, GroupEntry
+from ..stats.fitsdocument import FitsDocument, GroupEntry
 from ..stats.gof import GOF_LEVEL, poor_fit
 from . import labels
 

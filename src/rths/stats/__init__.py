@@ -22,7 +22,7 @@ mean of ``ln(tau / 1 s)``.
     the whole study (:func:`fit_results`), :func:`write_fits`, :func:`read_fits`.
 ``synthetic``
     synthetic results tables with a known law, for tests and examples.
-``fits``
+``fitsdocument``
     the fits document: typed, with its JSON I/O and the selection of groups.
 ``reliability``
     probability of exceedance and allowable delay from the fits.
@@ -32,7 +32,7 @@ mean of ``ln(tau / 1 s)``.
 The public names of these modules are available here
 (``from rths import stats; stats.fit_results(...)``). They are loaded on first
 use, each from its module: most import pandas, which the ``rths`` command
-does not load to start, while :mod:`~rths.stats.fits`,
+does not load to start, while :mod:`~rths.stats.fitsdocument`,
 :mod:`~rths.stats.lognormal`, :mod:`~rths.stats.gof` and
 :mod:`~rths.stats.reliability` need only numpy and scipy.
 """
@@ -44,7 +44,7 @@ from typing import Any
 
 _SUBMODULES = (
     "bootstrap",
-    "fits",
+    "fitsdocument",
     "fitting",
     "gof",
     "groups",
@@ -58,10 +58,10 @@ _SUBMODULES = (
 
 #: Where each name of ``rths.stats`` lives (loaded on first use).
 _NAMES = {
-    "FITS_FORMAT": "fits",
-    "FitsDocument": "fits",
-    "ductility_bin_range": "fits",
-    "group_sort_key": "fits",
+    "FITS_FORMAT": "fitsdocument",
+    "FitsDocument": "fitsdocument",
+    "ductility_bin_range": "fitsdocument",
+    "group_sort_key": "fitsdocument",
     "censored_normal_mle": "lognormal",
     "fit_lognormal": "lognormal",
     "BootstrapSummary": "bootstrap",
@@ -87,7 +87,12 @@ _NAMES = {
 __all__ = sorted(_NAMES)
 
 
+#: Modules renamed by role (issue 21): the old attribute still reads the module.
+_RENAMED = {"fits": "fitsdocument"}
+
+
 def __getattr__(name: str) -> Any:
+    name = _RENAMED.get(name, name)
     if name in _SUBMODULES:
         return importlib.import_module(f"{__name__}.{name}")
     try:

@@ -2,7 +2,7 @@
 
 :func:`fit_results` fits every group of a results table (pooled, by columns,
 by ductility bin) and the ductility regression, and returns a
-:class:`rths.stats.fits.FitsDocument`; :func:`write_fits` and
+:class:`rths.stats.fitsdocument.FitsDocument`; :func:`write_fits` and
 :func:`read_fits` write and read it as JSON (format in :func:`fit_results`).
 """
 
@@ -23,7 +23,7 @@ from tqdm import tqdm
 from .. import __version__
 from ..errors import RthsInputError, require_seed
 from .bootstrap import _DEFAULT_CONFIDENCE, _DEFAULT_RESAMPLES
-from .fits import (
+from .fitsdocument import (
     FITS_FORMAT,
     FITS_FORMAT_VERSION,
     DuctilityRegression,
@@ -178,8 +178,8 @@ def fit_results(
     Returns
     -------
     FitsDocument
-        The fits document (:mod:`rths.stats.fits`): typed, with its JSON I/O
-        (:meth:`~rths.stats.fits.FitsDocument.write`) and selection of groups.
+        The fits document (:mod:`rths.stats.fitsdocument`): typed, with its JSON I/O
+        (:meth:`~rths.stats.fitsdocument.FitsDocument.write`) and selection of groups.
     """
     require_seed("seed", seed)  # before any fit: numpy refuses it only in the first group
     excluded = dict(excluded or {})
@@ -384,14 +384,14 @@ def _progress_bar(total: int, unit: str, enabled: bool):
 def write_fits(doc: FitsDocument | dict[str, Any], path: str | Path) -> Path:
     """Write a fits document (see :func:`fit_results`) as JSON; NaN becomes null.
 
-    :meth:`rths.stats.fits.FitsDocument.write`, also for a document given as a dict
+    :meth:`rths.stats.fitsdocument.FitsDocument.write`, also for a document given as a dict
     (checked first).
     """
     return FitsDocument.coerce(doc).write(path)
 
 
 def read_fits(path: str | Path) -> FitsDocument:
-    """Read and check a fits JSON document: :meth:`rths.stats.fits.FitsDocument.read`.
+    """Read and check a fits JSON document: :meth:`rths.stats.fitsdocument.FitsDocument.read`.
 
     Raises
     ------

@@ -17,7 +17,7 @@ from .bootstrap import (
     BootstrapSummary,
     cluster_bootstrap,
 )
-from .fits import ductility_bin_range
+from .fitsdocument import ductility_bin_range
 from .gof import lognormal_gof
 from .lognormal import fit_lognormal
 from .results import cluster_keys
@@ -30,7 +30,7 @@ class GroupFit:
     """Lognormal fit of the critical delays of one group of runs.
 
     The fit as computed (with the full bootstrap result); the fits document
-    stores it as a :class:`rths.stats.fits.GroupEntry` (:meth:`to_dict`).
+    stores it as a :class:`rths.stats.fitsdocument.GroupEntry` (:meth:`to_dict`).
 
     Attributes
     ----------

@@ -36,7 +36,7 @@ import numpy as np
 from scipy import stats as sps
 
 from ..errors import RthsInputError, require_delay, require_positive
-from .fits import DuctilityRegression, FitsDocument, GroupEntry, describe_group
+from .fitsdocument import DuctilityRegression, FitsDocument, GroupEntry, describe_group
 
 __all__ = [
     "DuctilityLaw",
@@ -102,7 +102,7 @@ def allowable_delay(probability: Any, mu: Any, sigma: Any) -> Any:
 # --------------------------------------------------------------------------- #
 # Picking the fit
 # --------------------------------------------------------------------------- #
-# describe_group (from rths.stats.fits, imported above) names a group in messages.
+# describe_group (from rths.stats.fitsdocument, imported above) names a group in messages.
 
 
 def parse_group_args(items: Sequence[str] | None) -> dict[str, str]:
@@ -127,7 +127,7 @@ def select_group(
     Without criteria the pooled group (``group == {}``) is used. Values are
     compared as numbers where the stored value is numeric; a ``ductility_bin``
     group also matches a ductility value inside the bin
-    (:meth:`rths.stats.fits.FitsDocument.group`, for a document or its dict).
+    (:meth:`rths.stats.fitsdocument.FitsDocument.group`, for a document or its dict).
 
     Parameters
     ----------
