@@ -73,6 +73,7 @@ study directory).
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import sys
 import time
@@ -115,7 +116,7 @@ from .store import (
     read_manifest,
     task_status,
 )
-from .study import Study
+from .study import Study, Task
 from .tasks import preflight, run_task
 
 __all__ = [
@@ -242,16 +243,9 @@ def run_study(
     tasks = study.tasks(engine)
     engine = tasks[0].engine if tasks else (engine or study.engine)
     n_lanes = resolve_lanes(study.lanes, lanes, engine)
-    if scheduler is None:
-        workers = _check_workers(workers)
-    else:
-        scheduler = check_scheduler_address(scheduler)
-    if connect_timeout_s is None:
-        connect_timeout_s = DASK_CONNECT_TIMEOUT_S
-    elif not (isinstance(connect_timeout_s, (int, float)) and connect_timeout_s > 0):
-        raise RthsInputError(f"--scheduler-timeout must be > 0 s, got {connect_timeout_s!r}")
-    if limit is not None and (isinstance(limit, bool) or not isinstance(limit, int) or limit < 0):
-        raise RthsInputError(f"--limit must be an integer >= 0, got {limit!r}")
+    workers, scheduler, connect_timeout_s = _check_run_options(
+        workers, scheduler, connect_timeout_s, limit
+    )
     root = Path(out)
     _require_writable(root)
     schema = results_schema(study.probe_delays)
@@ -272,25 +266,11 @@ def run_study(
         if limit is not None:
             todo = todo[:limit]
         client = None
-        if todo:
-            # before the study copy, the manifest or any task file is written
-            preflight(engine)
-            n_capable = sum(1 for t in todo if lane_capable(t))
-            if n_lanes > 1 and scheduler is None and n_capable:
-                # the pool size of each process, so that worker processes find their
-                # FMUs built (and make the tiny run themselves, at the same time)
-                procs, pool_lanes = lane_plan(n_lanes, n_capable, workers)
-                lane_preflight(pool_lanes, run=procs == 1)
-            if scheduler is not None:
-                client = _dask_client(scheduler, connect_timeout_s)
+        if todo:  # before the study copy, the manifest or any task file is written
+            client = _get_ready(todo, engine, n_lanes, workers, scheduler, connect_timeout_s)
+            if client is not None:
                 cleanup.callback(_close_client, client)  # also if nothing ever runs
-        try:  # the run starts: its first writes (a full disk is one error naming --out)
-            store.dir.mkdir(exist_ok=True)
-            _atomic_write(
-                root / STUDY_COPY, lambda tmp: tmp.write_text(study.text, encoding="utf-8")
-            )
-        except OSError as exc:
-            raise _unwritable(root, exc, exc.filename or root) from None
+        _write_study_copy(root, store, study)
         # the directory's history of runs (bounded: a manifest stays small)
         runs = list(previous.get("runs", []))[-99:]
         run_record = {
@@ -305,29 +285,9 @@ def run_study(
             "tasks_run": 0,
             "status": "running",
         }
-
-        def manifest(state: str, ok: int, errors: int) -> dict[str, Any]:
-            return {
-                "format": MANIFEST_FORMAT,
-                "format_version": MANIFEST_FORMAT_VERSION,
-                "study": study.name,
-                "study_file": str(study.path.resolve()),
-                "study_copy": STUDY_COPY,
-                "study_hash": study.digest,
-                "task_count": len(tasks),
-                "done": ok + errors,
-                "ok": ok,
-                "errors": errors,
-                "pending": len(tasks) - ok - errors,
-                "status": state,
-                "engine": engine,
-                "rths_version": __version__,
-                "started_utc": started,
-                "ended_utc": None if state == "running" else _now(),
-                "results": RESULTS_FILE,
-                "runs": runs + [run_record],
-            }
-
+        manifest = functools.partial(
+            _manifest, study, len(tasks), engine, started, runs + [run_record]
+        )
         n_ok0 = sum(1 for s in status.values() if s == "ok")
         try:
             _write_json(root / MANIFEST_FILE, manifest("running", n_ok0, len(status) - n_ok0))
@@ -344,24 +304,9 @@ def run_study(
             results = _serial(todo, engine)
         else:
             results = _pool(todo, engine, min(workers, len(todo)))
-        n_err = 0
         failure: BaseException | None = None
         try:
-            for task, rows in results:
-                try:
-                    store.commit(task, rows)
-                except OSError as exc:
-                    raise _unwritable(root, exc, store.path(task.task_id)) from None
-                report.ran += 1
-                run_record["tasks_run"] = report.ran
-                if rows and rows[0]["status"] != "ok":
-                    n_err += 1
-                    if len(report.error_samples) < 5:
-                        report.error_samples.append(f"{task.motion.record_id}: {rows[0]['error']}")
-                if bar is not None:
-                    bar.update(1)
-                    if n_err:
-                        bar.set_postfix(errors=n_err, refresh=False)
+            _commit_results(results, store, report, run_record, bar)
             state = "complete"
         except BaseException as exc:
             failure = exc
@@ -387,6 +332,106 @@ def run_study(
                     raise _unwritable(root, exc, exc.filename or root) from None
             report.elapsed_s = time.perf_counter() - t_start
     return report
+
+
+def _check_run_options(
+    workers: int | None, scheduler: str | None, connect_timeout_s: float | None, limit: int | None
+) -> tuple[int | None, str | None, float]:
+    """:func:`run_study`'s options checked: (workers, scheduler, connect timeout [s])."""
+    if scheduler is None:
+        workers = _check_workers(workers)
+    else:
+        scheduler = check_scheduler_address(scheduler)
+    if connect_timeout_s is None:
+        connect_timeout_s = DASK_CONNECT_TIMEOUT_S
+    elif not (isinstance(connect_timeout_s, (int, float)) and connect_timeout_s > 0):
+        raise RthsInputError(f"--scheduler-timeout must be > 0 s, got {connect_timeout_s!r}")
+    if limit is not None and (isinstance(limit, bool) or not isinstance(limit, int) or limit < 0):
+        raise RthsInputError(f"--limit must be an integer >= 0, got {limit!r}")
+    return workers, scheduler, connect_timeout_s
+
+
+def _get_ready(
+    todo: list[Task],
+    engine: str,
+    n_lanes: int,
+    workers: int | None,
+    scheduler: str | None,
+    connect_timeout_s: float,
+) -> Any:
+    """Check that the engine runs (build the lane FMUs); the Dask client, if any."""
+    preflight(engine)
+    n_capable = sum(1 for t in todo if lane_capable(t))
+    if n_lanes > 1 and scheduler is None and n_capable:
+        # the pool size of each process, so that worker processes find their
+        # FMUs built (and make the tiny run themselves, at the same time)
+        procs, pool_lanes = lane_plan(n_lanes, n_capable, workers)
+        lane_preflight(pool_lanes, run=procs == 1)
+    return None if scheduler is None else _dask_client(scheduler, connect_timeout_s)
+
+
+def _write_study_copy(root: Path, store: _TaskStore, study: Study) -> None:
+    """The run's first writes: the task directory and the study copy."""
+    try:  # a full disk is one error naming --out
+        store.dir.mkdir(exist_ok=True)
+        _atomic_write(root / STUDY_COPY, lambda tmp: tmp.write_text(study.text, encoding="utf-8"))
+    except OSError as exc:
+        raise _unwritable(root, exc, exc.filename or root) from None
+
+
+def _manifest(
+    study: Study,
+    task_count: int,
+    engine: str,
+    started: str,
+    runs: list[dict[str, Any]],
+    state: str,
+    ok: int,
+    errors: int,
+) -> dict[str, Any]:
+    """The manifest of a study directory in ``state`` with ``ok`` and ``errors`` tasks."""
+    return {
+        "format": MANIFEST_FORMAT,
+        "format_version": MANIFEST_FORMAT_VERSION,
+        "study": study.name,
+        "study_file": str(study.path.resolve()),
+        "study_copy": STUDY_COPY,
+        "study_hash": study.digest,
+        "task_count": task_count,
+        "done": ok + errors,
+        "ok": ok,
+        "errors": errors,
+        "pending": task_count - ok - errors,
+        "status": state,
+        "engine": engine,
+        "rths_version": __version__,
+        "started_utc": started,
+        "ended_utc": None if state == "running" else _now(),
+        "results": RESULTS_FILE,
+        "runs": runs,
+    }
+
+
+def _commit_results(
+    results: Any, store: _TaskStore, report: StudyReport, run_record: dict[str, Any], bar: Any
+) -> None:
+    """Store every finished task's rows as it arrives; count the runs and errors."""
+    n_err = 0
+    for task, rows in results:
+        try:
+            store.commit(task, rows)
+        except OSError as exc:
+            raise _unwritable(store.root, exc, store.path(task.task_id)) from None
+        report.ran += 1
+        run_record["tasks_run"] = report.ran
+        if rows and rows[0]["status"] != "ok":
+            n_err += 1
+            if len(report.error_samples) < 5:
+                report.error_samples.append(f"{task.motion.record_id}: {rows[0]['error']}")
+        if bar is not None:
+            bar.update(1)
+            if n_err:
+                bar.set_postfix(errors=n_err, refresh=False)
 
 
 def _progress_bar(total: int, initial: int, enabled: bool):
