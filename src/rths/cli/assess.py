@@ -18,7 +18,7 @@ from typing import Any
 # when an assessment runs, not at `rths` start-up
 from .. import stats
 from ..errors import RthsInputError, require_delay, require_positive
-from ..stats.fits import describe_group, jsonable
+from ..stats.fitsdocument import describe_group, jsonable
 from ..units import parse_time
 from ._options import add_alias
 
