@@ -34,7 +34,7 @@ divided by L n; *Py mst* the Python loop with Python no-ops.
 delay, target 10 %): one after the other on the native engine, then in
 lockstep through ``LaneEngine(records)`` (each round one lane run of every
 unfinished search), then through a lane pool of 64 lanes
-(:func:`~rths.simulation.criticaldelay.find_critical_delays_pool`: a lane
+(:func:`~rths.simulation.criticaldelay.find_critical_delays_many` on the fmu engine: a lane
 whose run ended restarts at once with the next run of any search). Their
 critical delays must be identical.
 
@@ -212,14 +212,37 @@ def single_fmu_figure(duration, reps) -> float:
     return 1e6 * best(lambda: engine.run(s, limit=10.0), reps) / n
 
 
+def lockstep(searches, engine: LaneEngine) -> list:
+    """Many searches advanced together: each round, one lane run of every unfinished one.
+
+    The benchmark's baseline for the pool (a round lasts as long as its
+    longest record; finished lanes wait); rths itself runs searches through
+    the pool (:func:`rths.simulation.criticaldelay.find_critical_delays_many`).
+    """
+    searches = list(searches)
+    while True:
+        asking = [(s, d) for s in searches if (d := s.ask()) is not None]
+        if not asking:
+            break
+        systems, exacts, limits = [], [], []
+        for s, d in asking:
+            actuator = s.actuator_at(d).validate()
+            systems.append(s.prepared.system.with_actuator(actuator))
+            exacts.append(s.prepared.exact_displacement)
+            limits.append(s.prepared.limit)
+        raws = engine.run_many(systems, exacts, limits)
+        for (s, _), raw in zip(asking, raws, strict=True):
+            s.tell(s.prepared._summarise(raw))
+    return [s.result() for s in searches]
+
+
 def searches(records: int) -> dict:
     """A batch of critical-delay searches: native one by one vs lanes in lockstep."""
     from rths.motions import list_motions, load_motion
     from rths.simulation.criticaldelay import (
         CriticalDelaySearch,
         find_critical_delays,
-        find_critical_delays_lockstep,
-        find_critical_delays_pool,
+        find_critical_delays_many,
     )
     from rths.simulation.run import Specimen, Structure, prepare
 
@@ -244,14 +267,17 @@ def searches(records: int) -> dict:
     native = [find_critical_delays(p, act) for p in prepared]
     t_native = time.perf_counter() - t0
     engine = LaneEngine(records)
-    find_critical_delays_lockstep([CriticalDelaySearch(prepared[0], act)], engine)  # JIT
+    lockstep([CriticalDelaySearch(prepared[0], act)], engine)  # JIT
     t0 = time.perf_counter()
-    lanes = find_critical_delays_lockstep([CriticalDelaySearch(p, act) for p in prepared], engine)
+    lanes = lockstep([CriticalDelaySearch(p, act) for p in prepared], engine)
     t_lanes = time.perf_counter() - t0
-    pool_engine = LaneEngine(min(64, records))
-    find_critical_delays_pool([CriticalDelaySearch(prepared[0], act)], pool_engine)  # JIT
+    pool_engine, pool_lanes = FmuEngine(), min(64, records)
+    find_critical_delays_many(
+        [CriticalDelaySearch(prepared[0], act)], pool_engine, pool_lanes
+    )  # JIT
     t0 = time.perf_counter()
-    pooled = find_critical_delays_pool((CriticalDelaySearch(p, act) for p in prepared), pool_engine)
+    searches = (CriticalDelaySearch(p, act) for p in prepared)
+    pooled = find_critical_delays_many(searches, pool_engine, pool_lanes)
     t_pool = time.perf_counter() - t0
     runs_native = sum(r[0][0].n_runs for r in native)
     rounds = max(r[0][0].n_runs for r in lanes)

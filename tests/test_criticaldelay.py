@@ -14,7 +14,13 @@ from scipy.optimize import brentq, fsolve
 from rths.cli import main
 from rths.errors import RthsInputError
 from rths.physics.actuators import Actuator
-from rths.simulation.criticaldelay import find_critical_delays, stability_limit_delay
+from rths.simulation.criticaldelay import (
+    CriticalDelaySearch,
+    find_critical_delays,
+    find_critical_delays_many,
+    stability_limit_delay,
+)
+from rths.simulation.engine import NativeEngine
 from rths.simulation.run import Specimen, Structure, prepare
 
 DT = 1.0 / 1024.0
@@ -56,6 +62,29 @@ def test_several_targets_share_the_probes(quake):
     for r in results:
         assert abs(r.max_error_at_critical_pct - r.target_pct) < 0.02 * r.target_pct
     assert results[0].n_runs == len(probes)
+
+
+def test_many_searches_through_the_native_pool_equal_one_by_one(quake):
+    """find_critical_delays_many on the native engine (one run at a time, the
+    searches' runs interleaved through its job queue) = each search alone."""
+    pairs = [
+        (Structure(f), Specimen("none", yield_displacement=0.01), a)
+        for f, a in (
+            (2.0, Actuator()),
+            (1.0, Actuator(compensation="polynomial-2")),
+            (3.0, Actuator()),
+        )
+    ]
+    prepared = [prepare(quake, DT, st, sp) for st, sp, _ in pairs]
+    alone = [
+        find_critical_delays(p, a, [5.0, 20.0])
+        for p, (_, _, a) in zip(prepared, pairs, strict=True)
+    ]
+    searches = (
+        CriticalDelaySearch(p, a, [5.0, 20.0]) for p, (_, _, a) in zip(prepared, pairs, strict=True)
+    )
+    assert find_critical_delays_many(searches, NativeEngine()) == alone
+    assert len({r[0][0].critical_delay_s for r in alone}) == 3  # three different searches
 
 
 def test_never_reaching_the_target_is_censored_not_dropped(quake):

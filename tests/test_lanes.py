@@ -22,6 +22,7 @@ from scipy.optimize import brentq
 from rths.cli import main as cli_main
 from rths.errors import RthsInputError
 from rths.fmi import build
+from rths.fmi.engine import FmuEngine
 from rths.fmi.lanes import LaneEngine
 from rths.fmi.lanes_build import build_lane_fmus, lane_fmu_name, require_lanes
 from rths.physics.actuators import Actuator
@@ -32,8 +33,7 @@ from rths.simulation.criticaldelay import (
     CriticalDelaySearch,
     brent_root,
     find_critical_delays,
-    find_critical_delays_lockstep,
-    find_critical_delays_pool,
+    find_critical_delays_many,
 )
 from rths.simulation.engine import NativeEngine
 from rths.simulation.run import Specimen, Structure, prepare
@@ -159,7 +159,11 @@ def test_cli_build_lanes(lane_cache, capsys):
     assert cli_main(["fmus", "build", "--lanes", "0"]) == 2
     assert "--lanes must be a whole number >= 1, got 0" in capsys.readouterr().err
     # L = 1 is today's single-system set
-    assert build.build_fmus(lanes=1) == build.build_fmus()
+    assert cli_main(["fmus", "build", "--lanes", "1", "--json"]) == 0
+    single = json.loads(capsys.readouterr().out)["fmus"]
+    assert {m: single[m] for m in ("Structure", "Actuator", "Specimen")} == {
+        m: str(p) for m, p in build.build_fmus().items()
+    }
 
 
 @pytest.mark.parametrize("bad", [0, -1, 2.5, "x", None])
@@ -534,27 +538,6 @@ def test_ask_tell_protocol(prepared_runs):
         CriticalDelaySearch(prepared_runs[0], Actuator()).result()
 
 
-def test_lockstep_searches_through_lanes_equal_sequential(lane_cache, prepared_runs):
-    """L searches advanced together (one lane run per round) = L searches one by one."""
-    actuators = [
-        Actuator(),
-        Actuator(compensation="polynomial-2"),
-        Actuator(),
-        Actuator(model="first-order-lag"),
-    ]
-    targets = [10.0, 30.0]
-    sequential = [
-        find_critical_delays(p, a, targets) for p, a in zip(prepared_runs, actuators, strict=True)
-    ]
-    searches = [
-        CriticalDelaySearch(p, a, targets) for p, a in zip(prepared_runs, actuators, strict=True)
-    ]
-    lockstep = find_critical_delays_lockstep(searches, LaneEngine(4))
-    assert lockstep == sequential
-    rounds = max(r[0][0].n_runs for r in lockstep)
-    assert rounds < sum(r[0][0].n_runs for r in sequential)
-
-
 @pytest.mark.parametrize("lanes", [2, 3])
 def test_pooled_searches_equal_sequential(lane_cache, prepared_runs, lanes):
     """Searches through a lane pool (fewer lanes than searches, each lane restarting
@@ -569,7 +552,7 @@ def test_pooled_searches_equal_sequential(lane_cache, prepared_runs, lanes):
     pairs = list(zip(prepared_runs, actuators, strict=True))
     sequential = [find_critical_delays(p, a, targets) for p, a in pairs]
     searches = (CriticalDelaySearch(p, a, targets) for p, a in pairs)  # taken lazily
-    assert find_critical_delays_pool(searches, LaneEngine(lanes)) == sequential
+    assert find_critical_delays_many(searches, FmuEngine(), lanes) == sequential
 
 
 @pytest.mark.parametrize("block", [4096, 97])

@@ -14,7 +14,10 @@ machine (``--workers`` defaults to the CPU count).
 from __future__ import annotations
 
 import json
+import os
+import signal
 import textwrap
+from functools import partial
 from pathlib import Path
 
 import pandas as pd
@@ -28,6 +31,14 @@ pytestmark = [pytest.mark.fmu, pytest.mark.procs]  # test tiers: tests/conftest.
 
 # columns that differ between engines or runs of the same study
 _VOLATILE = ["elapsed_s", "engine"]
+
+
+def _die_after(tasks: dict[int, int], wid: int, sent: int) -> None:
+    """A lane worker hook (``batch_lanes._worker_hook``): worker ``wid`` kills itself
+    (SIGKILL) once it has sent the rows of ``tasks[wid]`` tasks (0: as its first pass
+    starts). Module-level, so that it pickles into the spawned worker processes."""
+    if tasks.get(wid) == sent:
+        os.kill(os.getpid(), signal.SIGKILL)
 
 
 def _rows(out: Path) -> pd.DataFrame:
@@ -126,7 +137,7 @@ def test_a_killed_lane_worker_gives_error_rows_and_keeps_the_rest(
     the other process runs the rest; a second run redoes the error rows."""
     out = tmp_path / "fmu"
     args = ("--engine", "fmu", "--lanes", "3", "--workers", "2")
-    monkeypatch.setenv(batch_lanes._TEST_DIE_ENV, "0:1")
+    monkeypatch.setattr(batch_lanes, "_worker_hook", partial(_die_after, {0: 1}))
     assert _study(out, study, *args) == 1  # the study ran, with error rows
     rows = _rows(out).reset_index(drop=True)
     bad = rows[rows["status"] == "error"]
@@ -138,7 +149,7 @@ def test_a_killed_lane_worker_gives_error_rows_and_keeps_the_rest(
     # (a column with error rows' None in it is read back as objects)
     _same(native[good], rows[good], check_dtype=False)
 
-    monkeypatch.delenv(batch_lanes._TEST_DIE_ENV)
+    monkeypatch.setattr(batch_lanes, "_worker_hook", None)
     assert _study(out, study, *args) == 0
     _same(native, _rows(out))
 
@@ -149,7 +160,7 @@ def test_every_lane_worker_dead_is_one_clear_error(study, native, tmp_path, monk
     the 2 never sent are left, and the study stops with one line (exit 2)."""
     out = tmp_path / "fmu"
     args = ("--engine", "fmu", "--lanes", "3", "--workers", "2")
-    monkeypatch.setenv(batch_lanes._TEST_DIE_ENV, "0:0,1:0")
+    monkeypatch.setattr(batch_lanes, "_worker_hook", partial(_die_after, {0: 0, 1: 0}))
     assert _study(out, study, *args) == 2
     err = capsys.readouterr().err
     assert "lane worker processes ended with 2 task(s) left to run" in err
@@ -157,6 +168,6 @@ def test_every_lane_worker_dead_is_one_clear_error(study, native, tmp_path, monk
     rows = _rows(out)
     assert rows["task_index"].nunique() == 10 and (rows["status"] == "error").all()
 
-    monkeypatch.delenv(batch_lanes._TEST_DIE_ENV)
+    monkeypatch.setattr(batch_lanes, "_worker_hook", None)
     assert _study(out, study, *args) == 0
     _same(native, _rows(out))

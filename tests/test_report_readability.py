@@ -18,7 +18,9 @@ import pytest
 
 from rths import stats
 from rths.paper import experiments, reproduce, table4
+from rths.report import build as report_build
 from rths.report import build_report, distributions, exceedance_table, fit_table, labels
+from rths.report import examples as report_examples
 
 BINS = [1.0, 2.0, 4.0, 8.0]
 READING_ORDER = ["<1", "[1, 2)", "[2, 4)", "[4, 8)", ">=8"]
@@ -59,7 +61,9 @@ def drawn(monkeypatch):
         figs.append(fig)
         return original(fig, *a, dpi=40)
 
-    monkeypatch.setattr(distributions, "figure_png", keep)
+    # where build_report's modules call it (they import it by name)
+    for module in (report_build, report_examples):
+        monkeypatch.setattr(module, "figure_png", keep)
     return figs
 
 

@@ -110,6 +110,11 @@ MAX_LANES = 4096
 MAX_WORKERS = 1024
 
 
+#: The lanes of the FMU engine's pools when the caller does not say (a study's
+#: ``lanes``, ``--lanes``, :func:`rths.simulation.run.simulate_many`); 1 for the
+#: native engine, which has no lanes.
+DEFAULT_FMU_LANES = 64
+
 #: Why a count above :data:`MAX_LANES` is refused, for the message.
 LANES_WHY = "lane pools of 64 (the default) to a few hundred systems are what pays"
 

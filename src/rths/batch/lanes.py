@@ -39,7 +39,6 @@ engine, bit for bit (the lanes run the same kernels in the same order).
 from __future__ import annotations
 
 import contextlib
-import heapq
 import itertools
 import math
 import multiprocessing
@@ -48,14 +47,15 @@ import signal
 import threading
 import time
 from collections import deque
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
-from ..errors import LANES_WHY, MAX_LANES, RthsInputError, require_count
+from ..errors import DEFAULT_FMU_LANES, LANES_WHY, MAX_LANES, RthsInputError, require_count
 from ..simulation.engine import SUMMARY_FIELDS, RawRun
+from ..simulation.jobs import Job, JobQueue, drain, run_one_by_one
 from . import tasks as _tasks
 from .study import Task
 
@@ -67,10 +67,6 @@ __all__ = [
     "resolve_lanes",
     "run_tasks_lanes",
 ]
-
-#: ``lanes`` of an ``engine = "fmu"`` study that does not say (1 for the native
-#: engine, which has no lanes).
-DEFAULT_FMU_LANES = 64
 
 #: Tasks in flight beyond L, so that a lane rarely waits for a task to start.
 _SPARE_TASKS = 2
@@ -98,7 +94,7 @@ def lane_preflight(lanes: int, run: bool = True) -> None:
     RthsInputError
         The lane FMUs cannot be built, loaded or run.
     """
-    from ..fmi.lanes import LaneEngine  # lazy: fmpy only with FMUs
+    from ..fmi.engine import FmuEngine  # lazy: the FMI master only with FMUs
     from ..fmi.lanes_build import ensure_lane_fmus
     from ..physics.actuators import Actuator
     from ..simulation.run import Specimen, Structure, prepare
@@ -109,12 +105,17 @@ def lane_preflight(lanes: int, run: bool = True) -> None:
             return
         ag = np.sin(np.linspace(0.0, 6.0, 64))
         p = prepare(ag, 0.01, Structure(1.0), Specimen("none", yield_displacement=1e-3), "CR")
-        LaneEngine(lanes).run_many([p.system.with_actuator(Actuator(0.015))])
+        jobs = iter([Job(p.system.with_actuator(Actuator(0.015)), None, math.inf, _ignore)])
+        FmuEngine().run_jobs(lambda: next(jobs, None), lanes)
     except Exception as exc:
         why = str(exc) if isinstance(exc, RthsInputError) else f"{type(exc).__name__}: {exc}"
         raise RthsInputError(
             f"the fmu engine cannot run with {lanes} lanes: {why}; use --lanes 1 or --engine native"
         ) from None
+
+
+def _ignore(*_) -> None:
+    """The ``done`` of a run whose summary nobody needs (the preflight's)."""
 
 
 class _Abort(BaseException):
@@ -173,9 +174,8 @@ class _Hub:
 
     def __init__(self, cond: threading.Condition | None = None):
         self.cond = threading.Condition() if cond is None else cond
-        # tickets not yet in a lane, longest runs first: (-priority, order, ticket)
-        self.queue: list = []
-        self.order = itertools.count()
+        # tickets not yet in a lane, longest runs first
+        self.queue = JobQueue()
         self.tickets: set[_Ticket] = set()  # not finished
         self.computing = 0  # task threads running Python (not waiting for a run)
         self.active = 0  # task threads alive
@@ -185,14 +185,11 @@ class _Hub:
         """Queue ``ticket``: the longest records first (they make a batch's critical
         path), a speculative run as if its record were half as long."""
         n = len(ticket.job.system.ground_acceleration)
-        priority = n / 2 if speculative else n
-        heapq.heappush(self.queue, (-priority, next(self.order), ticket))
+        self.queue.push(ticket, n / 2 if speculative else n)
 
     def take(self):
         """The next queued ticket (skipping those already dispatched or dropped)."""
-        queue = self.queue
-        while queue:
-            ticket = heapq.heappop(queue)[2]
+        while (ticket := self.queue.pop()) is not None:
             if ticket.state == _QUEUED:
                 ticket.state = _RUNNING
                 self.running += 1
@@ -261,11 +258,26 @@ class _LaneClient:
         # the exact run's x history (what a prepared run keeps); other rows are not kept
         return RawRun(summary, None if history is None else history[np.newaxis, :])
 
-    def _ticket(self, system, x_exact, limit, record) -> _Ticket:
-        from ..fmi.lanes import LaneJob
+    # the rest of the Engine protocol: the task's exact and elastic runs, and any
+    # pool it asks for, are this client's runs too
+    def exact_engine(self) -> _LaneClient:
+        return self
 
+    def elastic_engine(self) -> _LaneClient:
+        return self
+
+    def pool_lanes(self, lanes: int | None = None) -> int:
+        return 1  # a task's runs wait for one another; the lanes are the hub's
+
+    def iter_jobs(self, next_job, outbox: list, lanes: int | None = None) -> Iterator:
+        return run_one_by_one(self, next_job, outbox)
+
+    def run_jobs(self, next_job, lanes: int | None = None) -> None:
+        drain(self.iter_jobs(next_job, []))
+
+    def _ticket(self, system, x_exact, limit, record) -> _Ticket:
         ticket = _Ticket(self.hub)
-        ticket.job = LaneJob(system, x_exact, float(limit), ticket.done, bool(record))
+        ticket.job = Job(system, x_exact, float(limit), ticket.done, bool(record))
         self.hub.tickets.add(ticket)
         return ticket
 
@@ -293,12 +305,10 @@ class _LaneClient:
                     self.hub.tickets.discard(ticket)
             self.memo.clear()
             queue = self.hub.queue
-            live = [entry for entry in queue if entry[2].state == _QUEUED]
-            if len(live) < len(queue) // 2:
+            if sum(ticket.state == _QUEUED for ticket in queue) < len(queue) // 2:
                 # dropped runs left in the queue by finished tasks: the queue stays
                 # as long as the runs in flight, not the batch
-                queue[:] = live
-                heapq.heapify(queue)
+                queue.retain(lambda ticket: ticket.state == _QUEUED)
 
 
 def _work(hub: _Hub, task: Task, outbox: list) -> None:
@@ -343,8 +353,11 @@ class _Feed:
         return self.closed and not self.tasks
 
 
-def _pass(cosim, feed: _Feed, lanes: int) -> Iterator[tuple[Task, list[dict[str, Any]]]]:
-    """One pool pass over the tasks of ``feed`` (one dt); yields (task, rows) as tasks finish."""
+def _pass(feed: _Feed, lanes: int) -> Iterator[tuple[Task, list[dict[str, Any]]]]:
+    """One pass of the fmu engine's pool of ``lanes`` lanes over the tasks of ``feed``
+    (one dt); yields (task, rows) as tasks finish."""
+    from ..fmi.engine import FmuEngine  # lazy: the FMI master only with FMUs
+
     hub = _Hub(feed.cond)
     outbox: list = []
     threads: list[threading.Thread] = []
@@ -408,7 +421,7 @@ def _pass(cosim, feed: _Feed, lanes: int) -> Iterator[tuple[Task, list[dict[str,
                 break
             hub.cond.wait(0.1)
     try:
-        yield from cosim.iter_jobs(next_job, outbox)
+        yield from FmuEngine().iter_jobs(next_job, outbox, lanes)
     except Exception as exc:
         # the lane FMUs failed (every lane with them): the tasks in flight get error
         # rows naming it (run_task's own), the others run in the next pass
@@ -420,7 +433,7 @@ def _pass(cosim, feed: _Feed, lanes: int) -> Iterator[tuple[Task, list[dict[str,
         with hub.cond:
             more = not feed.exhausted()
         if more:
-            yield from _pass(cosim, feed, lanes)
+            yield from _pass(feed, lanes)
         return
     except BaseException:
         stop(_Abort())
@@ -461,8 +474,6 @@ def run_tasks_lanes(
     if procs > 1:
         yield from _lane_processes(capable, lanes, procs)
     else:
-        from ..fmi.lanes import get_lane_system  # lazy: fmpy only with FMUs
-
         by_dt: dict[float, list[Task]] = {}
         for t in capable:
             by_dt.setdefault(t.dt, []).append(t)
@@ -470,7 +481,7 @@ def run_tasks_lanes(
             # a task has one run in flight at a time: more lanes than tasks would idle
             # (and every lane costs its share of each FMI call)
             n = min(lanes, len(group))
-            yield from _pass(get_lane_system(n), _Feed(group), n)
+            yield from _pass(_Feed(group), n)
     if workers > 1 and len(others) > 1:
         from .local import _pool
 
@@ -503,9 +514,11 @@ def lane_plan(lanes: int, n_tasks: int, workers: int) -> tuple[int, int]:
 # --------------------------------------------------------------------------
 # Several lane pools: one per worker process
 # --------------------------------------------------------------------------
-#: Tests only: ``"W:K[,W:K]"`` makes lane worker process W kill itself (SIGKILL)
-#: once it has sent the rows of K tasks (K = 0: as its first pass starts).
-_TEST_DIE_ENV = "RTHS_TEST_LANE_WORKER_DIES"
+#: Called in each lane worker process as ``hook(wid, sent)`` as each pool pass
+#: starts and after each task's rows were sent (``sent``: the tasks sent so far),
+#: when not None; passed to the processes at their start, so it must pickle (a
+#: module-level function). rths sets none; the tests use it to kill a worker.
+_worker_hook: Callable[[int, int], None] | None = None
 
 #: How long a finished lane worker process may take to exit before it is killed [s].
 _JOIN_S = 10.0
@@ -538,7 +551,7 @@ class _Proc:
         self.wid = wid
         self.process = ctx.Process(
             target=_lane_worker,
-            args=(wid, warm, tasks_in, rows_out, os.getpid()),
+            args=(wid, warm, tasks_in, rows_out, os.getpid(), _worker_hook),
             name=f"rths-lanes-{wid}",
             daemon=True,
         )
@@ -689,7 +702,14 @@ def _lane_processes(
                     conn.close()
 
 
-def _lane_worker(wid: int, warm_lanes: int, tasks_conn, rows_conn, parent_pid: int) -> None:
+def _lane_worker(
+    wid: int,
+    warm_lanes: int,
+    tasks_conn,
+    rows_conn,
+    parent_pid: int,
+    hook: Callable[[int, int], None] | None = None,
+) -> None:
     """A lane worker process: run the tasks the parent sends through this process's pools.
 
     It first makes a tiny run with ``warm_lanes`` lanes (:func:`lane_preflight`:
@@ -698,9 +718,8 @@ def _lane_worker(wid: int, warm_lanes: int, tasks_conn, rows_conn, parent_pid: i
     ``("task", key, task)`` adds a task to the last pass, ``("close",)`` ends
     it, ``None`` ends the worker (once its passes are done). To the parent:
     ``("rows", key, rows)`` as each task ends, ``("failed", message)`` before
-    an exit for any other failure.
+    an exit for any other failure. ``hook`` is :data:`_worker_hook`'s value in the parent.
     """
-    from ..fmi.lanes import get_lane_system  # lazy: fmpy only with FMUs
     from .local import _exit_with_parent
 
     _exit_with_parent(parent_pid)
@@ -733,8 +752,6 @@ def _lane_worker(wid: int, warm_lanes: int, tasks_conn, rows_conn, parent_pid: i
                 stopped.set()
                 cond.notify_all()
 
-    die = dict(item.split(":") for item in os.environ.get(_TEST_DIE_ENV, "").split(",") if item)
-    die_after = int(die.get(str(wid), -1))
     sent = 0
     warm: set[int] = set()
     try:
@@ -750,18 +767,18 @@ def _lane_worker(wid: int, warm_lanes: int, tasks_conn, rows_conn, parent_pid: i
                 if not passes:
                     break
                 n, feed = passes.popleft()
-            if die_after == 0:
-                os.kill(os.getpid(), signal.SIGKILL)
+            if hook is not None:
+                hook(wid, sent)
             if n not in warm:
                 lane_preflight(n)
                 warm.add(n)
-            for task, rows in _pass(get_lane_system(n), feed, n):
+            for task, rows in _pass(feed, n):
                 with cond:
                     key = keys.pop(id(task))
                 rows_conn.send(("rows", key, rows))
                 sent += 1
-                if sent == die_after:
-                    os.kill(os.getpid(), signal.SIGKILL)
+                if hook is not None:
+                    hook(wid, sent)
     except Exception as exc:
         with contextlib.suppress(Exception):
             rows_conn.send(("failed", str(exc) if isinstance(exc, RthsInputError) else repr(exc)))

@@ -25,9 +25,9 @@ from ..fmi import build as fmu_build
 from ..motions import G, Motion, load_motion
 from ..physics.actuators import Actuator
 from ..simulation.criticaldelay import CriticalDelayResult, find_critical_delays
+from ..simulation.delay import xcorr_delay
 from ..simulation.engines import get_engine
 from ..simulation.run import PreparedRun, RunSummary, Specimen, Structure, prepare
-from ..stats.measured import xcorr_delay
 from .study import Task, probe_column, probe_ductility_column
 
 __all__ = ["J1_MAX_DELAY_S", "MOTION_CACHE_SIZE", "error_rows", "j1_delay", "preflight", "run_task"]
@@ -218,7 +218,7 @@ def j1_delay(
     One recorded run with ``actuator`` (its ``delay`` set to 0); J1 is the lag
     at the peak of the cross-correlation of the command (the structure's
     displacement) and the measured displacement,
-    :func:`rths.stats.measured.xcorr_delay`, over lags up to ``max_delay_s``.
+    :func:`rths.simulation.delay.xcorr_delay`, over lags up to ``max_delay_s``.
     With a compensator it is the residual delay of plant and compensator
     (negative: over-compensated).
 

@@ -102,16 +102,21 @@ def run_build(args: argparse.Namespace) -> int:
 
     # before anything is built (or a temporary directory made): the bound of study --lanes
     lanes = require_count("--lanes", args.lanes, MAX_LANES, LANES_WHY)
+    build_set = build_fmus
     if lanes != 1:
-        from ..fmi.lanes_build import lanes_source_hash
+        from ..fmi.lanes_build import build_lane_fmus, lanes_source_hash
 
         source_hash = lanes_source_hash  # noqa: F811 - the lane FMUs' own digest
+
+        def build_set(dest=None, force=False):
+            return build_lane_fmus(lanes, dest, force)
+
     if args.out is None:
-        paths = build_fmus(force=args.force, lanes=lanes)  # the cache names its own errors
+        paths = build_set(force=args.force)  # the cache names its own errors
     else:
         check_writable(args.out, "--out", directory=True)
         with writing(args.out, "--out"):
-            paths = build_fmus(args.out, force=args.force, lanes=lanes)
+            paths = build_set(args.out, force=args.force)
     # the C plant where a compiler exists; without one the Python FMUs still are built
     # (with the single-system set: the plant has no lane FMU)
     c_failed = False

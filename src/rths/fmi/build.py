@@ -233,9 +233,7 @@ def _build_one(model: str, module: str, out: Path, extra_files: Mapping[str, str
     return Path(built)
 
 
-def build_fmus(
-    dest: str | os.PathLike | None = None, force: bool = False, lanes: int = 1
-) -> dict[str, Path]:
+def build_fmus(dest: str | os.PathLike | None = None, force: bool = False) -> dict[str, Path]:
     """Build Structure.fmu, Actuator.fmu and Specimen.fmu (cached).
 
     Parameters
@@ -245,20 +243,12 @@ def build_fmus(
         ``cache_root() / source_hash()``, reused when complete.
     force : bool
         Rebuild even if the FMUs exist.
-    lanes : int
-        1 (default): the single-system FMUs. L > 1: the lane FMUs
-        ``Structure-L<L>.fmu``, ... carrying L systems each
-        (:func:`rths.fmi.lanes_build.build_lane_fmus`).
 
     Returns
     -------
     dict
         Model name -> path of the ``.fmu`` file.
     """
-    if lanes != 1:
-        from .lanes_build import build_lane_fmus  # the lane variant, its own cache
-
-        return build_lane_fmus(lanes, dest, force)
     if dest is None:
         target = cache_root() / source_hash()
     else:

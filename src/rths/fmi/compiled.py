@@ -19,7 +19,7 @@ its ``fmi3SetFloat64``, ``fmi3GetFloat64``, ``fmi3DoStep``, and scratch
 space for fmi3DoStep's out-arguments). The shims call the FMI 3.0 functions
 (nValues = nValueReferences: scalars only; noSetFMUStatePriorToCurrentPoint
 true) and turn a step that sets terminateSimulation or earlyReturn into the
-status :data:`rths.fmi.instance.STEP_ENDED` (+1 for earlyReturn). The
+status :data:`rths.fmi.status.STEP_ENDED` (+1 for earlyReturn). The
 compiled step and its interpreted twin (through ctypes) then call the same C code.
 
 The GIL
@@ -216,7 +216,7 @@ def _shims():
         return _SHIMS
     from numba import cfunc
 
-    from .instance import STEP_ENDED
+    from .status import STEP_ENDED
 
     @cfunc(_REAL3, cache=True)
     def set3(c, vrs, nvr, values):

@@ -10,83 +10,20 @@ from __future__ import annotations
 import math
 import os
 import threading
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import RthsInputError
-from ..physics import boucwen
+from ..errors import DEFAULT_FMU_LANES, LANES_WHY, MAX_LANES, RthsInputError, require_count
 from ..physics.actuators import Actuator
 from ..simulation.engine import HISTORY_ROWS, SUMMARY_FIELDS, RawRun
+from ..simulation.jobs import Job, drain, run_one_by_one
 from ..simulation.system import System
 from . import build
 from .master import GAUSS_SEIDEL, CosimSystem, coupling_name
+from .parameters import fmu_parameters
 from .userfmu import UserFmu, user_fmus_key
-
-
-# ----------------------------------------------------------------------------- System -> FMU parameters
-def fmu_parameters(system: System) -> dict[str, dict[str, float | str]]:
-    """FMU parameters, by component, of one :class:`~rths.simulation.system.System`.
-
-    The one place a system becomes FMU parameters. Every value is the very
-    value the native engine packs (:func:`rths.simulation.engine.pack`), and each FMU
-    packs its parameters with the same ``pack`` function, so the FMUs run
-    with the native engine's coefficients bit for bit: the Structure FMU gets
-    f, zeta, m, the integrator and dt; the Actuator FMU the actuator and dt;
-    the Specimen FMU k, the energy's omega, u_y, the preset and the Bouc-Wen
-    parameters that differ from the preset's.
-
-    Returns
-    -------
-    dict
-        ``{"structure": {...}, "actuator": {...}, "specimen": {...}}`` keyed by
-        the FMU variable names of docs/fmi.md.
-    """
-    structure, specimen, actuator = system.structure, system.specimen, system.actuator
-    dt = float(system.dt)
-    s = {
-        "natural_frequency": float(structure.natural_frequency),
-        "damping_ratio": float(structure.damping_ratio),
-        "mass": float(structure.mass),
-        "integrator": str(system.integrator),
-        "step_size": dt,
-    }
-    a = {
-        "delay": float(actuator.delay),
-        "model": actuator.model,
-        "compensation": actuator.compensation,
-        # the FMU's spelling of "None: equal to the delay"
-        "compensation_delay": -1.0
-        if actuator.compensation_delay is None
-        else float(actuator.compensation_delay),
-        "step_size": dt,
-    }
-    if actuator.model == "servo-hydraulic":
-        a.update(actuator.plant_parameters)
-        a["specimen_stiffness"] = float(specimen.stiffness)
-    p: dict[str, float | str] = {
-        "stiffness": float(specimen.stiffness),
-        "omega": float(specimen.omega),
-        "preset": specimen.preset,
-        "energy_normalisation": specimen.energy_normalisation,
-    }
-    parameters = specimen.parameters
-    if parameters is not None:
-        if specimen.yield_displacement is None:
-            raise RthsInputError(f"the {specimen.preset} specimen needs a yield displacement")
-        p["yield_displacement"] = float(specimen.yield_displacement)
-        base = boucwen.PRESETS.get(specimen.preset)
-        if base is None:  # not a Bouc-Wen preset: give every parameter
-            p["preset"] = "none"
-            base = boucwen.PRESETS["none"]
-        for name in boucwen.PARAMETER_NAMES:
-            value = float(getattr(parameters, name))
-            if value != float(getattr(base, name)):
-                p[name] = value
-        if specimen.substep is not None:
-            p["substep"] = float(specimen.substep)
-    return {"structure": s, "actuator": a, "specimen": p}
 
 
 def user_parameters(
@@ -265,6 +202,51 @@ class FmuEngine:
         user = {role: u for role, u in exact.user.items() if role != "specimen"}
         return FmuEngine(self.coupling, self.fmus, user)
 
+    def lane_capable(self) -> bool:
+        """Whether this engine has lane FMUs: rths's own FMUs, Gauss-Seidel coupling
+        (a user's FMU, another FMU set or the Jacobi master have none)."""
+        return not self.user and self.fmus is None and self.coupling == GAUSS_SEIDEL
+
+    def pool_lanes(self, lanes: int | None = None) -> int:
+        """The lanes of this engine's pool (:meth:`iter_jobs`) with ``lanes`` asked.
+
+        ``lanes`` (default :data:`DEFAULT_FMU_LANES`) when the engine has lane
+        FMUs (:meth:`lane_capable`); else 1 (runs one after another on the
+        single-system FMUs).
+
+        Raises
+        ------
+        RthsInputError
+            ``lanes`` is not a whole number in 1 ... :data:`rths.errors.MAX_LANES`.
+        """
+        if lanes is not None:
+            lanes = require_count("lanes", lanes, MAX_LANES, LANES_WHY)
+        if not self.lane_capable():
+            return 1
+        return DEFAULT_FMU_LANES if lanes is None else lanes
+
+    def iter_jobs(
+        self, next_job: Callable[[], Job | None], outbox: list, lanes: int | None = None
+    ) -> Iterator:
+        """A pool of :meth:`pool_lanes` lanes over ``next_job()``'s jobs; yields ``outbox``.
+
+        With lane FMUs (:meth:`lane_capable`, even for ``lanes`` = 1): the lane
+        FMUs' pool (:meth:`rths.fmi.lanes.LaneCosim.iter_jobs`: a lane restarts
+        with the next job as soon as its run ends; summaries bit for bit the
+        native engine's; a servo-hydraulic job is refused). Without:
+        :meth:`run` of each job in turn.
+        """
+        n = self.pool_lanes(lanes)
+        if not self.lane_capable():
+            return run_one_by_one(self, next_job, outbox)
+        from .lanes import get_lane_system  # lazy: the lane FMUs only for a pool
+
+        return get_lane_system(n).iter_jobs(next_job, outbox)
+
+    def run_jobs(self, next_job: Callable[[], Job | None], lanes: int | None = None) -> None:
+        """:meth:`iter_jobs` to its end."""
+        drain(self.iter_jobs(next_job, [], lanes))
+
     def run(
         self,
         system: System,
@@ -323,6 +305,7 @@ class FmuEngine:
 
 
 __all__ = [
+    "DEFAULT_FMU_LANES",
     "FmuEngine",
     "fmu_parameters",
     "get_system",

@@ -44,13 +44,10 @@ from pathlib import Path
 
 from ..errors import RthsInputError
 from . import values as fmi_values
+from .status import ENDED_BY as _ENDED_BY
+from .status import STATUS as _STATUS
+from .status import STEP_ENDED
 
-_STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
-#: What an FMI 3.0 instance's ``do_step`` returns when fmi3DoStep set
-#: terminateSimulation (STEP_ENDED) or earlyReturn (STEP_ENDED + 1) with an ok
-#: status (no FMI status value).
-STEP_ENDED = 16
-_ENDED_BY = {STEP_ENDED: "terminateSimulation", STEP_ENDED + 1: "earlyReturn"}
 #: The loop's FMI 2.0 function names, as an FMI 3.0 instance's errors name them.
 _FMI3_NAMES = (
     ("fmi2SetReal", "fmi3SetFloat64"),

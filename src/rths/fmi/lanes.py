@@ -37,18 +37,18 @@ import threading
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from functools import partial
 from pathlib import Path
-from typing import NamedTuple
 
 import numpy as np
 
 from ..errors import RthsInputError
 from ..physics import _kernel
 from ..simulation.engine import SUMMARY_FIELDS, RawRun
+from ..simulation.jobs import Job, JobQueue, drain
 from ..simulation.system import System
 from . import steploop
-from .engine import fmu_parameters
 from .instance import CosimError, FmuInstance
 from .lanes_build import ensure_lane_fmus, require_lanes
+from .parameters import fmu_parameters
 
 _F64 = ctypes.c_double
 
@@ -466,30 +466,9 @@ class LaneCosim:
         return restarting
 
 
-class LaneJob(NamedTuple):
-    """One run for a lane pool (:meth:`LaneCosim.run_jobs`).
-
-    Attributes
-    ----------
-    system : System
-        With its ground motion.
-    x_exact : numpy.ndarray or None
-        Reference displacement [m] for the error sums.
-    limit : float
-        |x| [m] beyond which the run is unstable and stopped.
-    done : callable
-        Called with the run's summary (the native engine's fields) when it ends;
-        with ``record``, as ``done(summary, x)`` with x [m] the displacement
-        history x_0 … x_{steps-1} (the native engine's ``history[0]``).
-    record : bool
-        Keep the displacement history (the exact run of a search needs it).
-    """
-
-    system: System
-    x_exact: np.ndarray | None
-    limit: float
-    done: Callable[..., None]
-    record: bool = False
+#: One run for a lane pool (:meth:`LaneCosim.run_jobs`): every engine's job
+#: (:class:`rths.simulation.jobs.Job`).
+LaneJob = Job
 
 
 class _Blocks:
@@ -607,6 +586,10 @@ class LaneEngine:
     #: what :meth:`run_jobs` runs (``job(system, x_exact, limit, done)``)
     job = LaneJob
 
+    def iter_jobs(self, next_job: Callable[[], LaneJob | None], outbox: list) -> Iterator:
+        """A lane pool over these lanes (:meth:`LaneCosim.iter_jobs`)."""
+        return self.system().iter_jobs(next_job, outbox)
+
     def run_jobs(self, next_job: Callable[[], LaneJob | None]) -> None:
         """A lane pool over these lanes (:meth:`LaneCosim.run_jobs`)."""
         self.system().run_jobs(next_job)
@@ -617,7 +600,7 @@ class LaneEngine:
         x_exacts: Sequence[np.ndarray | None] | None = None,
         limits: Sequence[float] | None = None,
     ) -> list[RawRun]:
-        """Run every system (in chunks of L lanes); summaries as the native engine's.
+        """Run every system through the pool; summaries as the native engine's.
 
         Parameters
         ----------
@@ -633,26 +616,19 @@ class LaneEngine:
             if s.ground_acceleration is None:
                 raise RthsInputError("the system has no ground motion to run")
         out: list[RawRun | None] = [None] * len(systems)
-        # a lane pool: every lane restarts with the next system as soon as its run
-        # ends; the longest records first, so the last ones to finish are short
-        order = sorted(range(len(systems)), key=lambda k: -len(systems[k].ground_acceleration))
-        queue = iter(order)
 
         def keep(k, summary):
             out[k] = RawRun({name: summary[name] for name in SUMMARY_FIELDS}, None)
 
-        def next_job():
-            k = next(queue, None)
-            if k is None:
-                return None
-            return LaneJob(
-                systems[k],
-                None if x_exacts is None else x_exacts[k],
-                math.inf if limits is None else float(limits[k]),
-                partial(keep, k),
-            )
-
-        self.system().run_jobs(next_job)
+        # every lane restarts with the next system as soon as its run ends; the
+        # longest records first, so the last ones to finish are short
+        queue = JobQueue()
+        for k, system in enumerate(systems):
+            x_exact = None if x_exacts is None else x_exacts[k]
+            limit = math.inf if limits is None else float(limits[k])
+            job = LaneJob(system, x_exact, limit, partial(keep, k))
+            queue.push(job, len(system.ground_acceleration))
+        drain(self.iter_jobs(queue.pop, []))
         return out
 
 

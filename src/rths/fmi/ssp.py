@@ -24,7 +24,7 @@ from ..errors import RthsInputError
 from ..physics import integrators
 from ..simulation.system import System
 from .build import build_groundmotion_fmu, ensure_fmus
-from .engine import fmu_parameters
+from .parameters import fmu_parameters
 
 
 # ----------------------------------------------------------------------------- parameters

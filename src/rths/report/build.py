@@ -49,8 +49,15 @@ from .. import __version__, stats
 from ..errors import RthsInputError
 from ..stats import reliability
 from ..stats.fits import FitsDocument, GroupEntry
-from . import distributions, labels
+from .distributions import (
+    distribution_figure,
+    failure_area_figure,
+    figure_png,
+    group_colors,
+    pdf_comparison_figure,
+)
 from .examples import _example_run_figures
+from .labels import group_label, quantity_name, value_label
 from .servohydraulic import servo_hydraulic_table
 from .table4 import probe_columns, table4, table4_table
 from .tables import (
@@ -361,8 +368,8 @@ def build_report(
         if sub.empty:
             continue
         label = g.label  # file names stay as before
-        title = labels.group_label(g.group)
-        fig = distributions.distribution_figure(
+        title = group_label(g.group)
+        fig = distribution_figure(
             sub["critical_delay_s"],
             sub["censored"],
             float(g.mu),
@@ -376,7 +383,7 @@ def build_report(
                 f"Critical delays of {_runs_of(g.group)}: histogram with the fitted "
                 "lognormal pdf, "
                 "and normal Q-Q plot of ln τc (points on the 1:1 line agree with the fit).",
-                distributions.figure_png(fig),
+                figure_png(fig),
             )
         )
     if len(groups) > _MAX_GROUP_FIGURES:
@@ -404,19 +411,19 @@ def _summary_figures(
     """The failure-area figure of the pooled fit and the pdf comparisons."""
     figs: list[_Fig] = []
     d_area = _area_delay(float(pooled.mu), float(pooled.sigma), list(delays_s))
-    fig = distributions.failure_area_figure(
+    fig = failure_area_figure(
         float(pooled.mu),
         float(pooled.sigma),
         d_area,
         target_pct=target,
-        title=f"{study}: {labels.group_label(pooled.group)}" if study else "",
+        title=f"{study}: {group_label(pooled.group)}" if study else "",
     )
     figs.append(
         _Fig(
             "failure_probability",
             f"Probability of exceeding the {target:g} % MAX-error target at an actuator delay "
             f"of {d_area * _MS:g} ms: the area of the fitted pdf left of the delay.",
-            distributions.figure_png(fig),
+            figure_png(fig),
         )
     )
     for col in _comparison_columns(doc, rows):
@@ -424,10 +431,10 @@ def _summary_figures(
         if len(curves) < 2:
             continue
         curves.sort(key=lambda c: stats.group_sort_key(col, c[0]))
-        colors = distributions.group_colors([v for v, _, _ in curves], sort=False)
-        name = labels.quantity_name(col)
-        fig = distributions.pdf_comparison_figure(
-            [(labels.value_label(col, v), m, s) for v, m, s in curves],
+        colors = group_colors([v for v, _, _ in curves], sort=False)
+        name = quantity_name(col)
+        fig = pdf_comparison_figure(
+            [(value_label(col, v), m, s) for v, m, s in curves],
             colors=[colors[v] for v, _, _ in curves],
             title=f"{study}: fitted critical-delay laws by {name}"
             if study
@@ -438,7 +445,7 @@ def _summary_figures(
                 f"pdf_by_{_slug(col)}",
                 f"Fitted lognormal pdfs of the critical delay for each {name} "
                 f"({'from the fits' if how == 'fits' else how}).",
-                distributions.figure_png(fig),
+                figure_png(fig),
             )
         )
 
@@ -513,12 +520,12 @@ _TITLE = "RTHS reliability report: critical delays"
 
 def _runs_of(group: dict[str, Any]) -> str:
     """``"the runs with f = 1 Hz"`` (``"all runs"`` for the pooled group)."""
-    return f"the runs with {labels.group_label(group)}" if group else "all runs"
+    return f"the runs with {group_label(group)}" if group else "all runs"
 
 
 def _grouping_text(doc: FitsDocument) -> str:
     """``"Bouc-Wen specimen (preset) and ductility demand D"``: the fits' grouping in words."""
-    names = [labels.quantity_name(b) for b in doc.by or []]
+    names = [quantity_name(b) for b in doc.by or []]
     return " and ".join(names) if len(names) < 3 else ", ".join(names)
 
 

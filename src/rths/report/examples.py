@@ -11,7 +11,8 @@ import pandas as pd
 from ..batch.study import load_study
 from ..errors import RthsInputError
 from ..simulation.criticaldelay import max_error_curve
-from . import distributions, labels
+from .distributions import figure_png
+from .labels import format_value, motion_label, value_label
 from .runplots import delay_sweep_figure, run_figure
 from .tables import _MS, _Fig
 
@@ -42,20 +43,20 @@ def _example_run_figures(
     actuator = task.actuator.actuator()
     summary, raw = prepared.run(replace(actuator, delay=tau_c), record=True)
     history = prepared.history_table(raw)
-    record = labels.motion_label(loaded.metadata, task.motion.spec)
+    record = motion_label(loaded.metadata, task.motion.spec)
     if task.fema_normalize:
         record += ", FEMA P695 normalised"
     if task.scale_to_pga_g is not None:
-        record += f", scaled to PGA {labels.format_value(task.scale_to_pga_g)} g"
+        record += f", scaled to PGA {format_value(task.scale_to_pga_g)} g"
     elif task.scale is not None and task.scale != 1.0:
-        record += f", × {labels.format_value(task.scale)}"
+        record += f", × {format_value(task.scale)}"
     strength = task.specimen.strength_ratio
     structure = ", ".join(
         [
-            labels.value_label("natural_frequency", task.natural_frequency),
-            labels.value_label("damping_ratio", task.damping_ratio),
-            labels.value_label("preset", task.preset),
-            *([labels.value_label("strength_ratio", strength)] if strength is not None else []),
+            value_label("natural_frequency", task.natural_frequency),
+            value_label("damping_ratio", task.damping_ratio),
+            value_label("preset", task.preset),
+            *([value_label("strength_ratio", strength)] if strength is not None else []),
         ]
     )
     what = f"{record}\n{structure}, actuator delay {tau_c * _MS:.3g} ms (critical delay)"
@@ -66,7 +67,7 @@ def _example_run_figures(
             "exact vs delayed "
             f"displacement at the critical delay (MAX error {summary.max_error_pct:.1f} %, "
             "seed Fig. 1) and the specimen's hysteresis (Fig. 2).",
-            distributions.figure_png(run_figure(history, summary, what, task.mass)),
+            figure_png(run_figure(history, summary, what, task.mass)),
         )
     ]
     delays = np.linspace(0.0, 2.0 * tau_c, 17)
@@ -80,7 +81,7 @@ def _example_run_figures(
             "example_max_error_vs_delay",
             f"MAX error vs actuator delay for the example task (seed Fig. 6); dashed: the "
             f"{target:g} % target, dotted: the critical delay.",
-            distributions.figure_png(fig),
+            figure_png(fig),
         )
     )
     return figs, None

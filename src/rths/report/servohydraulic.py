@@ -24,7 +24,15 @@ from ..batch.study import probe_column
 from ..errors import RthsInputError
 from ..stats.lognormal import fit_lognormal
 from ..stats.reliability import probability_of_exceedance
-from . import labels
+from .labels import (
+    DASH,
+    cell_text,
+    column_label,
+    format_probability,
+    format_value,
+    group_label,
+    number_or_text,
+)
 from .tables import Column, Table, tex_escape
 
 __all__ = ["SERVO_HYDRAULIC", "STRUCTURE_COLUMNS", "servo_hydraulic_table"]
@@ -151,7 +159,7 @@ def servo_hydraulic_table(raw: pd.DataFrame, target_pct: float) -> Table | None:
                 pure.loc[pure["compensation"].astype(str).eq(comp)]
             )
             if bad:
-                why.append(f"{label} ({labels.group_label({c: first[c] for c in shown})}): {bad}")
+                why.append(f"{label} ({group_label({c: first[c] for c in shown})}): {bad}")
             p = (
                 float(probability_of_exceedance(j1_med, mu, sigma))
                 if j1_med > 0 and math.isfinite(mu)
@@ -199,8 +207,8 @@ def servo_hydraulic_table(raw: pd.DataFrame, target_pct: float) -> Table | None:
 
 def _num(x: Any, spec: str | None = None) -> str:
     if spec is None:
-        return labels.format_value(x, sig=3)
-    v = labels.number_or_text(x)
+        return format_value(x, sig=3)
+    v = number_or_text(x)
     return v if isinstance(v, str) else format(v, spec)
 
 
@@ -214,23 +222,23 @@ def _actuator_text(r: pd.Series) -> str:
 def _observed_text(r: pd.Series) -> str:
     """``"0.1136 (5/44)"``: the fraction and its count (a count of 0 is 0, not "< 0.0001")."""
     if not int(r["n_runs"]):
-        return labels.DASH
+        return DASH
     k, n = int(r["n_exceeding"]), int(r["n_runs"])
     return f"{r['observed_fraction']:.4f} ({k}/{n})"
 
 
 def _range_text(r: pd.Series) -> str:
     if not math.isfinite(r["j1_min_ms"]):
-        return labels.DASH
+        return DASH
     return f"[{_num(r['j1_min_ms'])}, {_num(r['j1_max_ms'])}]"
 
 
 def _columns(shown: list[str], target: float) -> list[Column]:
     cols = [
         Column(
-            labels.column_label(c),
-            tex_escape(labels.column_label(c)),
-            lambda r, c=c: labels.cell_text(c, r[c]),
+            column_label(c),
+            tex_escape(column_label(c)),
+            lambda r, c=c: cell_text(c, r[c]),
             "l",
         )
         for c in shown
@@ -252,7 +260,7 @@ def _columns(shown: list[str], target: float) -> list[Column]:
         Column(
             f"P(MAX error > {t}) at J1",
             f"$P$(MAX error $>$ {tex_escape(t)}) at $J_1$",
-            lambda r: labels.format_probability(r["p_exceed_at_j1"]),
+            lambda r: format_probability(r["p_exceed_at_j1"]),
         ),
         Column(
             f"observed fraction > {t}",

@@ -22,7 +22,7 @@ from ..errors import RthsInputError
 from ..stats import reliability
 from ..stats.fits import FitsDocument, GroupEntry
 from ..stats.gof import GOF_LEVEL, poor_fit
-from . import labels
+from .labels import DASH, cell_text, column_label, format_probability, format_value, number_or_text
 
 __all__ = [
     "DEFAULT_DELAYS_S",
@@ -38,7 +38,7 @@ __all__ = [
 DEFAULT_DELAYS_S = (0.001, 0.002, 0.004, 0.008)
 
 _MS = 1e3
-_DASH = labels.DASH  # shown for a missing number; LaTeX gets "--"
+_DASH = DASH  # shown for a missing number; LaTeX gets "--"
 
 
 # --------------------------------------------------------------------------- #
@@ -202,8 +202,8 @@ def tex_escape(text: str) -> str:
 def _num(x: Any, spec: str | None = None) -> str:
     """A number for people: ``spec`` (fixed decimals, e.g. ``".4f"`` for μ) or 3 significant digits."""
     if spec is None:
-        return labels.format_value(x, sig=3)
-    v = labels.number_or_text(x)
+        return format_value(x, sig=3)
+    v = number_or_text(x)
     return v if isinstance(v, str) else format(v, spec)
 
 
@@ -227,12 +227,12 @@ def _group_display_columns(cols: list[str]) -> list[Column]:
         return [Column("group", "group", lambda r: "all runs", "l")]
     out = []
     for c in cols:
-        head = labels.column_label(c)
+        head = column_label(c)
         out.append(
             Column(
                 head,
                 tex_escape(head),
-                lambda r, c=c: labels.cell_text(c, r[c]) if bool(r[f"_has_{c}"]) else "all",
+                lambda r, c=c: cell_text(c, r[c]) if bool(r[f"_has_{c}"]) else "all",
                 "l",
             )
         )
@@ -260,7 +260,7 @@ _POOR_FIT = "poor fit"
 
 def _gof_text(r: pd.Series) -> str:
     """The GoF p-value, with "(poor fit)" below the test's level (:data:`GOF_LEVEL`)."""
-    text = labels.format_probability(r["gof_pvalue"])
+    text = format_probability(r["gof_pvalue"])
     return f"{text} ({_POOR_FIT})" if poor_fit({"pvalue": r["gof_pvalue"]}) else text
 
 
@@ -408,7 +408,7 @@ def _p_with_bounds(p: Any, lo: Any, hi: Any) -> str:
 
 def _p_text(p: Any) -> str:
     # One format for every probability of a report: 4 decimals, "< 0.0001" below.
-    return labels.format_probability(p)
+    return format_probability(p)
 
 
 def regression_table(doc: FitsDocument | dict[str, Any]) -> Table | None:

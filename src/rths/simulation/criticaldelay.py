@@ -13,9 +13,9 @@ as tau grows from 0:
 
 The search is :class:`CriticalDelaySearch`, an ask/tell object (it asks for
 one delay at a time and is told the run's summary), so that many searches can
-be advanced together through a batched engine
-(:func:`find_critical_delays_lockstep`); :func:`find_critical_delays` drives
-one with the prepared run's own engine.
+share an engine's pool (:func:`find_critical_delays_many`, the lane FMUs of the
+``fmu`` engine); :func:`find_critical_delays` drives one with the prepared
+run's own engine.
 
 MAX error vs delay need not be monotonic; the search reports the first
 crossing the grid resolves. A case whose error never exceeds the target up to
@@ -27,12 +27,15 @@ from __future__ import annotations
 
 import math
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, replace
+from functools import partial
 
 from ..errors import RthsInputError, require_delay, require_nonnegative, require_positive
 from ..physics.actuators import Actuator
-from .engine import RawRun
+from .engine import SUMMARY_FIELDS, RawRun
+from .engines import Engine
+from .jobs import Job
 from .run import PreparedRun, RunSummary
 
 #: Default bracketing grid [s]: dense where critical delays of 1-5 Hz
@@ -163,8 +166,8 @@ class CriticalDelaySearch:
     ``tell(summary)`` hands back that run's :class:`RunSummary`; ``result()``
     then gives what :func:`find_critical_delays` returns. The sequence of
     delays is exactly that of :func:`find_critical_delays` (which drives this
-    class with :meth:`PreparedRun.run`), so any engine, or a lane engine running
-    many searches in lockstep (:func:`find_critical_delays_lockstep`), gives
+    class with :meth:`PreparedRun.run`), so any engine, or an engine's pool
+    running many searches at once (:func:`find_critical_delays_many`), gives
     the same critical delays. Each delay is asked at most once.
 
     Parameters are those of :func:`find_critical_delays`.
@@ -342,71 +345,37 @@ def find_critical_delays(
     return search.result()
 
 
-def find_critical_delays_lockstep(
-    searches: Sequence[CriticalDelaySearch], engine
+def find_critical_delays_many(
+    searches: Iterable[CriticalDelaySearch], engine: Engine, lanes: int | None = None
 ) -> list[tuple[list[CriticalDelayResult], list[tuple[float, float]]]]:
-    """Advance many searches together: each round, one batched run of every unfinished one.
+    """Run many searches through ``engine``'s pool (:meth:`Engine.run_jobs`).
 
-    Parameters
-    ----------
-    searches : sequence of CriticalDelaySearch
-        Fresh searches (their prepared runs all with the same dt).
-    engine
-        An engine with ``run_many(systems, x_exacts, limits) -> list[RawRun]``
-        (e.g. :class:`rths.fmi.lanes.LaneEngine`, which runs up to L systems per
-        FMI call).
-
-    Returns
-    -------
-    list
-        Per search, ``(results, probes)``, identical to
-        :func:`find_critical_delays` of the same configuration: the searches
-        ask the same delays whatever runs them.
-    """
-    searches = list(searches)
-    while True:
-        asking = [(s, d) for s in searches if (d := s.ask()) is not None]
-        if not asking:
-            break
-        systems, exacts, limits = [], [], []
-        for s, d in asking:
-            actuator = s.actuator_at(d).validate()
-            systems.append(s.prepared.system.with_actuator(actuator))
-            exacts.append(s.prepared.exact_displacement)
-            limits.append(s.prepared.limit)
-        raws = engine.run_many(systems, exacts, limits)
-        for (s, _), raw in zip(asking, raws, strict=True):
-            s.tell(s.prepared._summarise(raw))
-    return [s.result() for s in searches]
-
-
-def find_critical_delays_pool(
-    searches, engine
-) -> list[tuple[list[CriticalDelayResult], list[tuple[float, float]]]]:
-    """Run many searches through a lane pool: every lane busy until the last search ends.
-
-    Unlike :func:`find_critical_delays_lockstep`, no search waits for a round:
-    a lane whose run ended restarts at once with the next run of its search
-    (or of the next search), so the lanes stay busy whatever the record lengths
-    and however many runs each search needs.
+    Each search's next run is a job, queued when its previous run ends; on
+    an engine with lanes (the ``fmu`` engine), a lane whose run ended
+    restarts at once with the next run of any search, so the lanes stay busy
+    whatever the record lengths and however many runs each search needs. A
+    search still makes its runs one after the other: the pool needs about L
+    searches to fill L lanes.
 
     Parameters
     ----------
     searches : iterable of CriticalDelaySearch
-        Their prepared runs all with the same dt; taken one at a time as lanes
-        free up (a generator keeps memory flat).
-    engine
-        A lane pool: ``engine.run_jobs(next_job)`` and ``engine.job(system,
-        x_exact, limit, done)`` (:class:`rths.fmi.lanes.LaneEngine`).
+        Fresh searches, their prepared runs all with the same dt; taken one at
+        a time as the pool frees up (a generator keeps memory flat).
+    engine : Engine
+        Runs the searches' delayed runs (their exact runs are the prepared ones').
+    lanes : int, optional
+        The pool's lanes (:meth:`Engine.pool_lanes`).
 
     Returns
     -------
     list
         Per search, in the order given, ``(results, probes)``, identical to
-        :func:`find_critical_delays` of the same configuration.
+        :func:`find_critical_delays` of the same configuration: a search asks
+        the same delays whatever runs them.
     """
     source = iter(enumerate(searches))
-    ready = []  # (index, search) with a delay to run
+    ready: list = []  # (index, search) with a delay to run
     out: dict[int, tuple] = {}
 
     def submit(k, s):
@@ -416,7 +385,8 @@ def find_critical_delays_pool(
             ready.append((k, s))
 
     def done(k, s, raw_summary):
-        s.tell(s.prepared._summarise(RawRun(raw_summary, None)))
+        fields = {name: raw_summary[name] for name in SUMMARY_FIELDS}
+        s.tell(s.prepared._summarise(RawRun(fields, None)))
         submit(k, s)
 
     def next_job():
@@ -426,15 +396,11 @@ def find_critical_delays_pool(
                 return None
             submit(*item)
         k, s = ready.pop()
-        system = s.prepared.system.with_actuator(s.actuator_at(s.ask()).validate())
-        return engine.job(
-            system,
-            s.prepared.exact_displacement,
-            s.prepared.limit,
-            lambda summary, k=k, s=s: done(k, s, summary),
-        )
+        p = s.prepared
+        system = p.system.with_actuator(s.actuator_at(s.ask()).validate())
+        return Job(system, p.exact_displacement, p.limit, partial(done, k, s))
 
-    engine.run_jobs(next_job)
+    engine.run_jobs(next_job, lanes)
     return [out[k] for k in sorted(out)]
 
 

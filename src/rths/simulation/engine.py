@@ -17,7 +17,7 @@ Summaries are accumulated on the fly; histories are stored only when asked.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,6 +28,7 @@ from ..physics._kernel import kernel
 from ..physics.actuators import Actuator, actuator_step
 from ..physics.boucwen import specimen_step
 from ..physics.integrators import structure_correct, structure_predict, structure_start
+from .jobs import Job, drain, run_one_by_one
 from .system import System
 
 #: Order of the fields in the summary tuple returned by the kernel.
@@ -215,6 +216,28 @@ class NativeEngine:
         if record:
             history = history[:, : summary["steps"]]
         return RawRun(summary, history if record else None)
+
+    def exact_engine(self) -> NativeEngine:
+        """This engine: the native engine runs the exact run itself."""
+        return self
+
+    def elastic_engine(self) -> NativeEngine:
+        """This engine: the native engine runs the elastic run itself."""
+        return self
+
+    def pool_lanes(self, lanes: int | None = None) -> int:
+        """1: the native engine runs many runs one after another (each takes milliseconds)."""
+        return 1
+
+    def iter_jobs(
+        self, next_job: Callable[[], Job | None], outbox: list, lanes: int | None = None
+    ) -> Iterator:
+        """Every job of ``next_job()`` in turn (:func:`rths.simulation.jobs.run_one_by_one`)."""
+        return run_one_by_one(self, next_job, outbox)
+
+    def run_jobs(self, next_job: Callable[[], Job | None], lanes: int | None = None) -> None:
+        """:meth:`iter_jobs` to its end."""
+        drain(self.iter_jobs(next_job, []))
 
     def run_batch(
         self,

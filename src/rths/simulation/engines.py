@@ -9,6 +9,7 @@ module is cheap to import (the CLI's parsers list :data:`ENGINES`).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING, Protocol
 
 from ..errors import RthsInputError
@@ -18,6 +19,7 @@ if TYPE_CHECKING:
     import numpy as np
 
     from .engine import RawRun
+    from .jobs import Job
     from .system import System
 
 #: The numba-compiled kernels in one loop (:class:`rths.simulation.engine.NativeEngine`).
@@ -31,7 +33,11 @@ __all__ = ["ENGINES", "FMU", "NATIVE", "Engine", "check_engine", "get_engine"]
 
 
 class Engine(Protocol):
-    """What runs a :class:`~rths.simulation.system.System`."""
+    """What runs a :class:`~rths.simulation.system.System`: one run, or many as jobs.
+
+    Every engine answers each of these for itself; no caller asks what an
+    engine is (its name, its FMUs) to decide how to use it.
+    """
 
     name: str
 
@@ -41,7 +47,33 @@ class Engine(Protocol):
         x_exact: np.ndarray | None = None,
         record: bool = False,
         limit: float = math.inf,
-    ) -> RawRun: ...
+    ) -> RawRun:
+        """One run: its summary (and histories when ``record``)."""
+        ...
+
+    def exact_engine(self) -> Engine:
+        """The engine of the exact (zero-delay, reference) run (often ``self``)."""
+        ...
+
+    def elastic_engine(self) -> Engine:
+        """The engine of the elastic run that resolves a strength ratio (often ``self``)."""
+        ...
+
+    def pool_lanes(self, lanes: int | None = None) -> int:
+        """How many runs :meth:`iter_jobs` makes at once with ``lanes`` asked (None:
+        the engine's default); 1: one after another."""
+        ...
+
+    def iter_jobs(
+        self, next_job: Callable[[], Job | None], outbox: list, lanes: int | None = None
+    ) -> Iterator:
+        """The engine's pool: every job ``next_job()`` gives (until None) is run and
+        its ``done`` called; yields what the ``done`` calls put in ``outbox``."""
+        ...
+
+    def run_jobs(self, next_job: Callable[[], Job | None], lanes: int | None = None) -> None:
+        """:meth:`iter_jobs` to its end."""
+        ...
 
 
 def check_engine(name: str, what: str | None = None) -> str:

@@ -15,8 +15,6 @@ where x is the structure's computed displacement (the command).
 
 from __future__ import annotations
 
-import heapq
-import itertools
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -24,12 +22,13 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ..errors import LANES_WHY, MAX_LANES, RthsInputError, require_count, require_positive
+from ..errors import RthsInputError, require_positive
 from ..motions import MAX_PGA_G, G
 from ..physics import boucwen, integrators
 from ..physics.actuators import Actuator
 from .engine import SUMMARY_FIELDS, NativeEngine, RawRun
 from .engines import Engine, get_engine
+from .jobs import Job, JobQueue
 from .system import ResolvedSpecimen, Structure, System
 
 #: A run whose displacement exceeds this multiple of max(exact peak, u_y) is
@@ -290,11 +289,9 @@ def prepare(
     # An engine with a user's actuator FMU runs the exact run with the ideal
     # actuator in its place (rths.fmi.engine.FmuEngine.exact_engine), and the
     # elastic run of a strength ratio also with rths's linear specimen.
-    exact_eng = eng.exact_engine() if hasattr(eng, "exact_engine") else eng
-    elastic_eng = eng.elastic_engine() if hasattr(eng, "elastic_engine") else eng
-    uy = resolve_yield_displacement(ag, dt, structure, specimen, integrator, elastic_eng)
+    uy = resolve_yield_displacement(ag, dt, structure, specimen, integrator, eng.elastic_engine())
     system = _exact_system(ag, dt, structure, specimen, integrator, uy)
-    exact = exact_eng.run(system, record=True, limit=_exact_limit(ag, structure, uy))
+    exact = eng.exact_engine().run(system, record=True, limit=_exact_limit(ag, structure, uy))
     return _prepared(ag, system, specimen, uy, eng, exact)
 
 
@@ -415,8 +412,9 @@ def simulate_many(
 ) -> list[RunSummary]:
     """The summaries of many :func:`simulate` runs: ``simulate(*case).summary`` per case.
 
-    On the ``fmu`` engine (rths's own FMUs, Gauss-Seidel) the runs go through
-    one lane pool (:class:`rths.fmi.lanes.LaneEngine`, min(L, cases) lanes):
+    On an engine with a pool of more than one lane (:meth:`Engine.pool_lanes`:
+    the ``fmu`` engine on rths's own FMUs, Gauss-Seidel) the runs go through
+    one pool of min(L, cases) lanes (:meth:`Engine.run_jobs`):
     each case's elastic run (a strength ratio), exact run and delayed run are
     jobs, the next one queued as soon as the previous one ends, the cases with
     the most steps left first; one pool pass per dt. Every summary equals the
@@ -435,7 +433,7 @@ def simulate_many(
     engine : str or Engine
         ``native``, ``fmu`` or an engine object.
     lanes : int, optional
-        L of the lane FMUs (default :data:`rths.batch.lanes.DEFAULT_FMU_LANES`;
+        L of the lane FMUs (default :data:`rths.errors.DEFAULT_FMU_LANES`;
         1: the single-system FMUs, case by case). Only for the ``fmu`` engine.
 
     Returns
@@ -451,7 +449,7 @@ def simulate_many(
     """
     cases = [RunCase(*c) for c in cases]
     eng = get_engine(engine) if isinstance(engine, str) else engine
-    L = _pool_lanes(eng, lanes)
+    L = eng.pool_lanes(lanes)
     out: list[RunSummary | None] = [None] * len(cases)
     errors: dict[int, RthsInputError] = {}
     single: list[int] = []
@@ -470,7 +468,7 @@ def simulate_many(
             continue
         by_dt.setdefault(float(case.dt), []).append(_LaneCase(k, case, ag, eng, out, errors))
     for group in by_dt.values():
-        _run_lane_cases(group, min(L, len(group)))
+        _run_lane_cases(group, eng, min(L, len(group)))
     for k in single:
         if errors and k > min(errors):
             break  # simulate() one by one would have stopped at that error
@@ -481,22 +479,6 @@ def simulate_many(
     if errors:
         raise errors[min(errors)]
     return out  # type: ignore[return-value]
-
-
-def _pool_lanes(engine: Engine, lanes: int | None) -> int:
-    """The lanes ``engine`` runs many cases with: 1 for anything but rths's own FMUs."""
-    if getattr(engine, "name", None) != "fmu":
-        return 1
-    # a user's FMU, another FMU set or the Jacobi master have no lane FMUs
-    if getattr(engine, "user", None) or getattr(engine, "fmus", None) is not None:
-        return 1
-    if getattr(engine, "coupling", None) != "gauss-seidel":
-        return 1
-    if lanes is None:
-        from ..batch.lanes import DEFAULT_FMU_LANES
-
-        return DEFAULT_FMU_LANES
-    return require_count("lanes", lanes, MAX_LANES, LANES_WHY)
 
 
 class _LaneCase:
@@ -530,9 +512,7 @@ class _LaneCase:
             self._job(system, None, math.inf, self._elastic_done, False, 3 * n)
 
     def _job(self, system, x_exact, limit, done, record, remaining) -> None:
-        from ..fmi.lanes import LaneJob
-
-        self.push(LaneJob(system, x_exact, limit, self._guard(done), record), remaining)
+        self.push(Job(system, x_exact, limit, self._guard(done), record), remaining)
 
     def _guard(self, done):
         def guarded(*args):
@@ -580,23 +560,12 @@ def _fields(summary: dict) -> dict:
     return {name: summary[name] for name in SUMMARY_FIELDS}
 
 
-def _run_lane_cases(group: list[_LaneCase], lanes: int) -> None:
-    """Every case of ``group`` (one dt) through a pool of ``lanes`` lanes."""
-    from ..fmi.lanes import LaneEngine  # lazy: fmpy only with FMUs
-
-    queue: list = []
-    order = itertools.count()
-
-    def push(job, remaining) -> None:
-        heapq.heappush(queue, (-remaining, next(order), job))
-
+def _run_lane_cases(group: list[_LaneCase], engine: Engine, lanes: int) -> None:
+    """Every case of ``group`` (one dt) through ``engine``'s pool of ``lanes`` lanes."""
+    queue = JobQueue()
     for case in group:
-        case.start(push)
-
-    def next_job():
-        return heapq.heappop(queue)[2] if queue else None
-
-    LaneEngine(lanes).run_jobs(next_job)
+        case.start(queue.push)
+    engine.run_jobs(queue.pop, lanes)
 
 
 __all__ = [

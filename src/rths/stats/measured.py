@@ -25,9 +25,10 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from scipy import interpolate, optimize, signal
+from scipy import interpolate, optimize
 
 from ..errors import RthsInputError, require_delay, require_positive
+from ..simulation.delay import xcorr_delay
 
 __all__ = [
     "DelayEstimate",
@@ -204,51 +205,6 @@ class DelayEstimate:
     def to_dict(self) -> dict[str, Any]:
         """Plain dict (for JSON)."""
         return asdict(self)
-
-
-def xcorr_delay(command: Any, measured: Any, dt: float, max_delay_s: float) -> float:
-    """Delay at the peak of the cross-correlation, with parabolic interpolation, s.
-
-    The means are removed and the normalised cross-correlation
-    ``rho(k) = sum_i m_i c_(i-k) / sqrt(sum_i c_(i-k)**2)`` is computed over a
-    fixed window of ``m`` (all samples at least ``max_delay_s`` from either
-    end), for lags ``|k| dt <= max_delay_s``. The fixed window matters: with
-    the usual full cross-correlation the number of overlapping samples changes
-    with the lag, which for smooth displacement histories shifts the peak by a
-    sizeable fraction of a sample. A parabola through the peak and its two
-    neighbours then gives the fractional lag.
-
-    Parameters
-    ----------
-    command, measured : array_like
-        Histories on the same uniform time grid.
-    dt : float
-        Time step, s.
-    max_delay_s : float
-        Largest delay magnitude considered, s.
-    """
-    c = np.asarray(command, float) - np.mean(command)
-    m = np.asarray(measured, float) - np.mean(measured)
-    K = max(1, int(math.floor(max_delay_s / dt)))
-    if c.size <= 2 * K + 2:
-        raise RthsInputError("record too short for the delay search range")
-    mw = m[K : c.size - K]
-    # valid-mode correlation: entry j is sum_i c[i + j] mw[i], i.e. lag k = K - j.
-    raw = signal.correlate(c, mw, mode="valid", method="fft")
-    nw = mw.size
-    csq = np.concatenate([[0.0], np.cumsum(c * c)])
-    energy = csq[np.arange(2 * K + 1) + nw] - csq[np.arange(2 * K + 1)]
-    rho = raw / np.sqrt(np.maximum(energy, 1e-300))
-    lags = K - np.arange(2 * K + 1)
-    rho, lags = rho[::-1], lags[::-1]  # increasing lag
-    i = int(np.argmax(rho))
-    frac = 0.0
-    if 0 < i < rho.size - 1:
-        y0, y1, y2 = rho[i - 1], rho[i], rho[i + 1]
-        den = y0 - 2 * y1 + y2
-        if den < 0:
-            frac = 0.5 * (y0 - y2) / den
-    return float((lags[i] + frac) * dt)
 
 
 def _newey_west(g: np.ndarray, bandwidth: int) -> float:

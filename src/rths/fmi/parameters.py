@@ -1,0 +1,79 @@
+"""The one place a :class:`~rths.simulation.system.System` becomes FMU parameters.
+
+Shared by the single-system FMU engine (:mod:`rths.fmi.engine`), the lane
+master (:mod:`rths.fmi.lanes`) and the SSP export (:mod:`rths.fmi.ssp`);
+a module of its own so that the lane master and the engine, which runs its
+lane pools, do not import each other.
+"""
+
+from __future__ import annotations
+
+from ..errors import RthsInputError
+from ..physics import boucwen
+from ..simulation.system import System
+
+
+def fmu_parameters(system: System) -> dict[str, dict[str, float | str]]:
+    """FMU parameters, by component, of one :class:`~rths.simulation.system.System`.
+
+    The one place a system becomes FMU parameters. Every value is the very
+    value the native engine packs (:func:`rths.simulation.engine.pack`), and each FMU
+    packs its parameters with the same ``pack`` function, so the FMUs run
+    with the native engine's coefficients bit for bit: the Structure FMU gets
+    f, zeta, m, the integrator and dt; the Actuator FMU the actuator and dt;
+    the Specimen FMU k, the energy's omega, u_y, the preset and the Bouc-Wen
+    parameters that differ from the preset's.
+
+    Returns
+    -------
+    dict
+        ``{"structure": {...}, "actuator": {...}, "specimen": {...}}`` keyed by
+        the FMU variable names of docs/fmi.md.
+    """
+    structure, specimen, actuator = system.structure, system.specimen, system.actuator
+    dt = float(system.dt)
+    s = {
+        "natural_frequency": float(structure.natural_frequency),
+        "damping_ratio": float(structure.damping_ratio),
+        "mass": float(structure.mass),
+        "integrator": str(system.integrator),
+        "step_size": dt,
+    }
+    a = {
+        "delay": float(actuator.delay),
+        "model": actuator.model,
+        "compensation": actuator.compensation,
+        # the FMU's spelling of "None: equal to the delay"
+        "compensation_delay": -1.0
+        if actuator.compensation_delay is None
+        else float(actuator.compensation_delay),
+        "step_size": dt,
+    }
+    if actuator.model == "servo-hydraulic":
+        a.update(actuator.plant_parameters)
+        a["specimen_stiffness"] = float(specimen.stiffness)
+    p: dict[str, float | str] = {
+        "stiffness": float(specimen.stiffness),
+        "omega": float(specimen.omega),
+        "preset": specimen.preset,
+        "energy_normalisation": specimen.energy_normalisation,
+    }
+    parameters = specimen.parameters
+    if parameters is not None:
+        if specimen.yield_displacement is None:
+            raise RthsInputError(f"the {specimen.preset} specimen needs a yield displacement")
+        p["yield_displacement"] = float(specimen.yield_displacement)
+        base = boucwen.PRESETS.get(specimen.preset)
+        if base is None:  # not a Bouc-Wen preset: give every parameter
+            p["preset"] = "none"
+            base = boucwen.PRESETS["none"]
+        for name in boucwen.PARAMETER_NAMES:
+            value = float(getattr(parameters, name))
+            if value != float(getattr(base, name)):
+                p[name] = value
+        if specimen.substep is not None:
+            p["substep"] = float(specimen.substep)
+    return {"structure": s, "actuator": a, "specimen": p}
+
+
+__all__ = ["fmu_parameters"]
