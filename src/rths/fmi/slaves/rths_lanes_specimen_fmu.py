@@ -63,7 +63,8 @@ class Specimen(_ls.LaneSlave):
         self.lane_parameter("yield_displacement", 0.01, "m", "Physical yield displacement u_y")
         self.lane_string_parameter("preset", "none", "Degradation case")
         for name in _boucwen.PARAMETER_NAMES:
-            self.lane_parameter(name, math.nan, "1", f"Bouc-Wen {name}; NaN: the preset's")
+            description = _boucwen.PARAMETER_DESCRIPTIONS[name] + "; NaN: the preset's value"
+            self.lane_parameter(name, math.nan, "1", description)
         self.lane_string_parameter("energy_normalisation", "model", "model or dimensionless")
         self.lane_parameter("substep", math.nan, "1", "Longest RK sub-step; NaN: z_u / 100")
         self.lane_input("displacement", 0.0, "m", "Displacement x_m imposed on the specimen")

@@ -43,22 +43,6 @@ _SUBSTEP = boucwen.P_SUBSTEP
 #: (an increment of 2e4 yield displacements): fail instead of computing for hours.
 MAX_SUBSTEPS = lanes.MAX_SUBSTEPS
 
-_DESCRIPTIONS = {
-    "alpha": "Post-yield to elastic stiffness ratio",
-    "A": "Hysteresis amplitude (initial tangent of z(x))",
-    "beta": "Hysteresis shape parameter beta (model units)",
-    "gamma": "Hysteresis shape parameter gamma (model units)",
-    "n": "Sharpness of yield",
-    "delta_nu": "Strength degradation rate per unit energy",
-    "delta_eta": "Stiffness degradation rate per unit energy",
-    "p": "Pinching: growth rate of the slip with energy",
-    "q": "Pinching: fraction of z_u at which pinching is centred",
-    "zeta_s": "Pinching: total slip (0 turns pinching off)",
-    "psi": "Pinching spread",
-    "delta_psi": "Growth rate of the pinching spread with energy",
-    "lambda_": "Coupling of the pinching spread to the slip",
-}
-
 
 class Specimen(ss.SingleSlave):
     """Generalized Bouc-Wen specimen of a real-time hybrid simulation (rths)."""
@@ -116,7 +100,7 @@ class Specimen(ss.SingleSlave):
                 name,
                 math.nan,
                 "1",
-                _DESCRIPTIONS[name] + "; NaN: the preset's value",
+                boucwen.PARAMETER_DESCRIPTIONS[name] + "; NaN: the preset's value",
             )
         fs.string_parameter(
             self,
