@@ -74,7 +74,7 @@ def test_engine_defaults_are_the_documented_ones():
         "rths simulate": "fmu",
         "rths critical-delay": "native",
         "rths delay-sweep": "native",
-        "rths study": None,  # the study file's engine, else fmu (native with --scheduler)
+        "rths study": None,  # the study file's engine, else fmu (also with --scheduler)
         "rths reproduce": "fmu",
     }
 

@@ -454,12 +454,20 @@ def test_dask_local_cluster_gives_the_local_results(tiny_study, tiny_reference, 
     with distributed.LocalCluster(
         n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
     ) as cluster:
-        code = _run(str(tiny_study), "--out", str(out), "--scheduler", cluster.scheduler_address)
+        code = _run(
+            str(tiny_study),
+            "--out",
+            str(out),
+            "--engine",
+            "native",
+            "--scheduler",
+            cluster.scheduler_address,
+        )
     assert code == 0
     _same_numbers(tiny_reference, _results(out))
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["runs"][-1]["scheduler"] == cluster.scheduler_address
-    # with --scheduler the default engine is native (Dask workers have no lane pools)
+    # (the fmu engine, the default with --scheduler too: tests/test_cluster_lanes.py)
     assert manifest["engine"] == "native"
 
 

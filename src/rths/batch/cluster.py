@@ -4,6 +4,15 @@ The address is checked (:func:`check_scheduler_address`) before anything
 runs; connecting, the handshake included, has a deadline
 (:func:`_probe_scheduler`). Results come back to this process, which writes
 them, so the workers need no shared file system.
+
+Tasks go to the cluster in *batches* (:func:`dask_batches`): on the ``fmu``
+engine with lanes L > 1, each batch of lane tasks runs in its worker through
+that process's lane pool (:func:`rths.batch.lanes.run_tasks_lanes`, the
+local lane workers' code; the pool's lane FMUs are loaded and compiled once
+per worker process and pool size, and their build is cached on disk by
+content, so workers on one machine share it); other tasks go one per batch
+(:func:`rths.batch.tasks.run_task`). A batch's rows come back when it ends,
+and each task's rows are then committed as today.
 """
 
 from __future__ import annotations
@@ -14,15 +23,16 @@ import uuid
 from collections import deque
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any
+from typing import Any, NamedTuple
 from urllib.parse import urlsplit
 
 from ..errors import RthsInputError
+from .lanes import _record_seconds, lane_capable, lane_preflight, run_tasks_lanes
 from .local import _QUEUE_PER_WORKER
 from .study import Task
 from .tasks import error_rows, run_task
 
-__all__ = ["DASK_CONNECT_TIMEOUT_S", "check_scheduler_address"]
+__all__ = ["DASK_CONNECT_TIMEOUT_S", "Batch", "check_scheduler_address", "dask_batches"]
 
 #: How long to try to reach a Dask scheduler before giving up [s] (default of
 #: ``run_study(connect_timeout_s=...)``, ``rths study --scheduler-timeout``).
@@ -100,36 +110,119 @@ def _close_client(client) -> None:
         client.close(timeout=10)
 
 
-def _dask(tasks: list[Task], client) -> Iterator[tuple[Task, list[dict]]]:
+def _slots(client) -> int:
+    """The cluster's worker threads: the tasks (or batches) it runs at once."""
+    return max(1, sum(client.nthreads().values()))
+
+
+# --------------------------------------------------------------------------
+# Batches: what one Dask future runs
+# --------------------------------------------------------------------------
+#: A batch of lane tasks holds up to this many pools' worth of tasks: enough that
+#: the end of a batch (lanes idle while its longest search finishes) is a small part
+#: of it, few enough that a killed worker loses little and progress keeps moving.
+_BATCH_POOLS = 4
+
+
+class Batch(NamedTuple):
+    """The tasks one Dask future runs, and the lanes of the worker's pool (1: none)."""
+
+    tasks: list[Task]
+    lanes: int
+
+
+def dask_batches(tasks: list[Task], lanes: int, slots: int) -> list[Batch]:
+    """How ``tasks`` go to a Dask cluster of ``slots`` worker threads.
+
+    On the ``fmu`` engine with ``lanes`` L > 1, the lane tasks
+    (:func:`rths.batch.lanes.lane_capable`) of each dt make batches for a lane
+    pool of P = min(L, ⌈n / slots⌉) lanes: at least min(slots, n) batches (a
+    small study keeps every worker busy), each of at most
+    :data:`_BATCH_POOLS` × P tasks (memory and the work a killed worker loses
+    stay bounded). Tasks are dealt longest record first, in turn to the
+    batches, so that each batch has its share of the long records (the critical
+    path of a pool). Every other task is a batch of its own, without lanes.
+    """
+    capable = [t for t in tasks if lanes > 1 and t.engine == "fmu" and lane_capable(t)]
+    seconds = _record_seconds(capable)
+    by_dt: dict[float, list[Task]] = {}
+    for t in capable:
+        by_dt.setdefault(t.dt, []).append(t)
+    batches: list[Batch] = []
+    for group in by_dt.values():
+        group.sort(key=lambda t: -seconds[t.motion.spec] / t.dt)  # stable: task order
+        n = len(group)
+        pool = min(lanes, -(-n // slots))
+        count = max(min(slots, n), -(-n // (_BATCH_POOLS * pool)))
+        batches += [Batch(group[i::count], pool) for i in range(count)]
+    lane_ids = {id(t) for t in capable}
+    batches += [Batch([t], 1) for t in tasks if id(t) not in lane_ids]
+    return batches
+
+
+def dask_preflight(batches: list[Batch]) -> None:
+    """Build (or find) the lane FMUs of the batches' pools here, before any batch runs.
+
+    Workers on this machine then find them in the cache rather than race to
+    build them; each worker process compiles its pool's lane loops at its first
+    batch (they go with the FMUs, not the disk cache).
+    """
+    for pool in sorted({b.lanes for b in batches if b.lanes > 1}):
+        lane_preflight(pool, run=False)
+
+
+def run_batch(batch: Batch) -> list[list[dict]]:
+    """In a Dask worker: the rows of each task of ``batch``, in its order.
+
+    Lane batches run through this process's lane pool (cached by
+    :func:`rths.fmi.lanes.get_lane_system`, built at its first use), exactly
+    as a local lane worker runs them.
+    """
+    if batch.lanes == 1:
+        return [run_task(t) for t in batch.tasks]
+    rows = {id(t): r for t, r in run_tasks_lanes(batch.tasks, batch.lanes, shrink=False)}
+    return [rows[id(t)] for t in batch.tasks]
+
+
+def _dask(batches: list[Batch], client) -> Iterator[tuple[Task, list[dict]]]:
+    """Run ``batches`` on the cluster; yield (task, rows) of each batch's tasks as it ends.
+
+    A batch that fails as a whole (a worker killed too often: ``KilledWorker``)
+    is run again one task per batch, so that the task that kills its worker is
+    known and recorded as an error, the others run (as the local pool does).
+    """
     from distributed import as_completed  # lazy: distributed (~0.3 s), only with --scheduler
 
-    inflight: dict[str, tuple[Any, Task]] = {}
+    inflight: dict[str, tuple[Any, Batch]] = {}
     try:
-        window = _QUEUE_PER_WORKER * max(1, sum(client.nthreads().values()))
-        todo = deque(tasks)
+        window = _QUEUE_PER_WORKER * _slots(client)
+        todo = deque(batches)
         completed = as_completed(loop=client.loop)
 
         def submit() -> None:
-            t = todo.popleft()
+            b = todo.popleft()
             # pure=False and a fresh key: a re-run recomputes, never reuses a cached result
-            fut = client.submit(
-                run_task, t, pure=False, key=f"rths-task-{t.task_id}-{uuid.uuid4().hex[:12]}"
-            )
-            inflight[fut.key] = (fut, t)
+            key = f"rths-task-{b.tasks[0].task_id}-{uuid.uuid4().hex[:12]}"
+            fut = client.submit(run_batch, b, pure=False, key=key)
+            inflight[fut.key] = (fut, b)
             completed.add(fut)
 
         while todo and len(inflight) < window:
             submit()
         for fut in completed:
-            _, t = inflight.pop(fut.key)
+            _, b = inflight.pop(fut.key)
             try:
                 rows = fut.result()
-            except Exception as exc:  # KilledWorker, or the task could not run remotely
-                rows = error_rows(t, f"{type(exc).__name__}: {exc}")
+            except Exception as exc:  # KilledWorker, or the batch could not run remotely
+                if len(b.tasks) > 1:
+                    todo.extendleft(Batch([t], b.lanes) for t in reversed(b.tasks))
+                    rows = []
+                else:
+                    rows = [error_rows(b.tasks[0], f"{type(exc).__name__}: {exc}")]
             fut.release()
-            if todo:
+            while todo and len(inflight) < window:
                 submit()
-            yield t, rows
+            yield from zip(b.tasks, rows, strict=True)
     finally:
         with contextlib.suppress(Exception):
             if inflight:  # interrupted: do not leave work running on the cluster

@@ -448,7 +448,7 @@ def _pass(feed: _Feed, lanes: int) -> Iterator[tuple[Task, list[dict[str, Any]]]
 
 
 def run_tasks_lanes(
-    tasks: Sequence[Task], lanes: int, workers: int = 1
+    tasks: Sequence[Task], lanes: int, workers: int = 1, shrink: bool = True
 ) -> Iterator[tuple[Task, list[dict[str, Any]]]]:
     """Run ``tasks`` (engine ``fmu``) through lane pools of ``lanes`` lanes; yield (task, rows).
 
@@ -456,6 +456,11 @@ def run_tasks_lanes(
     process. Otherwise up to W worker processes run a pool each
     (:func:`lane_plan`), fed tasks as they finish theirs, longest records
     first; the rows come back to this process as each task ends.
+
+    The pool in this process has min(``lanes``, tasks of its pass) lanes, or
+    ``lanes`` whatever the tasks when not ``shrink`` (a Dask worker's batches,
+    :mod:`rths.batch.cluster`: one pool size, so one lane FMU build and one
+    compilation per process, whatever a batch holds).
 
     Tasks the lanes cannot run (:func:`lane_capable`) run afterwards on the
     single-system FMU engine, one after another (on W worker processes when
@@ -480,7 +485,7 @@ def run_tasks_lanes(
         for group in by_dt.values():
             # a task has one run in flight at a time: more lanes than tasks would idle
             # (and every lane costs its share of each FMI call)
-            n = min(lanes, len(group))
+            n = min(lanes, len(group)) if shrink else lanes
             yield from _pass(_Feed(group), n)
     if workers > 1 and len(others) > 1:
         from .local import _pool

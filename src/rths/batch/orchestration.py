@@ -40,7 +40,9 @@ Execution
   workers the multiprocessing resource tracker), so nothing is left orphaned
   (:mod:`rths.batch.local`).
 * ``scheduler``: a Dask distributed cluster (``distributed.Client(address)``);
-  the workers need rths installed. Results come back to this process, which
+  the workers need rths installed. On the ``fmu`` engine with lanes L > 1 the
+  lane tasks go in batches, each run through its worker process's lane pool
+  (:func:`~rths.batch.cluster.dask_batches`); the other tasks one by one. Results come back to this process, which
   writes them, so the workers need no shared file system. The address is
   checked (``tcp://HOST:PORT``) before anything runs, and connecting, the
   handshake included, has a deadline (:data:`DASK_CONNECT_TIMEOUT_S`;
@@ -93,7 +95,10 @@ from .cluster import (
     _close_client,
     _dask,
     _dask_client,
+    _slots,
     check_scheduler_address,
+    dask_batches,
+    dask_preflight,
 )
 from .lanes import lane_capable, lane_plan, lane_preflight, resolve_lanes, run_tasks_lanes
 from .local import _pool, _serial
@@ -220,8 +225,9 @@ def run_study(
         one in this process with ``workers == 1`` or tasks that fit in one pool,
         else one in each of up to ``workers`` processes
         (:func:`rths.batch.lanes.lane_plan`);
-        1 runs them one by one on the single-system FMUs. Dask workers run
-        tasks one by one on the single-system FMUs.
+        1 runs them one by one on the single-system FMUs. With ``scheduler``,
+        the lane tasks go to the Dask workers in batches, each run through its
+        worker's lane pool (:func:`rths.batch.cluster.dask_batches`).
 
     Returns
     -------
@@ -265,9 +271,11 @@ def run_study(
         report.skipped = len(tasks) - len(todo)
         if limit is not None:
             todo = todo[:limit]
-        client = None
+        client = batches = None
         if todo:  # before the study copy, the manifest or any task file is written
-            client = _get_ready(todo, engine, n_lanes, workers, scheduler, connect_timeout_s)
+            client, batches = _get_ready(
+                todo, engine, n_lanes, workers, scheduler, connect_timeout_s
+            )
             if client is not None:
                 cleanup.callback(_close_client, client)  # also if nothing ever runs
         _write_study_copy(root, store, study)
@@ -297,7 +305,7 @@ def run_study(
         state = "interrupted"
         bar = _progress_bar(len(tasks), report.skipped, progress)
         if client is not None:
-            results = _dask(todo, client)
+            results = _dask(batches, client)
         elif n_lanes > 1:
             results = run_tasks_lanes(todo, n_lanes, workers)
         elif workers == 1 or len(todo) <= 1:
@@ -358,16 +366,30 @@ def _get_ready(
     workers: int | None,
     scheduler: str | None,
     connect_timeout_s: float,
-) -> Any:
-    """Check that the engine runs (build the lane FMUs); the Dask client, if any."""
-    preflight(engine)
-    n_capable = sum(1 for t in todo if lane_capable(t))
-    if n_lanes > 1 and scheduler is None and n_capable:
-        # the pool size of each process, so that worker processes find their
-        # FMUs built (and make the tiny run themselves, at the same time)
-        procs, pool_lanes = lane_plan(n_lanes, n_capable, workers)
-        lane_preflight(pool_lanes, run=procs == 1)
-    return None if scheduler is None else _dask_client(scheduler, connect_timeout_s)
+) -> tuple[Any, Any]:
+    """Check that the engine runs (build the lane FMUs); the Dask client and batches, if any.
+
+    The scheduler is reached first: an unreachable one is one line at once,
+    before the FMUs are built.
+    """
+    if scheduler is None:
+        preflight(engine)
+        n_capable = sum(1 for t in todo if lane_capable(t))
+        if n_lanes > 1 and n_capable:
+            # the pool size of each process, so that worker processes find their
+            # FMUs built (and make the tiny run themselves, at the same time)
+            procs, pool_lanes = lane_plan(n_lanes, n_capable, workers)
+            lane_preflight(pool_lanes, run=procs == 1)
+        return None, None
+    client = _dask_client(scheduler, connect_timeout_s)
+    try:
+        preflight(engine)
+        batches = dask_batches(todo, n_lanes, _slots(client))
+        dask_preflight(batches)
+    except BaseException:
+        _close_client(client)
+        raise
+    return client, batches
 
 
 def _write_study_copy(root: Path, store: _TaskStore, study: Study) -> None:

@@ -59,7 +59,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         choices=list(ENGINES),
         help="native (compiled, fast) or fmu (the FMI co-simulation through lane FMUs, "
         "about 1.5-4x native's time, the same rows) (default: the study file's engine, "
-        "else fmu; native with --scheduler, whose workers have no lane pools)",
+        "else fmu, also with --scheduler, whose workers run lane pools)",
     )
     p.add_argument(
         "--lanes",
@@ -177,8 +177,8 @@ def _dry_run(study, args: argparse.Namespace) -> int:
 
 
 #: ``rths study``'s engine when neither --engine nor the study file says: the
-#: co-simulation of the FMUs (lane pools, within ~3x of native on a study), except
-#: with --scheduler (a Dask worker runs tasks one by one on single-system FMUs).
+#: co-simulation of the FMUs (lane pools, within ~3x of native on a study), also
+#: with --scheduler (each Dask worker runs its batches through a lane pool).
 DEFAULT_ENGINE = "fmu"
 
 
@@ -218,7 +218,7 @@ def run(args: argparse.Namespace) -> int:
     study = load_study(args.file)
     study = _with_user_fmus(study, args)
     if args.engine is None and not study.engine_given:
-        args.engine = "native" if args.scheduler is not None else DEFAULT_ENGINE
+        args.engine = DEFAULT_ENGINE
     _check_size(study, args)
     if args.dry_run:
         return _dry_run(study, args)
