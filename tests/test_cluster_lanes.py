@@ -16,6 +16,7 @@ import pytest
 from rths.batch import cluster
 from rths.batch.cluster import Batch, dask_batches
 from rths.batch.study import load_study
+from rths.batch.tasks import run_task
 from rths.cli import main
 
 # 2 records x 2 presets x 2 frequencies = 8 critical-delay tasks (one component each)
@@ -115,3 +116,32 @@ def test_dask_workers_run_lane_pools_with_native_rows(study_file, tmp_path):
         b.drop(columns=_VOLATILE).reset_index(drop=True),
         check_exact=True,
     )
+
+
+def _fail_with_the_culprit(batch: Batch) -> list[list[dict]]:
+    """A ``run_batch`` whose worker "dies" with any batch holding task 1."""
+    if any(t.index == 1 for t in batch.tasks):
+        raise RuntimeError("the worker died")
+    return [run_task(t) for t in batch.tasks]
+
+
+@pytest.mark.procs
+def test_a_failed_batch_runs_again_task_by_task(study_file, monkeypatch):
+    distributed = pytest.importorskip("distributed")
+    tasks = load_study(study_file).tasks("native")[:4]
+    # workers in this process (threads), so that they run the patched run_batch
+    monkeypatch.setattr(cluster, "run_batch", _fail_with_the_culprit)
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None
+    ) as lc:
+        client = distributed.Client(lc, set_as_default=False)
+        got = list(cluster._dask([Batch(tasks[:3], 2), Batch(tasks[3:], 2)], client))
+    assert sorted(t.index for t, _ in got) == [0, 1, 2, 3]  # each once
+    rows = {t.index: r for t, r in got}
+    assert rows[1][0]["status"] == "error" and "the worker died" in rows[1][0]["error"]
+    for t in (tasks[0], tasks[2], tasks[3]):  # the others ran, alone or in their batch
+        assert _numbers(rows[t.index]) == _numbers(run_task(t))
+
+
+def _numbers(rows: list[dict]) -> list[dict]:
+    return [{k: v for k, v in r.items() if k not in _VOLATILE} for r in rows]

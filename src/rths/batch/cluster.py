@@ -211,18 +211,19 @@ def _dask(batches: list[Batch], client) -> Iterator[tuple[Task, list[dict]]]:
             submit()
         for fut in completed:
             _, b = inflight.pop(fut.key)
+            done = b.tasks
             try:
                 rows = fut.result()
             except Exception as exc:  # KilledWorker, or the batch could not run remotely
-                if len(b.tasks) > 1:
+                if len(b.tasks) > 1:  # each task again on its own: the culprit is known
                     todo.extendleft(Batch([t], b.lanes) for t in reversed(b.tasks))
-                    rows = []
+                    done, rows = [], []
                 else:
                     rows = [error_rows(b.tasks[0], f"{type(exc).__name__}: {exc}")]
             fut.release()
             while todo and len(inflight) < window:
                 submit()
-            yield from zip(b.tasks, rows, strict=True)
+            yield from zip(done, rows, strict=True)
     finally:
         with contextlib.suppress(Exception):
             if inflight:  # interrupted: do not leave work running on the cluster
