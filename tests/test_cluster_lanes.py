@@ -118,11 +118,19 @@ def test_dask_workers_run_lane_pools_with_native_rows(study_file, tmp_path):
     )
 
 
-def _fail_with_the_culprit(batch: Batch) -> list[list[dict]]:
-    """A ``run_batch`` whose worker "dies" with any batch holding task 1."""
-    if any(t.index == 1 for t in batch.tasks):
-        raise RuntimeError("the worker died")
-    return [run_task(t) for t in batch.tasks]
+_RUNS: list[int] = []  # the tasks _fail_with_the_culprit ran, by index
+
+
+def _fail_with_the_culprit(batch: Batch, outbox: str | None = None, tag: str = "") -> list:
+    """A ``run_batch`` whose worker "dies" at task 1; the rows before it were sent."""
+    rows = []
+    for i, t in enumerate(batch.tasks):
+        if t.index == 1:
+            raise RuntimeError("the worker died")
+        _RUNS.append(t.index)
+        rows.append(run_task(t))
+        cluster._send(outbox, tag, i, rows[-1])
+    return rows
 
 
 @pytest.mark.procs
@@ -131,15 +139,17 @@ def test_a_failed_batch_runs_again_task_by_task(study_file, monkeypatch):
     tasks = load_study(study_file).tasks("native")[:4]
     # workers in this process (threads), so that they run the patched run_batch
     monkeypatch.setattr(cluster, "run_batch", _fail_with_the_culprit)
+    _RUNS.clear()
     with distributed.LocalCluster(
         n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None
     ) as lc:
         client = distributed.Client(lc, set_as_default=False)
         got = list(cluster._dask([Batch(tasks[:3], 2), Batch(tasks[3:], 2)], client))
-    assert sorted(t.index for t, _ in got) == [0, 1, 2, 3]  # each once
+    # task 0's rows came as it ended, and it is not run again with the others
+    assert sorted(t.index for t, _ in got) == [0, 1, 2, 3] and sorted(_RUNS) == [0, 2, 3]
     rows = {t.index: r for t, r in got}
     assert rows[1][0]["status"] == "error" and "the worker died" in rows[1][0]["error"]
-    for t in (tasks[0], tasks[2], tasks[3]):  # the others ran, alone or in their batch
+    for t in (tasks[0], tasks[2], tasks[3]):
         assert _numbers(rows[t.index]) == _numbers(run_task(t))
 
 

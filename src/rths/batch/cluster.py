@@ -11,14 +11,18 @@ that process's lane pool (:func:`rths.batch.lanes.run_tasks_lanes`, the
 local lane workers' code; the pool's lane FMUs are loaded and compiled once
 per worker process and pool size, and their build is cached on disk by
 content, so workers on one machine share it); other tasks go one per batch
-(:func:`rths.batch.tasks.run_task`). A batch's rows come back when it ends,
-and each task's rows are then committed as today.
+(:func:`rths.batch.tasks.run_task`). Each task's rows come back as it ends
+(a ``distributed.Queue``; :func:`_send`), and this process commits them as
+today, so a batch in flight when the study is killed loses only its
+unfinished tasks.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import pickle
+import time
 import uuid
 from collections import deque
 from collections.abc import Iterator
@@ -171,61 +175,108 @@ def dask_preflight(batches: list[Batch]) -> None:
         lane_preflight(pool, run=False)
 
 
-def run_batch(batch: Batch) -> list[list[dict]]:
+def run_batch(batch: Batch, outbox: str | None = None, tag: str = "") -> list[list[dict]]:
     """In a Dask worker: the rows of each task of ``batch``, in its order.
 
     Lane batches run through this process's lane pool (cached by
     :func:`rths.fmi.lanes.get_lane_system`, built at its first use), exactly
-    as a local lane worker runs them.
+    as a local lane worker runs them. With ``outbox`` (the name of a
+    ``distributed.Queue``), each task's rows are also sent there as it ends
+    (:func:`_send`), so that the study commits them before the batch ends.
     """
     if batch.lanes == 1:
-        return [run_task(t) for t in batch.tasks]
-    rows = {id(t): r for t, r in run_tasks_lanes(batch.tasks, batch.lanes, shrink=False)}
-    return [rows[id(t)] for t in batch.tasks]
+        results: Iterator = ((t, run_task(t)) for t in batch.tasks)
+    else:
+        results = run_tasks_lanes(batch.tasks, batch.lanes, shrink=False)
+    position = {id(t): i for i, t in enumerate(batch.tasks)}
+    rows: list[list[dict]] = [[] for _ in batch.tasks]
+    for t, r in results:
+        rows[position[id(t)]] = r
+        _send(outbox, tag, position[id(t)], r)
+    return rows
+
+
+def _send(outbox: str | None, tag: str, i: int, rows: list[dict]) -> None:
+    """Put a finished task's rows (task ``i`` of the batch ``tag``) in the queue ``outbox``."""
+    if outbox is None:
+        return
+    from distributed import Queue, get_client  # lazy: distributed, only in a Dask worker
+
+    # pickled: a queue carries msgpack data, and rows hold numpy scalars. put
+    # returns once the scheduler holds the item, so before the batch ends.
+    Queue(outbox, client=get_client()).put([tag, i, pickle.dumps(rows)])
+
+
+#: How long the study waits, when no rows came and no batch ended, before it looks again [s].
+_POLL_S = 0.05
 
 
 def _dask(batches: list[Batch], client) -> Iterator[tuple[Task, list[dict]]]:
-    """Run ``batches`` on the cluster; yield (task, rows) of each batch's tasks as it ends.
+    """Run ``batches`` on the cluster; yield (task, rows) of each task as it ends.
 
-    A batch that fails as a whole (a worker killed too often: ``KilledWorker``)
-    is run again one task per batch, so that the task that kills its worker is
-    known and recorded as an error, the others run (as the local pool does).
+    Each task's rows come as it ends in its worker (a queue, :func:`_send`), or
+    with its batch's result. A batch that fails as a whole (a worker killed too
+    often: ``KilledWorker``) runs its tasks not yet done again one per batch,
+    so that the task that kills its worker is known and recorded as an error,
+    the others run (as the local pool does).
     """
-    from distributed import as_completed  # lazy: distributed (~0.3 s), only with --scheduler
+    from distributed import Queue  # lazy: distributed (~0.3 s), only with --scheduler
 
-    inflight: dict[str, tuple[Any, Batch]] = {}
+    outbox = f"rths-rows-{uuid.uuid4().hex}"
+    queue = Queue(outbox, client=client)
+    # key -> (future, batch, positions of the tasks whose rows were yielded)
+    inflight: dict[str, tuple[Any, Batch, set[int]]] = {}
     try:
         window = _QUEUE_PER_WORKER * _slots(client)
         todo = deque(batches)
-        completed = as_completed(loop=client.loop)
 
         def submit() -> None:
             b = todo.popleft()
             # pure=False and a fresh key: a re-run recomputes, never reuses a cached result
             key = f"rths-task-{b.tasks[0].task_id}-{uuid.uuid4().hex[:12]}"
-            fut = client.submit(run_batch, b, pure=False, key=key)
-            inflight[fut.key] = (fut, b)
-            completed.add(fut)
+            fut = client.submit(run_batch, b, outbox, key, pure=False, key=key)
+            inflight[key] = (fut, b, set())
 
-        while todo and len(inflight) < window:
-            submit()
-        for fut in completed:
-            _, b = inflight.pop(fut.key)
-            done = b.tasks
-            try:
-                rows = fut.result()
-            except Exception as exc:  # KilledWorker, or the batch could not run remotely
-                if len(b.tasks) > 1:  # each task again on its own: the culprit is known
-                    todo.extendleft(Batch([t], b.lanes) for t in reversed(b.tasks))
-                    done, rows = [], []
-                else:
-                    rows = [error_rows(b.tasks[0], f"{type(exc).__name__}: {exc}")]
-            fut.release()
+        while todo or inflight:
             while todo and len(inflight) < window:
                 submit()
-            yield from zip(done, rows, strict=True)
+            # the batches that ended, then the rows sent: all that an ended batch sent
+            ended = [k for k, (f, _, _) in inflight.items() if f.done()]
+            items = queue.get(batch=True)
+            if not ended and not items:
+                # (not a get with a timeout: the scheduler logs each one that expires)
+                time.sleep(_POLL_S)
+            for key, i, blob in items:
+                entry = inflight.get(key)
+                if entry is None or i in entry[2]:  # its batch ended, or sent twice (retried)
+                    continue
+                entry[2].add(i)
+                yield entry[1].tasks[i], pickle.loads(blob)
+            for key in ended:
+                yield from _ended(*inflight.pop(key), todo)
     finally:
         with contextlib.suppress(Exception):
             if inflight:  # interrupted: do not leave work running on the cluster
-                client.cancel([f for f, _ in inflight.values()], force=True)
+                client.cancel([f for f, _, _ in inflight.values()], force=True)
         _close_client(client)
+
+
+def _ended(fut, b: Batch, sent: set[int], todo: deque) -> Iterator[tuple[Task, list[dict]]]:
+    """(task, rows) of the tasks of the ended batch ``b`` not yet yielded (``sent``).
+
+    A batch that failed queues its tasks not yet done in ``todo``, one per batch
+    (a batch of one that failed: its task's error rows).
+    """
+    left = [i for i in range(len(b.tasks)) if i not in sent]
+    try:
+        rows = fut.result()
+    except Exception as exc:  # KilledWorker, or the batch could not run remotely
+        if len(b.tasks) > 1:  # each task again on its own: the culprit is known
+            todo.extendleft(Batch([b.tasks[i]], b.lanes) for i in reversed(left))
+        elif left:
+            yield b.tasks[0], error_rows(b.tasks[0], f"{type(exc).__name__}: {exc}")
+        return
+    finally:
+        fut.release()
+    for i in left:
+        yield b.tasks[i], rows[i]
