@@ -5,11 +5,11 @@ processes of one thread each, on loopback) and runs the study of
 ``benchmarks/bench_study.py`` (44 far-field components, or more with
 ``--frequencies``) through :func:`rths.batch.orchestration.run_study` with
 ``scheduler=`` the cluster, as ``rths study --scheduler`` does, into a fresh
-directory each time: native, then the FMU engine twice (the first run on fresh
-workers loads the lane FMUs and compiles their lane loops in each worker;
-the second finds them in the workers), then native again. Prints the seconds
-of each run, the FMU/native ratios (warm FMU over the faster native) and
-whether the FMU rows equal the native rows. Asserts nothing.
+directory each time: native and the FMU engine on fresh workers (each worker
+loads its lane pool and compiles its lane loops at its first batch), then
+``--repeat`` warm runs of each, alternated. Prints the seconds of each run, the
+FMU/native ratio of the best warm runs and of each pair, and whether the FMU
+rows equal the native rows. Asserts nothing.
 
     python benchmarks/bench_cluster.py
     python benchmarks/bench_cluster.py --workers 2 --frequencies 1.0,2.0 --lanes 64
@@ -51,6 +51,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2, help="Dask worker processes")
     ap.add_argument("--frequencies", default="1.0", help="natural frequencies [Hz], 44 tasks each")
     ap.add_argument("--lanes", type=int, default=64, help="lanes of the FMU engine")
+    ap.add_argument("--repeat", type=int, default=3, help="warm runs of each engine")
     args = ap.parse_args()
     import distributed
 
@@ -67,18 +68,23 @@ def main() -> None:
     ):
         root = Path(tmp)
         address = cluster.scheduler_address
-        runs = [("native", "1"), ("fmu", "cold"), ("fmu", "warm"), ("native", "2")]
-        seconds: dict[tuple[str, str], float] = {}
+        # fresh workers first (each loads and compiles what its engine needs), then
+        # the warm runs alternated, so that both engines see the same load
+        runs = [("native", "cold"), ("fmu", "cold")]
+        runs += [(e, f"warm{k}") for k in range(args.repeat) for e in ("fmu", "native")]
+        seconds: dict[str, list[float]] = {"fmu": [], "native": []}
         rows: dict[str, pd.DataFrame] = {}
         for engine, tag in runs:
             s, df = _run(engine, address, root, text, args.lanes, tag)
-            seconds[engine, tag] = s
+            if tag != "cold":
+                seconds[engine].append(s)
             rows[engine] = df
-            print(f"{engine:6s} {tag:4s}  {s:7.2f} s  ({len(df)} rows, {args.workers} workers)")
-    native = min(seconds["native", "1"], seconds["native", "2"])
+            print(f"{engine:6s} {tag:5s}  {s:7.2f} s  ({len(df)} rows, {args.workers} workers)")
+    fmu, native = min(seconds["fmu"]), min(seconds["native"])
+    ratios = sorted(f / n for f, n in zip(seconds["fmu"], seconds["native"], strict=True))
     print(
-        f"fmu/native: warm {seconds['fmu', 'warm'] / native:.2f}x, "
-        f"cold {seconds['fmu', 'cold'] / native:.2f}x (native {native:.2f} s)"
+        f"fmu/native, warm: best {fmu:.2f} s / {native:.2f} s = {fmu / native:.2f}x; "
+        f"run by run {', '.join(f'{r:.2f}x' for r in ratios)}"
     )
     same = rows["fmu"].reset_index(drop=True).equals(rows["native"].reset_index(drop=True))
     print(f"fmu rows identical to native: {same}")

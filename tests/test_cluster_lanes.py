@@ -145,6 +145,7 @@ def test_a_failed_batch_runs_again_task_by_task(study_file, monkeypatch):
     ) as lc:
         client = distributed.Client(lc, set_as_default=False)
         got = list(cluster._dask([Batch(tasks[:3], 2), Batch(tasks[3:], 2)], client))
+        assert not lc.scheduler.extensions["queues"].queues  # the rows' queue is gone
     # task 0's rows came as it ended, and it is not run again with the others
     assert sorted(t.index for t, _ in got) == [0, 1, 2, 3] and sorted(_RUNS) == [0, 2, 3]
     rows = {t.index: r for t, r in got}

@@ -204,7 +204,12 @@ def _send(outbox: str | None, tag: str, i: int, rows: list[dict]) -> None:
 
     # pickled: a queue carries msgpack data, and rows hold numpy scalars. put
     # returns once the scheduler holds the item, so before the batch ends.
-    Queue(outbox, client=get_client()).put([tag, i, pickle.dumps(rows)])
+    # Closed after: the scheduler drops the queue when the study closes it too.
+    queue = Queue(outbox, client=get_client())
+    try:
+        queue.put([tag, i, pickle.dumps(rows)])
+    finally:
+        queue.close()
 
 
 #: How long the study waits, when no rows came and no batch ended, before it looks again [s].
@@ -258,6 +263,8 @@ def _dask(batches: list[Batch], client) -> Iterator[tuple[Task, list[dict]]]:
         with contextlib.suppress(Exception):
             if inflight:  # interrupted: do not leave work running on the cluster
                 client.cancel([f for f, _, _ in inflight.values()], force=True)
+        with contextlib.suppress(Exception):
+            queue.close()
         _close_client(client)
 
 
