@@ -168,8 +168,8 @@ def dask_preflight(batches: list[Batch]) -> None:
     """Build (or find) the lane FMUs of the batches' pools here, before any batch runs.
 
     Workers on this machine then find them in the cache rather than race to
-    build them; each worker process compiles its pool's lane loops at its first
-    batch (they go with the FMUs, not the disk cache).
+    build them; each worker process loads its pool (and its compiled lane
+    loops) at its first batch.
     """
     for pool in sorted({b.lanes for b in batches if b.lanes > 1}):
         lane_preflight(pool, run=False)
@@ -239,7 +239,9 @@ def _dask(batches: list[Batch], client) -> Iterator[tuple[Task, list[dict]]]:
             b = todo.popleft()
             # pure=False and a fresh key: a re-run recomputes, never reuses a cached result
             key = f"rths-task-{b.tasks[0].task_id}-{uuid.uuid4().hex[:12]}"
-            fut = client.submit(run_batch, b, outbox, key, pure=False, key=key)
+            # a task alone has its rows in its result: only a batch of several sends them
+            sends = outbox if len(b.tasks) > 1 else None
+            fut = client.submit(run_batch, b, sends, key, pure=False, key=key)
             inflight[key] = (fut, b, set())
 
         while todo or inflight:
