@@ -210,11 +210,20 @@ def test_different_steps_are_refused(lane_cache):
         LaneEngine(2).run_many(b)
 
 
-def test_the_servo_hydraulic_plant_is_refused_by_lanes(lane_cache):
-    a = mixed_systems(2)
-    b = [a[0], replace(a[1], actuator=Actuator(0.0, model="servo-hydraulic"))]
-    with pytest.raises(RthsInputError, match="servo-hydraulic actuator has no lane FMU"):
-        LaneEngine(2).run_many(b)
+def test_servo_hydraulic_lanes_restart_among_others_as_native(lane_cache):
+    """The plant loaded by each lane's own specimen force (``restoring_force_<l>``),
+    lanes restarting from one model to the other: every summary the native one."""
+    a = mixed_systems(5)
+    servo = [Actuator(0.0, model="servo-hydraulic"), Actuator(0.002, model="servo-hydraulic",
+                                                              b1=430.0)]  # fmt: skip
+    systems = [a[0], replace(a[1], actuator=servo[0]), a[2], replace(a[3], actuator=servo[1]),
+               replace(a[4], actuator=servo[0])]  # fmt: skip
+    limits = [math.inf] * len(systems)
+    exacts = [
+        NativeEngine().run(s.with_actuator(Actuator()), record=True).history[0] for s in systems
+    ]
+    got = LaneEngine(2).run_many(systems, exacts, limits)
+    assert [r.summary for r in got] == native_runs(systems, limits, exacts)
 
 
 # ----------------------------------------------------------------------------- lanes == native

@@ -1,8 +1,7 @@
 """Studies through the lane pool: ``engine = "fmu"`` with ``lanes = L``.
 
-The rows equal the native engine's (every number, bit for bit), task by task;
-servo-hydraulic tasks fall back to the single-system FMUs; memory stays flat
-as the batch grows.
+The rows equal the native engine's (every number, bit for bit), task by task,
+the servo-hydraulic plant's too; memory stays flat as the batch grows.
 """
 
 from __future__ import annotations
@@ -91,36 +90,39 @@ def test_a_study_through_lanes_gives_the_native_rows(small_study, tmp_path):
     assert '"lanes": 3' in manifest
 
 
-def test_servo_hydraulic_tasks_fall_back_to_the_single_fmus(tmp_path):
-    rec = _record(tmp_path, 1.5, "short")
+def test_servo_hydraulic_tasks_through_lanes_give_the_native_rows(tmp_path):
+    """The plant in the lane pool (loaded by each lane's specimen force) beside pure
+    delays: every row equal to the native engine's (J1, probes, searches)."""
+    a = _record(tmp_path, 3.0, "a", "farfield/2/a")
+    b = _record(tmp_path, 2.0, "b", "farfield/3/b")
     study = _study(
         tmp_path,
         f"""
-        engine = "fmu"
-        lanes = 4
-        motions = ["{rec}"]
-        frequencies = [1.0]
+        motions = ["{a}", "{b}"]
+        frequencies = [1.0, 2.0]
         presets = ["none"]
         strength_ratios = [4.0]
+        targets = [5.0, 10.0]
         max_delay = "20ms"
-        [[actuators]]
-        model = "pure-delay"
+        probe_delays = ["0ms", "5ms"]
         [[actuators]]
         model = "servo-hydraulic"
+        [[actuators]]
+        model = "pure-delay"
         """,
     )
-    s = load_study(study)
-    assert s.lanes == 4
-    tasks = s.tasks()
-    assert [batch_lanes.lane_capable(t) for t in tasks] == [True, False]
-    got = dict((t.task_id, rows) for t, rows in batch_lanes.run_tasks_lanes(tasks, 4))
-    from rths.batch.tasks import run_task
-
-    for t in tasks:
-        want = run_task(t)
-        assert [r["status"] for r in got[t.task_id]] == ["ok"]
-        for key in ("critical_delay_s", "censored", "n_runs", "ductility_at_critical"):
-            assert got[t.task_id][0][key] == want[0][key]
+    tasks = load_study(study).tasks()
+    assert all(batch_lanes.lane_capable(t) for t in tasks)
+    assert sum(t.actuator.model == "servo-hydraulic" for t in tasks) == 4
+    out = {}
+    for engine, extra in (("native", ["--workers", "1"]), ("fmu", ["--lanes", "3"])):
+        out[engine] = tmp_path / engine
+        argv = ["study", str(study), "--out", str(out[engine]), "--engine", engine]
+        assert main([*argv, *extra, "--no-progress"]) == 0
+    want, got = _rows(out["native"]), _rows(out["fmu"])
+    assert len(want) == 16 and (want["status"] == "ok").all()
+    assert want["j1_delay_s"].notna().sum() == 8  # the servo-hydraulic rows measured J1
+    pd.testing.assert_frame_equal(want.reset_index(drop=True), got.reset_index(drop=True))
 
 
 @pytest.mark.parametrize(

@@ -5,8 +5,9 @@ Paths (columns): rths's single-system FMUs through :class:`~rths.fmi.master.Cosi
 interpreted master; the same FMUs on pythonfmu's own binary; a user's C FMUs (the three substructures in C, ``benchmarks/c``),
 compiled and interpreted; the lane FMUs (a lane pool of fewer lanes than runs,
 so lanes restart), compiled and interpreted, with and without the bridge.
-Cases (rows): every Bouc-Wen preset, integrator, actuator model and
-compensator, a run stopped past its limit, with the error sums against a
+Cases (rows): every Bouc-Wen preset, integrator, actuator model (the
+servo-hydraulic plant, loaded by the specimen's force, on every path but the C
+FMUs, which have no plant) and compensator, a run stopped past its limit, with the error sums against a
 reference run.
 
 Gauss-Seidel: every path gives the native engine's summary and history bit for
@@ -53,7 +54,12 @@ ACTUATORS = [
     *[Actuator(0.0052, compensation=c) for c in COMPENSATIONS if c != "none"],
     Actuator(0.0052, "first-order-lag", "inverse", compensation_delay=0.004),
     Actuator(0.0037, compensation="polynomial-2", compensation_delay=0.0049),
+    # the plant loaded by the specimen's force (the actuator's restoring_force input)
+    Actuator(0.0, "servo-hydraulic"),
+    Actuator(0.002, "servo-hydraulic", b1=430.0, compensation="polynomial-2"),
 ]
+#: actuator models the C FMUs have (benchmarks/c: no servo-hydraulic plant)
+C_MODELS = ("pure-delay", "first-order-lag")
 #: C FMU fields: a CosimRun's that are the native summary's as they are (its first 8)
 C_FIELDS = SUMMARY_FIELDS[:8]
 
@@ -135,6 +141,9 @@ def run_c(paths, compiled, coupling, systems):
     cosim = CosimSystem(paths)
     out = []
     for system, limit in systems:
+        if system.actuator.model not in C_MODELS:
+            out.append(None)  # a case the C FMUs cannot run
+            continue
         cosim.configure(c_fmus.c_parameters(system))
         run = cosim.run(system.ground_acceleration, coupling, exact(system), True, limit,
                         compiled=compiled)  # fmt: skip
@@ -195,7 +204,14 @@ def run_path(request, monkeypatch, path, coupling, systems):
 def test_gauss_seidel_equals_native_bit_for_bit(request, monkeypatch, native, path):
     got = run_path(request, monkeypatch, path, "gauss-seidel", CASES)
     assert len(got) == len(native)
-    for k, ((summary, history), (want, want_history)) in enumerate(zip(got, native, strict=True)):
+    # only the C FMUs leave cases out (the servo-hydraulic ones)
+    skipped = [k for k, run in enumerate(got) if run is None]
+    assert skipped == ([k for k, (s, _) in enumerate(CASES) if s.actuator.model not in C_MODELS]
+                       if path.startswith("c-") else [])  # fmt: skip
+    for k, (run, (want, want_history)) in enumerate(zip(got, native, strict=True)):
+        if run is None:
+            continue
+        summary, history = run
         for name in ROUND_TRIP if path.startswith("fmu-") else ():
             assert summary.pop(name) == pytest.approx(want[name], rel=1e-12, abs=0.0), (k, name)
         assert summary == {name: want[name] for name in summary}, k

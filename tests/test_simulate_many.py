@@ -17,6 +17,7 @@ import pytest
 from conftest import synthetic_motion
 
 from rths.errors import RthsInputError
+from rths.fmi.engine import FmuEngine
 from rths.fmi.lanes import LaneEngine
 from rths.motions import Motion
 from rths.paper.figures import fig1
@@ -145,13 +146,15 @@ def test_other_engines_and_one_lane_run_simulate_case_by_case(fmu_paths, cases):
     assert [bits(s) for s in simulate_many(few, jacobi, lanes=LANES)] == expected
 
 
-def test_servo_hydraulic_cases_fall_back_to_the_single_system_fmus(fmu_paths, cases):
+def test_servo_hydraulic_cases_run_in_the_pool_as_native(fmu_paths, cases, monkeypatch):
     servo = RunCase(
         motion(1.5, 8), Structure(2.0, 0.02), Specimen("linear"), Actuator(model="servo-hydraulic")
     )
     mixed = [cases[5], servo, cases[6], cases[2]]
+    expected = [simulate(*c, engine="native").summary for c in mixed]
+    # in the pool: no run on the single-system FMUs
+    monkeypatch.setattr(FmuEngine, "run", None)
     got = simulate_many(mixed, "fmu", lanes=LANES)
-    expected = [simulate(*c, engine="fmu").summary for c in mixed]
     assert [bits(s) for s in got] == [bits(s) for s in expected]
 
 

@@ -27,9 +27,8 @@ lanes holds, up to W worker processes run a lane pool each
 theirs, at most lanes + 2 in flight each; each task's rows come back to the
 calling process, which commits them (:func:`_lane_processes`).
 
-Tasks the lane FMUs cannot run fall back to the single-system FMU engine, one
-after another in this process (on W processes when W > 1): the servo-hydraulic actuator (its plant needs
-the specimen's force, which lanes do not carry) and user FMUs. Tasks with
+Tasks the lane FMUs cannot run (user FMUs) fall back to the single-system FMU
+engine, one after another in this process (on W processes when W > 1). Tasks with
 different time steps run in successive pool passes, one per dt.
 
 Results are identical to the single-system FMU engine and to the native
@@ -73,8 +72,8 @@ _SPARE_TASKS = 2
 
 
 def lane_capable(task: Task) -> bool:
-    """Whether the lane FMUs can run ``task`` (no servo-hydraulic plant, no user FMUs)."""
-    return not task.fmus and task.actuator.model != "servo-hydraulic"
+    """Whether the lane FMUs can run ``task`` (rths's own FMUs: no user FMUs)."""
+    return not task.fmus
 
 
 def lane_preflight(lanes: int, run: bool = True) -> None:
@@ -235,6 +234,12 @@ class _LaneClient:
     ) -> RawRun:
         if system.ground_acceleration is None:
             raise RthsInputError("the system has no ground motion to run")
+        if record and x_exact is not None:
+            # a recorded delayed run (a servo-hydraulic task's J1 run) needs every history
+            # row; a lane records x only, what the exact run keeps
+            from ..fmi.engine import FmuEngine  # lazy: fmpy only with FMUs
+
+            return FmuEngine().run(system, x_exact, record, limit)
         hub = self.hub
         key = None if record or x_exact is None else (system.actuator, float(limit), id(x_exact))
         with hub.cond:

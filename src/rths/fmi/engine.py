@@ -233,7 +233,7 @@ class FmuEngine:
         With lane FMUs (:meth:`lane_capable`, even for ``lanes`` = 1): the lane
         FMUs' pool (:meth:`rths.fmi.lanes.LaneCosim.iter_jobs`: a lane restarts
         with the next job as soon as its run ends; summaries bit for bit the
-        native engine's; a servo-hydraulic job is refused). Without:
+        native engine's, the servo-hydraulic plant's too). Without:
         :meth:`run` of each job in turn.
         """
         n = self.pool_lanes(lanes)

@@ -8,10 +8,12 @@ master :class:`LaneCosim` runs L :class:`~rths.simulation.system.System` s
 the Gauss-Seidel order of the single master::
 
     Structure-L (r_i, a_g,i of every lane)  -> x_{i+1}
-    Actuator-L  (x_{i+1})                   -> x_m,{i+1}
+    Actuator-L  (x_{i+1}, r_i)              -> x_m,{i+1}
     Specimen-L  (x_m,{i+1})                 -> r_{i+1}, z_{i+1}
 
-nine FMI calls per communication step whatever L. The steps are the shared
+ten FMI calls per communication step whatever L (the actuator's ``r_i``,
+``restoring_force_<l>``, is what a servo-hydraulic lane's plant is loaded by;
+the other actuator models ignore it). The steps are the shared
 step of :mod:`rths.fmi.steploop` (:func:`~rths.fmi.steploop.run_lanes`, compiled
 or interpreted, the same calls and the same commit and stability rule as one
 system's :func:`~rths.fmi.steploop.run_system`, lane by lane), so every lane
@@ -91,6 +93,9 @@ class LaneCosim:
         self._vr_s_x = s.refs(*names("displacement"))
         self._vr_a_in = a.refs(*names("command"))
         self._vr_a_out = a.refs(*names("measured_displacement"))
+        # the specimen's force at the start of the step (slot 1), read by servo-hydraulic
+        # lanes only: set for every lane, as the single master sets it (one table row)
+        self._vr_a_force = a.refs(*names("restoring_force"))
         self._vr_p_in = p.refs(*names("displacement"))
         self._vr_p_out = p.refs(*names("restoring_force", "hysteretic_state"))
         # the shared buffer, L values per slot: 0 a_g | 1 r | 2 z | 3 x | 4 x_m; the
@@ -126,12 +131,6 @@ class LaneCosim:
         L = self.lanes
         if not 1 <= len(systems) <= L:
             raise RthsInputError(f"{len(systems)} systems for {L} lanes (need 1 to {L})")
-        for s in systems:
-            if s.actuator.model == "servo-hydraulic":
-                raise RthsInputError(
-                    "the servo-hydraulic actuator has no lane FMU (its plant needs the "
-                    "specimen's force): run it on the fmu engine without lanes"
-                )
         per_lane = [fmu_parameters(s) for s in systems]
         per_lane += [per_lane[-1]] * (L - len(per_lane))
         dts = {p["structure"]["step_size"] for p in per_lane}
@@ -296,11 +295,6 @@ class LaneCosim:
 
     def _set_lane_parameters(self, lane: int, system: System) -> None:
         """Lane ``lane``'s parameters for ``system`` (only those that changed)."""
-        if system.actuator.model == "servo-hydraulic":
-            raise RthsInputError(
-                "the servo-hydraulic actuator has no lane FMU (its plant needs the "
-                "specimen's force): run it on the fmu engine without lanes"
-            )
         new = fmu_parameters(system)
         if new["structure"]["step_size"] != self.dt:
             raise RthsInputError(
@@ -349,6 +343,7 @@ class LaneCosim:
             (steploop.R_S_X, self._vr_s_x, 3),
             (steploop.R_A_IN, self._vr_a_in, 3),
             (steploop.R_A_OUT, self._vr_a_out, 4),
+            (steploop.R_A_FORCE, self._vr_a_force, 1),
             (steploop.R_P_IN, self._vr_p_in, 4),
             (steploop.R_P_OUT, self._vr_p_out, 1),
         ):

@@ -420,9 +420,8 @@ def simulate_many(
     the most steps left first; one pool pass per dt. Every summary equals the
     native engine's field for field and bit for bit, and the single-system FMU
     engine's but for the last bit its hysteretic energies may lose in their
-    round trip through J. Cases the lanes cannot run (the servo-hydraulic
-    actuator), other engines (native, Jacobi, user FMUs) and ``lanes=1`` run
-    :func:`simulate` one by one. The cases' resampled motions are held until
+    round trip through J. Other engines (native, Jacobi, user FMUs) and
+    ``lanes=1`` run :func:`simulate` one by one. The cases' resampled motions are held until
     the pool ends (and each exact displacement history until its delayed run
     ends).
 
@@ -455,8 +454,7 @@ def simulate_many(
     single: list[int] = []
     by_dt: dict[float, list[_LaneCase]] = {}
     for k, case in enumerate(cases):
-        if L <= 1 or case.actuator.model == "servo-hydraulic":
-            # no lane FMU for the servo-hydraulic plant (it needs the specimen's force)
+        if L <= 1:
             single.append(k)
             continue
         try:
