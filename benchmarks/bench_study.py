@@ -17,6 +17,16 @@ identical to the native engine's. Asserts nothing.
     python benchmarks/bench_study.py
     python benchmarks/bench_study.py --workers 1,2 --fmu-workers 1,2 --lanes 64
     python benchmarks/bench_study.py --no-fmu
+    python benchmarks/bench_study.py --motions 8 --actuator servo-hydraulic --target 30
+    python benchmarks/bench_study.py --motions 8 --actuator servo-hydraulic \\
+        --target 30 --actuator-fmu servohydraulic --fmu-workers 1
+
+``--motions N`` takes the first N components only (a short run), ``--target``
+the MAX error target [%] (the plant's own lag exceeds 10 % at 1 Hz); ``--actuator``
+the actuator model of both engines; ``--actuator-fmu FILE`` (``servohydraulic``:
+rths's C ServoHydraulic.fmu, ``rths fmus build``) a user FMU as the FMU engine's
+actuator, one system per FMU (:class:`rths.fmi.master.CosimSystem`'s compiled
+loop), against the native engine with ``--actuator``.
 """
 
 from __future__ import annotations
@@ -53,9 +63,25 @@ compensation = "none"
 """
 
 
-def _study_text(frequencies: str) -> str:
-    """The study with these natural frequencies [Hz] (``"1.0,2.0"``: 2 x 44 tasks)."""
-    return STUDY.replace("frequencies = [1.0]", f"frequencies = [{frequencies}]")
+def _study_text(
+    frequencies: str,
+    motions: int = 0,
+    actuator: str = "pure-delay",
+    fmu: str | None = None,
+    target: float = 10.0,
+) -> str:
+    """The study with these natural frequencies [Hz] (``"1.0,2.0"``: 2 x 44 tasks), the
+    first ``motions`` far-field components (0: all 44), the actuator ``model``, with
+    ``fmu`` that FMU file as the actuator (``[fmus.actuator]``), and ``target`` [%]."""
+    text = STUDY.replace("frequencies = [1.0]", f"frequencies = [{frequencies}]")
+    text = text.replace("targets = [10.0]", f"targets = [{target}]")
+    if motions:
+        names = [f"farfield/{k // 2 + 1}/{'ab'[k % 2]}" for k in range(motions)]
+        text = text.replace('motions = ["farfield"]', f"motions = {names!r}".replace("'", '"'))
+    text = text.replace('model = "pure-delay"', f'model = "{actuator}"')
+    if fmu is not None:
+        text += f'\n[fmus.actuator]\nfile = "{fmu}"\n'
+    return text
 
 
 def _run(
@@ -73,6 +99,8 @@ def _run(
 
 def _describe(df: pd.DataFrame) -> str:
     ok = df[df["status"] == "ok"]
+    if ok.empty:
+        return f"no task ok: {df['error'].iloc[0]}"
     tau = ok["critical_delay_s"].to_numpy()
     cens = ok["censored"].to_numpy(dtype=bool)
     try:
@@ -99,10 +127,32 @@ def main() -> None:
         help="natural frequencies [Hz], one configuration each (default 1.0: 44 tasks)",
     )
     parser.add_argument("--no-fmu", action="store_true", help="skip the FMU engine")
+    parser.add_argument(
+        "--motions", type=int, default=0, help="the first N far-field components (default all 44)"
+    )
+    parser.add_argument(
+        "--actuator", default="pure-delay", help="actuator model (e.g. servo-hydraulic)"
+    )
+    parser.add_argument(
+        "--actuator-fmu",
+        default=None,
+        help="a user FMU as the FMU engine's actuator ('servohydraulic': rths's C "
+        "ServoHydraulic.fmu); the native engine runs --actuator",
+    )
+    parser.add_argument("--target", type=float, default=10.0, help="target [%%] (default 10)")
     args = parser.parse_args()
     counts = [int(w) for w in args.workers.split(",") if w.strip()]
 
-    text = _study_text(args.frequencies)
+    text = _study_text(args.frequencies, args.motions, args.actuator, target=args.target)
+    fmu_text = text
+    if args.actuator_fmu is not None:
+        fmu = args.actuator_fmu
+        if fmu == "servohydraulic":
+            from rths.fmi.build import servohydraulic_fmu
+
+            fmu = str(servohydraulic_fmu())
+        # the FMU is the actuator model; the study's delay is its `delay` parameter
+        fmu_text = _study_text(args.frequencies, args.motions, "pure-delay", fmu, args.target)
     study = parse_study(text, "bench.toml")
     tasks = study.tasks()
     print(
@@ -144,8 +194,13 @@ def main() -> None:
         )
         for w in [int(w) for w in args.fmu_workers.split(",") if w.strip()]:
             procs, per = lane_plan(args.lanes, len(tasks), w)
-            s, df = _run("fmu", w, root, lanes=args.lanes, text=text)
+            s, df = _run("fmu", w, root, lanes=args.lanes, text=fmu_text)
             same = df.drop(columns=volatile).equals(ref.drop(columns=volatile))
+            if not same and args.actuator_fmu is not None:
+                # a user FMU's task ids and plant differ from the native run's: compare
+                # the critical delays (the C plant equals the kernel to ~1e-9)
+                a, b = ref["critical_delay_s"].to_numpy(), df["critical_delay_s"].to_numpy()
+                same = f"tau_c max |diff| {np.max(np.abs(a - b)):.2e} s"
             pools = f"{procs} x {per}"
             print(
                 f"  {w:>7} {pools:>9} {s:>8.2f} {len(tasks) / s:>8.2f} {s / s_native:>7.1f}x  {same}"

@@ -565,13 +565,19 @@ def test_pooled_searches_equal_sequential(lane_cache, prepared_runs, lanes):
 
 
 @pytest.mark.parametrize("block", [4096, 97])
-def test_lane_pool_records_the_exact_displacement(lane_cache, master_loop, monkeypatch, block):
-    """A job with ``record`` hands back x_0 … x_{n-1}: the native history[0], bit for bit,
-    also when its lane restarted in the middle of a block, next to jobs without."""
+def test_lane_pool_records_x_and_x_m(lane_cache, master_loop, monkeypatch, block):
+    """A job with ``record`` hands back x and x_m of steps 0 … n-1: the native history[:2],
+    bit for bit, also when its lane restarted in the middle of a block, next to jobs
+    without."""
     from rths.fmi import lanes as lane_master
 
     monkeypatch.setattr(lane_master._Blocks, "size", block)
-    systems = [s.with_actuator(Actuator()) for s in mixed_systems(5, seed=40)]
+    # recorded: an exact run, the servo-hydraulic plant and a delay (x_m not x)
+    actuators = [Actuator(), Actuator(), Actuator(0.0, "servo-hydraulic"), Actuator(),
+                 Actuator(0.003)]  # fmt: skip
+    systems = [
+        s.with_actuator(a) for s, a in zip(mixed_systems(5, seed=40), actuators, strict=True)
+    ]
     out = {}
     jobs = iter(range(5))
 
@@ -590,9 +596,9 @@ def test_lane_pool_records_the_exact_displacement(lane_cache, master_loop, monke
         if k % 2:
             assert out[k] == want.summary
             continue
-        summary, x = out[k]
+        summary, history = out[k]
         assert summary == want.summary
-        assert np.array_equal(x, want.history[0])
+        assert np.array_equal(history, want.history[:2])  # x, x_m
 
 
 def test_a_failing_fmi_call_is_reported_alike_by_both_loops(lane_cache, monkeypatch):

@@ -234,12 +234,6 @@ class _LaneClient:
     ) -> RawRun:
         if system.ground_acceleration is None:
             raise RthsInputError("the system has no ground motion to run")
-        if record and x_exact is not None:
-            # a recorded delayed run (a servo-hydraulic task's J1 run) needs every history
-            # row; a lane records x only, what the exact run keeps
-            from ..fmi.engine import FmuEngine  # lazy: fmpy only with FMUs
-
-            return FmuEngine().run(system, x_exact, record, limit)
         hub = self.hub
         key = None if record or x_exact is None else (system.actuator, float(limit), id(x_exact))
         with hub.cond:
@@ -260,8 +254,8 @@ class _LaneClient:
             raise ticket.error
         summary, history = ticket.result
         summary = {name: summary[name] for name in SUMMARY_FIELDS}
-        # the exact run's x history (what a prepared run keeps); other rows are not kept
-        return RawRun(summary, None if history is None else history[np.newaxis, :])
+        # a recorded run's rows x, x_m (what an exact run and a J1 run read); no others
+        return RawRun(summary, history)
 
     # the rest of the Engine protocol: the task's exact and elastic runs, and any
     # pool it asks for, are this client's runs too

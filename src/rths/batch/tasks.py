@@ -248,10 +248,11 @@ def j1_delay(
             f"t = {summary.steps * prepared.dt:.3f} s",
             summary,
         )
-    h = prepared.history_table(raw)
+    # rows x, x_m of HISTORY_ROWS [m]: all a lane pool's recorded run has (and needs)
+    x, x_m = raw.history[0], raw.history[1]
     del raw
     try:
-        j1 = xcorr_delay(h["displacement"], h["measured_displacement"], prepared.dt, max_delay_s)
+        j1 = xcorr_delay(x, x_m, prepared.dt, max_delay_s)
     except RthsInputError as exc:
         return None, f"j1_delay_s not measured: {exc}", summary
     return j1, None, summary

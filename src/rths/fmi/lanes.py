@@ -485,7 +485,7 @@ class _Blocks:
         # L strided writes); a step reads one value per lane, each lane's line stays cached
         self.ag = np.zeros((lanes, self.size))
         self.ex = np.zeros((lanes, self.size))
-        self.rec = np.zeros((lanes, self.size))
+        self.rec = np.zeros((2, lanes, self.size))  # x, x_m of every lane
         self.start = 0
         self.starts = starts  # the lane master's array, shared
 
@@ -503,24 +503,26 @@ class _Blocks:
         self.motions[lane] = motion
         self.exacts[lane] = exact
         self.starts[lane] = start
-        self.records[lane] = np.zeros(len(motion)) if record else None  # x_0 = 0: at rest
+        # x_0 = x_m,0 = 0: at rest
+        self.records[lane] = np.zeros((2, len(motion))) if record else None
         self._column(lane)
 
     def _keep(self, lane, history, rows):
-        """Steps [0, rows) of the block's recorded x into lane ``lane``'s history."""
+        """Steps [0, rows) of the block's recorded x, x_m into lane ``lane``'s history."""
         offset = self.start - int(self.starts[lane])
         lo = max(offset, 1)  # local step 0 is the rest state, not recorded
-        hi = min(offset + rows, len(history))
+        hi = min(offset + rows, history.shape[1])
         if lo < hi:
-            history[lo:hi] = self.rec[lane, lo - offset : hi - offset]
+            history[:, lo:hi] = self.rec[:, lane, lo - offset : hi - offset]
 
     def history(self, lane: int, i: int, steps: int):
-        """Lane ``lane``'s recorded x_0 … x_{steps-1} at global step ``i``, or None."""
+        """Lane ``lane``'s recorded rows x, x_m of steps 0 … steps-1 at global step ``i``
+        (the first two of :data:`rths.simulation.engine.HISTORY_ROWS`), or None."""
         history = self.records[lane]
         if history is None:
             return None
         self._keep(lane, history, i - self.start + 1)
-        return history[:steps]
+        return history[:, :steps]
 
     def _column(self, lane):
         offset = self.start - int(self.starts[lane])  # local step of row 0

@@ -544,7 +544,7 @@ def run_system(
 @rule_kernel
 def after_structure(buf, acc, lengths, starts, rec, row, i, lanes):
     """Lanes, after the structure's step t_{i-1} -> t_i: commit step i-1, finish lanes
-    at their end. Every active lane's x goes into column ``row`` of ``rec``.
+    at their end. Every active lane's x goes into column ``row`` of ``rec[0]``.
 
     Returns the number of lanes flagged (a NaN displacement: a diverged structure;
     a lane finished: read its energy).
@@ -555,7 +555,7 @@ def after_structure(buf, acc, lengths, starts, rec, row, i, lanes):
         if acc[lane, ACTIVE] == 0.0:
             continue
         x = buf[x0 + lane]
-        rec[lane, row] = x
+        rec[0, lane, row] = x
         if x != x:
             acc[lane, FLAG] = NAN_X
             attention += 1
@@ -571,13 +571,15 @@ def after_structure(buf, acc, lengths, starts, rec, row, i, lanes):
 
 
 @rule_kernel
-def after_specimen(buf, acc, exact, row, compare, limits, starts, i, lanes):
-    """Lanes, after the specimen's step: the stability check of step i (:func:`check`)."""
+def after_specimen(buf, acc, exact, rec, row, compare, limits, starts, i, lanes):
+    """Lanes, after the specimen's step: the stability check of step i (:func:`check`).
+    Every active lane's x_m goes into column ``row`` of ``rec[1]``."""
     attention = 0
     for lane in range(lanes):
         if acc[lane, ACTIVE] == 0.0:
             continue
         x = buf[3 * lanes + lane]
+        rec[1, lane, row] = buf[4 * lanes + lane]
         unstable = check(
             acc, lane, x, buf[4 * lanes + lane], buf[lanes + lane], buf[2 * lanes + lane],
             limits[lane], compare[lane] != 0.0, exact[lane, row], i - starts[lane],
@@ -663,7 +665,8 @@ def run_lanes(
     until a motion block is used up
     (:data:`STOP_BLOCK`), runs ended at a step (:data:`STOP_FINISHED`: ``fin[:nfin]``
     their lanes) or an FMI call failed (:data:`STOP_FAILED`); the last step made,
-    ``nfin`` and the pending restart go into ``res``.
+    ``nfin`` and the pending restart go into ``res``. ``REC[0]``, ``REC[1]``: every
+    active lane's x and x_m of the block's columns (what a recorded job keeps).
     """
     L = acc.shape[0]
     size = AG.shape[1]
@@ -702,7 +705,7 @@ def run_lanes(
                 failed = True
                 break
             restarting = False
-        if after_specimen(buf, acc, EX, row, compare, lim, starts, i, L):
+        if after_specimen(buf, acc, EX, REC, row, compare, lim, starts, i, L):
             nfin = attend(acc, energy, lengths, starts, i, fin, nfin, fn, comp, lane_vr, one,
                           p_out, out)  # fmt: skip
             if nfin < 0:

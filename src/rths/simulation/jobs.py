@@ -39,10 +39,12 @@ class Job(NamedTuple):
     done : callable
         ``done(summary)`` when the run ends (the summary holds at least the
         fields of :data:`rths.simulation.engine.SUMMARY_FIELDS`), or
-        ``done(summary, x)`` with the displacement history x_0 ... x_{n-1} [m]
-        when ``record``. It may queue more jobs.
+        ``done(summary, history)`` when ``record``: ``history[0]`` the
+        displacement x_0 ... x_{n-1} [m], ``history[1]`` the measured
+        displacement [m] (the first two rows of
+        :data:`rths.simulation.engine.HISTORY_ROWS`). It may queue more jobs.
     record : bool
-        Hand the displacement history to ``done``.
+        Hand the x and x_m histories to ``done``.
     """
 
     system: System
@@ -97,7 +99,7 @@ def run_one_by_one(engine, next_job: Callable[[], Job | None], outbox: list) -> 
     while (job := next_job()) is not None:
         raw = engine.run(job.system, x_exact=job.x_exact, record=job.record, limit=job.limit)
         if job.record:
-            job.done(raw.summary, raw.history[0])
+            job.done(raw.summary, raw.history[:2])
         else:
             job.done(raw.summary)
         while outbox:

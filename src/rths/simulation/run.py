@@ -532,8 +532,8 @@ class _LaneCase:
         limit = _exact_limit(self.ag, case.structure, uy)
         self._job(system, None, limit, self._exact_done, True, 2 * len(self.ag))
 
-    def _exact_done(self, summary, x) -> None:
-        exact = RawRun(_fields(summary), x[np.newaxis, :])
+    def _exact_done(self, summary, history) -> None:
+        exact = RawRun(_fields(summary), history)
         self.prepared = p = _prepared(
             self.ag, self.system, self.case.specimen, self.uy, self.engine, exact
         )
