@@ -146,6 +146,8 @@ class Structure(ss.SingleSlave):
             self.mass,
         )
         self._S = _fss.new_table([packed]) if _fss.COMPILED else [tuple(packed)]
+        # the coefficients as the getters pass them (fixed until the next initialisation)
+        self._S_tuple = tuple(float(v) for v in packed)
         # (x, v, a, x_old, v_star); started: 0 before the first step
         self._st = _fss.new_table([[0.0] * 5])
         self._dead = _fss.new_array([0.0])
@@ -186,10 +188,12 @@ class Structure(ss.SingleSlave):
             mass = self.mass
             a0 = -ag - r / mass if mass > 0.0 else math.nan
             return 0.0, 0.0, a0
-        S = tuple(float(v) for v in self._S[0])
+        # read every step of a recorded run: no per-value conversion (tolist gives floats)
+        S = self._S_tuple
         if self._started[0] == 0.0:
             return _start(S, 0.0, 0.0, r, ag)
-        return _correct(S, tuple(float(v) for v in self._st[0]), r, ag)
+        row = self._st[0]
+        return _correct(S, tuple(row.tolist() if _fss.COMPILED else row), r, ag)
 
     def _velocity(self):
         return self._corrected()[1]
