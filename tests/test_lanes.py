@@ -210,11 +210,20 @@ def test_different_steps_are_refused(lane_cache):
         LaneEngine(2).run_many(b)
 
 
-def test_the_servo_hydraulic_plant_is_refused_by_lanes(lane_cache):
-    a = mixed_systems(2)
-    b = [a[0], replace(a[1], actuator=Actuator(0.0, model="servo-hydraulic"))]
-    with pytest.raises(RthsInputError, match="servo-hydraulic actuator has no lane FMU"):
-        LaneEngine(2).run_many(b)
+def test_servo_hydraulic_lanes_restart_among_others_as_native(lane_cache):
+    """The plant loaded by each lane's own specimen force (``restoring_force_<l>``),
+    lanes restarting from one model to the other: every summary the native one."""
+    a = mixed_systems(5)
+    servo = [Actuator(0.0, model="servo-hydraulic"), Actuator(0.002, model="servo-hydraulic",
+                                                              b1=430.0)]  # fmt: skip
+    systems = [a[0], replace(a[1], actuator=servo[0]), a[2], replace(a[3], actuator=servo[1]),
+               replace(a[4], actuator=servo[0])]  # fmt: skip
+    limits = [math.inf] * len(systems)
+    exacts = [
+        NativeEngine().run(s.with_actuator(Actuator()), record=True).history[0] for s in systems
+    ]
+    got = LaneEngine(2).run_many(systems, exacts, limits)
+    assert [r.summary for r in got] == native_runs(systems, limits, exacts)
 
 
 # ----------------------------------------------------------------------------- lanes == native
@@ -556,13 +565,19 @@ def test_pooled_searches_equal_sequential(lane_cache, prepared_runs, lanes):
 
 
 @pytest.mark.parametrize("block", [4096, 97])
-def test_lane_pool_records_the_exact_displacement(lane_cache, master_loop, monkeypatch, block):
-    """A job with ``record`` hands back x_0 … x_{n-1}: the native history[0], bit for bit,
-    also when its lane restarted in the middle of a block, next to jobs without."""
+def test_lane_pool_records_x_and_x_m(lane_cache, master_loop, monkeypatch, block):
+    """A job with ``record`` hands back x and x_m of steps 0 … n-1: the native history[:2],
+    bit for bit, also when its lane restarted in the middle of a block, next to jobs
+    without."""
     from rths.fmi import lanes as lane_master
 
     monkeypatch.setattr(lane_master._Blocks, "size", block)
-    systems = [s.with_actuator(Actuator()) for s in mixed_systems(5, seed=40)]
+    # recorded: an exact run, the servo-hydraulic plant and a delay (x_m not x)
+    actuators = [Actuator(), Actuator(), Actuator(0.0, "servo-hydraulic"), Actuator(),
+                 Actuator(0.003)]  # fmt: skip
+    systems = [
+        s.with_actuator(a) for s, a in zip(mixed_systems(5, seed=40), actuators, strict=True)
+    ]
     out = {}
     jobs = iter(range(5))
 
@@ -581,9 +596,9 @@ def test_lane_pool_records_the_exact_displacement(lane_cache, master_loop, monke
         if k % 2:
             assert out[k] == want.summary
             continue
-        summary, x = out[k]
+        summary, history = out[k]
         assert summary == want.summary
-        assert np.array_equal(x, want.history[0])
+        assert np.array_equal(history, want.history[:2])  # x, x_m
 
 
 def test_a_failing_fmi_call_is_reported_alike_by_both_loops(lane_cache, monkeypatch):

@@ -27,9 +27,8 @@ lanes holds, up to W worker processes run a lane pool each
 theirs, at most lanes + 2 in flight each; each task's rows come back to the
 calling process, which commits them (:func:`_lane_processes`).
 
-Tasks the lane FMUs cannot run fall back to the single-system FMU engine, one
-after another in this process (on W processes when W > 1): the servo-hydraulic actuator (its plant needs
-the specimen's force, which lanes do not carry) and user FMUs. Tasks with
+Tasks the lane FMUs cannot run (user FMUs) fall back to the single-system FMU
+engine, one after another in this process (on W processes when W > 1). Tasks with
 different time steps run in successive pool passes, one per dt.
 
 Results are identical to the single-system FMU engine and to the native
@@ -73,8 +72,8 @@ _SPARE_TASKS = 2
 
 
 def lane_capable(task: Task) -> bool:
-    """Whether the lane FMUs can run ``task`` (no servo-hydraulic plant, no user FMUs)."""
-    return not task.fmus and task.actuator.model != "servo-hydraulic"
+    """Whether the lane FMUs can run ``task`` (rths's own FMUs: no user FMUs)."""
+    return not task.fmus
 
 
 def lane_preflight(lanes: int, run: bool = True) -> None:
@@ -255,8 +254,8 @@ class _LaneClient:
             raise ticket.error
         summary, history = ticket.result
         summary = {name: summary[name] for name in SUMMARY_FIELDS}
-        # the exact run's x history (what a prepared run keeps); other rows are not kept
-        return RawRun(summary, None if history is None else history[np.newaxis, :])
+        # a recorded run's rows x, x_m (what an exact run and a J1 run read); no others
+        return RawRun(summary, history)
 
     # the rest of the Engine protocol: the task's exact and elastic runs, and any
     # pool it asks for, are this client's runs too

@@ -8,10 +8,12 @@ master :class:`LaneCosim` runs L :class:`~rths.simulation.system.System` s
 the Gauss-Seidel order of the single master::
 
     Structure-L (r_i, a_g,i of every lane)  -> x_{i+1}
-    Actuator-L  (x_{i+1})                   -> x_m,{i+1}
+    Actuator-L  (x_{i+1}, r_i)              -> x_m,{i+1}
     Specimen-L  (x_m,{i+1})                 -> r_{i+1}, z_{i+1}
 
-nine FMI calls per communication step whatever L. The steps are the shared
+ten FMI calls per communication step whatever L (the actuator's ``r_i``,
+``restoring_force_<l>``, is what a servo-hydraulic lane's plant is loaded by;
+the other actuator models ignore it). The steps are the shared
 step of :mod:`rths.fmi.steploop` (:func:`~rths.fmi.steploop.run_lanes`, compiled
 or interpreted, the same calls and the same commit and stability rule as one
 system's :func:`~rths.fmi.steploop.run_system`, lane by lane), so every lane
@@ -91,6 +93,9 @@ class LaneCosim:
         self._vr_s_x = s.refs(*names("displacement"))
         self._vr_a_in = a.refs(*names("command"))
         self._vr_a_out = a.refs(*names("measured_displacement"))
+        # the specimen's force at the start of the step (slot 1), read by servo-hydraulic
+        # lanes only: set for every lane, as the single master sets it (one table row)
+        self._vr_a_force = a.refs(*names("restoring_force"))
         self._vr_p_in = p.refs(*names("displacement"))
         self._vr_p_out = p.refs(*names("restoring_force", "hysteretic_state"))
         # the shared buffer, L values per slot: 0 a_g | 1 r | 2 z | 3 x | 4 x_m; the
@@ -126,12 +131,6 @@ class LaneCosim:
         L = self.lanes
         if not 1 <= len(systems) <= L:
             raise RthsInputError(f"{len(systems)} systems for {L} lanes (need 1 to {L})")
-        for s in systems:
-            if s.actuator.model == "servo-hydraulic":
-                raise RthsInputError(
-                    "the servo-hydraulic actuator has no lane FMU (its plant needs the "
-                    "specimen's force): run it on the fmu engine without lanes"
-                )
         per_lane = [fmu_parameters(s) for s in systems]
         per_lane += [per_lane[-1]] * (L - len(per_lane))
         dts = {p["structure"]["step_size"] for p in per_lane}
@@ -296,11 +295,6 @@ class LaneCosim:
 
     def _set_lane_parameters(self, lane: int, system: System) -> None:
         """Lane ``lane``'s parameters for ``system`` (only those that changed)."""
-        if system.actuator.model == "servo-hydraulic":
-            raise RthsInputError(
-                "the servo-hydraulic actuator has no lane FMU (its plant needs the "
-                "specimen's force): run it on the fmu engine without lanes"
-            )
         new = fmu_parameters(system)
         if new["structure"]["step_size"] != self.dt:
             raise RthsInputError(
@@ -349,6 +343,7 @@ class LaneCosim:
             (steploop.R_S_X, self._vr_s_x, 3),
             (steploop.R_A_IN, self._vr_a_in, 3),
             (steploop.R_A_OUT, self._vr_a_out, 4),
+            (steploop.R_A_FORCE, self._vr_a_force, 1),
             (steploop.R_P_IN, self._vr_p_in, 4),
             (steploop.R_P_OUT, self._vr_p_out, 1),
         ):
@@ -490,7 +485,7 @@ class _Blocks:
         # L strided writes); a step reads one value per lane, each lane's line stays cached
         self.ag = np.zeros((lanes, self.size))
         self.ex = np.zeros((lanes, self.size))
-        self.rec = np.zeros((lanes, self.size))
+        self.rec = np.zeros((2, lanes, self.size))  # x, x_m of every lane
         self.start = 0
         self.starts = starts  # the lane master's array, shared
 
@@ -508,24 +503,26 @@ class _Blocks:
         self.motions[lane] = motion
         self.exacts[lane] = exact
         self.starts[lane] = start
-        self.records[lane] = np.zeros(len(motion)) if record else None  # x_0 = 0: at rest
+        # x_0 = x_m,0 = 0: at rest
+        self.records[lane] = np.zeros((2, len(motion))) if record else None
         self._column(lane)
 
     def _keep(self, lane, history, rows):
-        """Steps [0, rows) of the block's recorded x into lane ``lane``'s history."""
+        """Steps [0, rows) of the block's recorded x, x_m into lane ``lane``'s history."""
         offset = self.start - int(self.starts[lane])
         lo = max(offset, 1)  # local step 0 is the rest state, not recorded
-        hi = min(offset + rows, len(history))
+        hi = min(offset + rows, history.shape[1])
         if lo < hi:
-            history[lo:hi] = self.rec[lane, lo - offset : hi - offset]
+            history[:, lo:hi] = self.rec[:, lane, lo - offset : hi - offset]
 
     def history(self, lane: int, i: int, steps: int):
-        """Lane ``lane``'s recorded x_0 … x_{steps-1} at global step ``i``, or None."""
+        """Lane ``lane``'s recorded rows x, x_m of steps 0 … steps-1 at global step ``i``
+        (the first two of :data:`rths.simulation.engine.HISTORY_ROWS`), or None."""
         history = self.records[lane]
         if history is None:
             return None
         self._keep(lane, history, i - self.start + 1)
-        return history[:steps]
+        return history[:, :steps]
 
     def _column(self, lane):
         offset = self.start - int(self.starts[lane])  # local step of row 0
