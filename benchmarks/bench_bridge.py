@@ -11,7 +11,7 @@ What is timed
 *lane FMUs*: ``LaneEngine(L).run_many`` of L Bouc-Wen systems (the systems
 of ``bench_lanes.py``), per lane and per step, through
 
-- *stock*: the lane FMUs as built (:func:`rths.fmi.lanes_build.ensure_lane_fmus`,
+- *stock*: the lane FMUs as built (:func:`rths.fmi.lanefmus.ensure_lane_fmus`,
   pythonfmu's binary);
 - *lists*: the bridge, with the lane slaves as they are (the list protocol);
 - *views*: the bridge with ``lane_buffers=True`` but the direct store
@@ -155,8 +155,8 @@ def do_step_costs(cosim, reps: int) -> dict | None:
 
 def fast_child(lanes: int, duration: float, reps: int) -> dict:
     """One L with the fast step as RTHS_FMI_FAST_STEP says, native in the same process."""
-    from rths.fmi.lanes import LaneEngine
-    from rths.simulation.engine import NativeEngine
+    from rths.fmi.lanemaster import LaneEngine
+    from rths.simulation.native import NativeEngine
 
     syst = systems(lanes, duration)
     n = len(syst[0].ground_acceleration)
@@ -221,9 +221,9 @@ def fast_table(lane_counts, duration: float, reps: int) -> None:
 
 def child(lanes: int, variant: str, duration: float, reps: int) -> dict:
     """One L, one variant (stock or bridged), with native in the same process."""
-    from rths.fmi.lanes import LaneEngine
-    from rths.fmi.lanes_build import ensure_lane_fmus
-    from rths.simulation.engine import NativeEngine
+    from rths.fmi.lanefmus import ensure_lane_fmus
+    from rths.fmi.lanemaster import LaneEngine
+    from rths.simulation.native import NativeEngine
 
     fmus = ensure_lane_fmus(lanes)
     if variant != "stock":
@@ -257,7 +257,7 @@ def child(lanes: int, variant: str, duration: float, reps: int) -> dict:
 def single_figures(duration: float, reps: int) -> dict:
     from rths.fmi.build import ensure_fmus
     from rths.fmi.engine import FmuEngine
-    from rths.simulation.engine import NativeEngine
+    from rths.simulation.native import NativeEngine
 
     stock = ensure_fmus()
     stock = {m: stock[m] for m in ("Structure", "Actuator", "Specimen")}

@@ -58,7 +58,7 @@ from rths.fmi import compiled  # noqa: E402
 from rths.fmi.engine import fmu_parameters, get_system  # noqa: E402
 from rths.fmi.master import CosimSystem  # noqa: E402
 from rths.physics.actuators import Actuator  # noqa: E402
-from rths.simulation.engine import NativeEngine  # noqa: E402
+from rths.simulation.native import NativeEngine  # noqa: E402
 
 DT = 1.0 / 1024.0
 SPECIMENS = ("linear", "none", "stiffness-significant")

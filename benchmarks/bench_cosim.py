@@ -54,7 +54,7 @@ import numpy as np
 from rths.fmi.engine import FmuEngine, fmu_parameters
 from rths.physics import boucwen
 from rths.physics.actuators import Actuator
-from rths.simulation.engine import NativeEngine
+from rths.simulation.native import NativeEngine
 from rths.simulation.system import ResolvedSpecimen, Structure, System
 
 DT = 1.0 / 1024.0

@@ -31,7 +31,7 @@ import argparse
 import os
 import time
 
-from rths.fmi.lanes import get_lane_system
+from rths.fmi.lanemaster import get_lane_system
 from rths.motions import fema_normalized, load_motion, resolve_suite
 from rths.paper.runs import _FIG1_DT
 from rths.simulation.run import Actuator, RunCase, Specimen, Structure, simulate_many

@@ -62,10 +62,10 @@ import time
 import numpy as np
 
 from rths.fmi.engine import FmuEngine
-from rths.fmi.lanes import LaneEngine
+from rths.fmi.lanemaster import LaneEngine
 from rths.physics import boucwen
 from rths.physics.actuators import Actuator
-from rths.simulation.engine import NativeEngine
+from rths.simulation.native import NativeEngine
 from rths.simulation.system import ResolvedSpecimen, Structure, System
 
 DT = 1.0 / 1024.0
@@ -111,7 +111,7 @@ def best(fn, reps: int) -> float:
 def lane_figures(lane_counts, duration, reps, native=True) -> dict:
     """us per run-step for each L: lanes (compiled and Python master loop), native,
     and the master's own cost with no-op FMI functions (both loops)."""
-    from rths.fmi import lanes as lane_master
+    from rths.fmi import lanemaster as lane_master
 
     noop = _noop_library()
     out = {}

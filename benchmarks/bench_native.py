@@ -9,8 +9,8 @@ Not a test: it asserts nothing about speed, it prints a table.
 What is timed
 -------------
 ``NativeEngine().run(system, x_exact, limit=...)``: one whole run of the
-numba kernel (:func:`rths.simulation.engine._run_kernel`) on the structure ``S``,
-specimen ``P`` and actuator ``A`` tuples of :func:`rths.simulation.engine.pack`, exactly
+numba kernel (:func:`rths.simulation.native._run_kernel`) on the structure ``S``,
+specimen ``P`` and actuator ``A`` tuples of :func:`rths.simulation.native.pack`, exactly
 as :meth:`rths.simulation.run.PreparedRun.run` calls it. The first call of the session (JIT compilation, or loading numba's
 on-disk cache) is made and discarded before any timing.
 
@@ -32,7 +32,7 @@ an exponential tail, PGA 3 m/s2).
 Each case is timed ``--reps`` times, native and C interleaved; the table gives
 the best and the median. ``C = native?`` gives the largest relative difference
 between the C and the native summaries (all fields of
-``rths.simulation.engine.SUMMARY_FIELDS``; peak displacement and MAX abs error vs. the exact
+``rths.simulation.native.SUMMARY_FIELDS``; peak displacement and MAX abs error vs. the exact
 run among them) and between their recorded histories (relative to each row's
 peak): like for like means ~1e-10 or better (0 = bit for bit). Printed, never
 asserted.
@@ -103,7 +103,7 @@ def synthetic_motion(duration: float = DURATION, dt: float = DT, seed: int = SEE
 def build_cases(ag: np.ndarray) -> list[dict]:
     """Pack every (specimen, delay) case; the exact run comes from :func:`rths.simulation.run.prepare`."""
     from rths.physics.actuators import Actuator
-    from rths.simulation.engine import pack
+    from rths.simulation.native import pack
     from rths.simulation.run import Specimen, Structure, prepare
 
     structure = Structure(FREQUENCY, DAMPING, MASS)
@@ -159,7 +159,7 @@ def _ptr(a: np.ndarray):
 
 
 class CEngine:
-    """The C loop behind the interface of :class:`rths.simulation.engine.NativeEngine`."""
+    """The C loop behind the interface of :class:`rths.simulation.native.NativeEngine`."""
 
     name = "C"
 
@@ -167,9 +167,9 @@ class CEngine:
         self.dll = dll
 
     def run(self, system, x_exact=None, record=False, limit=math.inf):
-        """Same arguments as :meth:`rths.simulation.engine.NativeEngine.run`; returns a RawRun."""
+        """Same arguments as :meth:`rths.simulation.native.NativeEngine.run`; returns a RawRun."""
         from rths.physics import actuators
-        from rths.simulation.engine import HISTORY_ROWS, SUMMARY_FIELDS, RawRun, pack
+        from rths.simulation.native import HISTORY_ROWS, SUMMARY_FIELDS, RawRun, pack
 
         rows = len(HISTORY_ROWS)
         ag = np.ascontiguousarray(system.ground_acceleration, dtype=np.float64)
@@ -306,7 +306,7 @@ def bench(cases, ag, native, c_engine, reps: int) -> list[dict]:
 def pure_python_worker(seconds: float) -> None:
     """Run inside the ``RTHS_PURE_PYTHON=1`` subprocess: print ns/step per case as JSON."""
     from rths.physics import _kernel
-    from rths.simulation.engine import NativeEngine
+    from rths.simulation.native import NativeEngine
 
     if not _kernel.PURE_PYTHON:
         raise SystemExit("pure-Python worker started without RTHS_PURE_PYTHON=1")
@@ -439,7 +439,7 @@ def main(argv=None) -> None:
         pure_python_worker(args.pure_python_worker)
         return
 
-    from rths.simulation.engine import NativeEngine
+    from rths.simulation.native import NativeEngine
 
     ag = synthetic_motion()
     cases = build_cases(ag)  # also the first (JIT / cache-load) call of the kernel

@@ -53,7 +53,7 @@ def _time(func, reps: int) -> list[float]:
 
 def native(ag: np.ndarray, reps: int) -> None:
     from rths.physics.actuators import Actuator
-    from rths.simulation.engine import NativeEngine
+    from rths.simulation.native import NativeEngine
     from rths.simulation.run import Specimen, Structure, prepare
 
     engine = NativeEngine()

@@ -28,7 +28,7 @@ from bench_cosim import DT, best_of, make_system, motion
 
 from rths.fmi.engine import FmuEngine
 from rths.physics.actuators import Actuator
-from rths.simulation.engine import NativeEngine
+from rths.simulation.native import NativeEngine
 from rths.simulation.system import ResolvedSpecimen, System
 
 

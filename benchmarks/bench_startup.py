@@ -142,7 +142,7 @@ try:
     wrap(fmu_engine.FmuEngine, "run", "runs")
 except ImportError:
     pass
-from rths.simulation import engine as native_engine
+from rths.simulation import native as native_engine
 wrap(native_engine.NativeEngine, "run", "runs")
 import contextlib, io
 out = io.StringIO()

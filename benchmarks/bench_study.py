@@ -10,7 +10,7 @@ the worker processes, the warm-up and writing the task files.
 Prints, for the native engine, the seconds and throughput with 1 and 2 workers
 (goal: <= 10 s on a 2-core machine) and the fitted lognormal law; then the FMU
 engine through lane pools (``--lanes``, default 64) with 1 and 2 worker
-processes (one lane pool each; :mod:`rths.batch.lanes`), its seconds, the ratio
+processes (one lane pool each; :mod:`rths.batch.lanepool`), its seconds, the ratio
 to the native engine with the most workers, and whether the rows are
 identical to the native engine's. Asserts nothing.
 
@@ -43,7 +43,7 @@ import numpy as np
 import pandas as pd
 
 from rths import stats
-from rths.batch.lanes import lane_plan
+from rths.batch.lanepool import lane_plan
 from rths.batch.orchestration import run_study
 from rths.batch.study import parse_study
 
@@ -205,7 +205,7 @@ def main() -> None:
             print(
                 f"  {w:>7} {pools:>9} {s:>8.2f} {len(tasks) / s:>8.2f} {s / s_native:>7.1f}x  {same}"
             )
-        print("  (pools: processes x lanes, rths.batch.lanes.lane_plan)")
+        print("  (pools: processes x lanes, rths.batch.lanepool.lane_plan)")
         print(f"  (/native: over the native engine with {w_native} workers, {s_native:.2f} s)")
         print("  " + _describe(df))
     load = os.getloadavg()

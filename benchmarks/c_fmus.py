@@ -6,7 +6,7 @@ headers fmpy ships (``fmpy/c-code``) and zips each into an FMU with the
 input and output names of rths' FMUs (docs/fmi.md): a
 :class:`rths.fmi.master.CosimSystem` runs them unchanged. Their physical
 parameters are the packed coefficient tuples of
-:func:`rths.simulation.engine.pack` (``packed_0`` ...), given by
+:func:`rths.simulation.native.pack` (``packed_0`` ...), given by
 :func:`c_parameters`, so they run on the native engine's coefficients.
 
 :func:`build_noop_library` compiles ``c/fmus/noop_fmi.c``: fmi2SetReal,
@@ -152,7 +152,7 @@ def build_c_fmus(workdir: str | os.PathLike) -> dict[str, Path]:
 
 def c_parameters(system) -> dict[str, dict[str, float]]:
     """The C FMUs' parameters of one :class:`rths.simulation.system.System`, by component."""
-    from rths.simulation.engine import pack
+    from rths.simulation.native import pack
 
     S, P, A = pack(system)
 

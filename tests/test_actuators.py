@@ -103,7 +103,7 @@ def test_bad_actuators_are_rejected(kwargs, needle):
 
 def test_native_batch_equals_single_runs(quake):
     from rths.physics import boucwen
-    from rths.simulation.engine import NativeEngine
+    from rths.simulation.native import NativeEngine
     from rths.simulation.system import ResolvedSpecimen, Structure, System
 
     w = 2 * math.pi * 2

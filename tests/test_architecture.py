@@ -136,7 +136,7 @@ def test_the_cycle_finder_finds_cycles():
 def test_the_graph_sees_imports_inside_functions_and_relative_ones():
     graph = import_graph()
     # a lazy import inside a function (rths.fmi.engine's lane pool)
-    assert "rths.fmi.lanes" in graph["rths.fmi.engine"]
+    assert "rths.fmi.lanemaster" in graph["rths.fmi.engine"]
     # relative imports resolved, `from . import x` counts the package too
     assert "rths.fmi.steploop" in graph["rths.fmi.master"]
     assert "rths.fmi" in graph["rths.fmi.master"]

@@ -627,7 +627,7 @@ def test_no_crash_at_exit_without_the_pythonfmu_workaround(bridged, tmp_path):
 # ----------------------------------------------------------------------------- lane FMUs
 @pytest.fixture(scope="module")
 def lane_sets(tmp_path_factory, library):
-    from rths.fmi.lanes_build import build_lane_fmus
+    from rths.fmi.lanefmus import build_lane_fmus
 
     tmp = tmp_path_factory.mktemp("lanes")
     stock = build_lane_fmus(4, dest=tmp / "stock")
@@ -658,8 +658,8 @@ _LANES = """
 import json, math, sys
 sys.path.insert(0, sys.argv[1])
 import test_bridge as t
-from rths.fmi.lanes import LaneEngine
-from rths.simulation.engine import NativeEngine
+from rths.fmi.lanemaster import LaneEngine
+from rths.simulation.native import NativeEngine
 fmus = dict(zip(("Structure", "Actuator", "Specimen"), sys.argv[3:6]))
 engine = LaneEngine(4, fmus=fmus)
 engine.system()  # instantiated: the slave modules are loaded

@@ -80,9 +80,9 @@ def test_native_tasks_go_one_by_one(study_file):
 
 def _lane_pools() -> list[int]:
     """In a worker: the lanes of the lane pools this process holds."""
-    from rths.fmi import lanes
+    from rths.fmi import lanemaster
 
-    return sorted(key[1] for key in lanes._SYSTEMS)
+    return sorted(key[1] for key in lanemaster._SYSTEMS)
 
 
 @pytest.mark.procs

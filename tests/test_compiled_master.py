@@ -24,7 +24,7 @@ from rths.fmi.instance import CosimError
 from rths.fmi.master import CosimSystem
 from rths.physics.actuators import Actuator
 from rths.physics.boucwen import PRESETS
-from rths.simulation.engine import HISTORY_ROWS, NativeEngine
+from rths.simulation.native import HISTORY_ROWS, NativeEngine
 from rths.simulation.run import Specimen
 from rths.simulation.system import ResolvedSpecimen, Structure, System
 

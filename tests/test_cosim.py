@@ -25,8 +25,8 @@ from rths.fmi.master import CosimSystem, jacobi_actuator, jacobi_loop_delay
 from rths.physics import actuators, boucwen, integrators
 from rths.physics.actuators import COMPENSATIONS, Actuator
 from rths.physics.boucwen import PRESETS
-from rths.simulation.engine import NativeEngine, pack
 from rths.simulation.engines import get_engine
+from rths.simulation.native import NativeEngine, pack
 from rths.simulation.run import Specimen, Structure, prepare
 from rths.simulation.system import ResolvedSpecimen, System
 

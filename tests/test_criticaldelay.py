@@ -20,7 +20,7 @@ from rths.simulation.criticaldelay import (
     find_critical_delays_many,
     stability_limit_delay,
 )
-from rths.simulation.engine import NativeEngine
+from rths.simulation.native import NativeEngine
 from rths.simulation.run import Specimen, Structure, prepare
 
 DT = 1.0 / 1024.0

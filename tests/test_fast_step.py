@@ -24,10 +24,10 @@ from test_bridge import build_pythonfmu
 from test_lanes import DT, mixed_systems, native_runs, restart_systems, system
 
 from rths.fmi import bridge
-from rths.fmi.lanes_build import ensure_lane_fmus
+from rths.fmi.lanefmus import ensure_lane_fmus
 from rths.physics import _kernel
 from rths.physics.actuators import Actuator, history_length, pack
-from rths.simulation.engine import NativeEngine
+from rths.simulation.native import NativeEngine
 
 MODELS = ("structure", "actuator", "specimen")
 
@@ -88,7 +88,7 @@ def test_fast_step_equals_native_and_the_python_path(lane_cache, monkeypatch, la
     more systems than lanes (restarts): the fast step, the Python path and the native
     engine give the same summaries bit for bit; with the fast step only the restart
     steps run Python."""
-    from rths.fmi.lanes import LaneEngine
+    from rths.fmi.lanemaster import LaneEngine
 
     systems, limits = _unstable_and_presets()
     exacts = [
@@ -116,7 +116,7 @@ def test_pool_restarts_and_growing_rings_fast_equal_python(lane_cache, monkeypat
     """Per-lane restarts through the pool (``run_jobs``), revived dead lanes, a
     restarted lane with a longer delay (a wider actuator ring, re-published to the
     fast step): fast step == Python path == native, bit for bit."""
-    from rths.fmi.lanes import LaneEngine, LaneJob
+    from rths.fmi.lanemaster import LaneEngine, LaneJob
 
     systems = restart_systems()
     limits = [1.0, 0.05, math.inf, 1.0, 0.5, math.inf, 0.3, 1.0, 1.0, 2.0, 1.0]
@@ -205,7 +205,7 @@ def test_uncommon_steps_decline_to_python_with_todays_messages(lane_cache, monke
 
 
 def test_fast_step_is_offered_only_when_compiled_and_wanted(lane_cache, monkeypatch):
-    from rths.fmi.lanes import LaneEngine
+    from rths.fmi.lanemaster import LaneEngine
 
     LaneEngine(2).system()
     module = sys.modules["rths_lanes_specimen_l2_fmu"]
@@ -225,7 +225,7 @@ def test_a_raising_lane_step_reports_status_2_and_fails_the_fmu(lane_cache):
     as on the Python path), and fmi_fast_step_failed fails the FMU with a message."""
     import numba
 
-    from rths.fmi.lanes import LaneEngine
+    from rths.fmi.lanemaster import LaneEngine
 
     LaneEngine(2).system()
     fss = sys.modules["rths_lanes_structure_l2_physics.fast_step_support"]
@@ -267,7 +267,7 @@ _PURE = """
 import math, sys
 sys.path.insert(0, sys.argv[1])
 import test_lanes as t
-from rths.fmi.lanes import LaneEngine
+from rths.fmi.lanemaster import LaneEngine
 systems = t.mixed_systems(3, seed=60)
 lim = [1.0, math.inf, 0.3]
 engine = LaneEngine(2)

@@ -23,8 +23,8 @@ from rths.cli import main as cli_main
 from rths.errors import RthsInputError
 from rths.fmi import build
 from rths.fmi.engine import FmuEngine
-from rths.fmi.lanes import LaneEngine
-from rths.fmi.lanes_build import build_lane_fmus, lane_fmu_name, require_lanes
+from rths.fmi.lanefmus import build_lane_fmus, lane_fmu_name, require_lanes
+from rths.fmi.lanemaster import LaneEngine
 from rths.physics.actuators import Actuator
 from rths.physics.boucwen import PRESETS
 from rths.simulation.criticaldelay import (
@@ -35,7 +35,7 @@ from rths.simulation.criticaldelay import (
     find_critical_delays,
     find_critical_delays_many,
 )
-from rths.simulation.engine import NativeEngine
+from rths.simulation.native import NativeEngine
 from rths.simulation.run import Specimen, Structure, prepare
 from rths.simulation.system import ResolvedSpecimen, System
 
@@ -70,7 +70,7 @@ def lane_cache(tmp_path_factory):
 def master_loop(request, monkeypatch):
     """The lane master's step loop: numba-compiled (calling the FMI functions by
     address) or the Python loop (ctypes calls); both must give the same bits."""
-    from rths.fmi import lanes as lane_master
+    from rths.fmi import lanemaster as lane_master
 
     compiled = request.param == "compiled"
     if compiled and not lane_master._compiled_default():
@@ -232,7 +232,7 @@ def test_lanes_equal_native_bit_for_bit(lane_cache, master_loop, monkeypatch, la
     """Presets, integrators, actuator models, compensators, record lengths: each lane is
     the native engine's run exactly, whatever shares the FMU call with it (also when
     the motions are fed in short blocks)."""
-    from rths.fmi import lanes as lane_master
+    from rths.fmi import lanemaster as lane_master
 
     monkeypatch.setattr(lane_master._Blocks, "size", block)
     systems = mixed_systems(9)
@@ -278,7 +278,7 @@ def test_more_systems_than_lanes_run_in_chunks(lane_cache):
 
 def _pool_jobs(systems, limits, exacts, order):
     """A lane pool's next_job over ``systems`` in ``order``; results by index."""
-    from rths.fmi.lanes import LaneJob
+    from rths.fmi.lanemaster import LaneJob
 
     out = {}
     queue = iter(order)
@@ -327,7 +327,7 @@ def test_lane_pool_restarts_equal_native_bit_for_bit(
     """Per-lane restart: a lane whose run ended restarts at once with the next system
     (its own clock, state, ring and parameters) while the others go on; every run
     equals the native engine's, bit for bit."""
-    from rths.fmi import lanes as lane_master
+    from rths.fmi import lanemaster as lane_master
 
     monkeypatch.setattr(lane_master._Blocks, "size", block)
     systems = restart_systems()
@@ -348,7 +348,7 @@ def test_lane_pool_restarts_equal_native_bit_for_bit(
 
 def test_lane_pool_picks_up_work_queued_by_finished_runs(lane_cache):
     """A job's done() may queue the next run (an ask/tell search): idle lanes take it."""
-    from rths.fmi.lanes import LaneJob, get_lane_system
+    from rths.fmi.lanemaster import LaneJob, get_lane_system
 
     systems = mixed_systems(5, seed=30)
     pending = [0]  # one run queued at a time, the next one when it finishes
@@ -376,7 +376,7 @@ def test_lanes_pure_python_inside_equal_native(lane_cache, tmp_path):
         "import sys, math\n"
         f"sys.path.insert(0, {os.path.dirname(__file__)!r})\n"
         "import test_lanes as t\n"
-        "from rths.fmi.lanes import LaneEngine\n"
+        "from rths.fmi.lanemaster import LaneEngine\n"
         "systems = t.mixed_systems(5, seed=8)\n"
         "lim = [1.0, math.inf, 0.3, 1.0, 1.0]\n"
         "got = [r.summary for r in LaneEngine(5).run_many(systems, limits=lim)]\n"
@@ -569,7 +569,7 @@ def test_lane_pool_records_x_and_x_m(lane_cache, master_loop, monkeypatch, block
     """A job with ``record`` hands back x and x_m of steps 0 … n-1: the native history[:2],
     bit for bit, also when its lane restarted in the middle of a block, next to jobs
     without."""
-    from rths.fmi import lanes as lane_master
+    from rths.fmi import lanemaster as lane_master
 
     monkeypatch.setattr(lane_master._Blocks, "size", block)
     # recorded: an exact run, the servo-hydraulic plant and a delay (x_m not x)
@@ -604,7 +604,7 @@ def test_lane_pool_records_x_and_x_m(lane_cache, master_loop, monkeypatch, block
 def test_a_failing_fmi_call_is_reported_alike_by_both_loops(lane_cache, monkeypatch):
     """An FMU refusing a step (here a communication step that is not its fixed step)
     stops either loop with the same CosimError: FMU, function, time."""
-    from rths.fmi import lanes as lane_master
+    from rths.fmi import lanemaster as lane_master
     from rths.fmi.instance import CosimError
 
     systems = mixed_systems(2, seed=7)

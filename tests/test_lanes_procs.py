@@ -24,7 +24,7 @@ import pandas as pd
 import pytest
 from test_lanes_study import _record
 
-from rths.batch import lanes as batch_lanes
+from rths.batch import lanepool as batch_lanes
 from rths.cli import main
 
 pytestmark = [pytest.mark.fmu, pytest.mark.procs]  # test tiers: tests/conftest.py

@@ -13,7 +13,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from rths.batch import lanes as batch_lanes
+from rths.batch import lanepool as batch_lanes
 from rths.batch.study import load_study
 from rths.cli import main
 from rths.errors import RthsInputError

@@ -30,14 +30,14 @@ import numpy as np
 import pytest
 from conftest import synthetic_motion
 
-from rths.fmi import lanes as lane_master
+from rths.fmi import lanemaster as lane_master
 from rths.fmi.engine import FmuEngine
-from rths.fmi.lanes_build import ensure_lane_fmus
+from rths.fmi.lanefmus import ensure_lane_fmus
 from rths.fmi.master import CosimSystem, jacobi_actuator
 from rths.physics import integrators
 from rths.physics.actuators import COMPENSATIONS, Actuator
 from rths.physics.boucwen import PRESETS
-from rths.simulation.engine import HISTORY_ROWS, SUMMARY_FIELDS, NativeEngine
+from rths.simulation.native import HISTORY_ROWS, SUMMARY_FIELDS, NativeEngine
 from rths.simulation.system import ResolvedSpecimen, Structure, System
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))

@@ -21,7 +21,7 @@ from rths.fmi.engine import fmu_parameters
 from rths.fmi.master import CosimSystem, jacobi_actuator
 from rths.physics import actuators
 from rths.physics.actuators import PLANT_PARAMETERS, Actuator
-from rths.simulation.engine import NativeEngine
+from rths.simulation.native import NativeEngine
 from rths.simulation.run import Specimen, Structure, prepare, simulate_acceleration
 
 DT = 1.0 / 1024.0

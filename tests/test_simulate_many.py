@@ -18,12 +18,12 @@ from conftest import synthetic_motion
 
 from rths.errors import RthsInputError
 from rths.fmi.engine import FmuEngine
-from rths.fmi.lanes import LaneEngine
+from rths.fmi.lanemaster import LaneEngine
 from rths.motions import Motion
 from rths.paper.figures import fig1
 from rths.physics.actuators import Actuator
-from rths.simulation.engine import NativeEngine
 from rths.simulation.engines import get_engine
+from rths.simulation.native import NativeEngine
 from rths.simulation.run import (
     RunCase,
     Specimen,

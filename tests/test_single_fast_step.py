@@ -31,7 +31,7 @@ from rths.fmi.instance import CosimError, FmuInstance
 from rths.physics import _kernel
 from rths.physics.actuators import Actuator
 from rths.physics.boucwen import PRESETS
-from rths.simulation.engine import NativeEngine
+from rths.simulation.native import NativeEngine
 from rths.simulation.system import ResolvedSpecimen, Structure, System
 
 DT = 1.0 / 1024.0
@@ -245,7 +245,7 @@ sys.path.insert(0, sys.argv[1])
 import test_single_fast_step as t
 from conftest import synthetic_motion
 from rths.fmi.engine import FmuEngine
-from rths.simulation.engine import NativeEngine
+from rths.simulation.native import NativeEngine
 ag = synthetic_motion(duration=1.0, dt=t.DT, seed=2, pga_g=0.3)
 cases = t._cases(ag)[:5]
 engine = FmuEngine()
@@ -293,7 +293,7 @@ def test_lane_actuators_carry_the_specimen_force(fast_paths, monkeypatch, fast):
     """Actuator-L2.fmu with a servo-hydraulic lane (its restoring_force_0 set each step)
     beside a pure-delay lane: each lane's x_m equals Actuator.fmu driven the same way,
     bit for bit, with the lanes' fast step on and off."""
-    from rths.fmi.lanes_build import ensure_lane_fmus
+    from rths.fmi.lanefmus import ensure_lane_fmus
 
     monkeypatch.setenv("RTHS_FMI_FAST_STEP", "1" if fast else "0")
     rng = np.random.default_rng(11)

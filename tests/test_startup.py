@@ -170,7 +170,7 @@ def test_a_second_process_loads_its_kernels_from_the_cache(engine, fmu_paths):
     assert [name for name, hit in loads if not hit] == []
     names = {name for name, _ in loads}
     if engine == "native":
-        assert names == {"rths.simulation.engine._run_kernel"}
+        assert names == {"rths.simulation.native._run_kernel"}
     else:
         assert not any(n.startswith(("rths.simulation.", "rths.physics.")) for n in names)
 

@@ -10,7 +10,7 @@ import pytest
 from rths.errors import RthsInputError
 from rths.physics import boucwen
 from rths.physics.actuators import Actuator
-from rths.simulation.engine import NativeEngine, pack
+from rths.simulation.native import NativeEngine, pack
 from rths.simulation.run import Specimen, prepare
 from rths.simulation.system import ResolvedSpecimen, Structure, System
 

@@ -2,7 +2,7 @@
  * rths_loop.c -- a plain C transcription of rths' native whole-run kernel.
  *
  * BENCHMARK-ONLY TWIN, written by hand, not generated and never used by rths:
- * the physics reference is src/rths/simulation/engine.py, the FMU
+ * the physics reference is src/rths/simulation/native.py, the FMU
  * co-simulation step is src/rths/fmi/steploop.py (one source, compiled or
  * interpreted). A change to either does not reach this file by itself; the
  * benchmarks that use it (bench_native.py, c_fmus.py) check its results

@@ -13,6 +13,8 @@
     one task, run in a worker (``run_task``), its error rows, the FMU preflight.
 ``local``
     this process, or a ``spawn`` process pool whose workers die with their parent.
+``lanepool``
+    a study's tasks through lane pools: the lane worker processes.
 ``cluster``
     a Dask distributed cluster (``--scheduler``).
 ``store``

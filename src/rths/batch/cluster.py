@@ -7,7 +7,7 @@ them, so the workers need no shared file system.
 
 Tasks go to the cluster in *batches* (:func:`dask_batches`): on the ``fmu``
 engine with lanes L > 1, each batch of lane tasks runs in its worker through
-that process's lane pool (:func:`rths.batch.lanes.run_tasks_lanes`, the
+that process's lane pool (:func:`rths.batch.lanepool.run_tasks_lanes`, the
 local lane workers' code; the pool's lane FMUs are loaded and compiled once
 per worker process and pool size, and their build is cached on disk by
 content, so workers on one machine share it); other tasks go one per batch
@@ -31,7 +31,7 @@ from typing import Any, NamedTuple
 from urllib.parse import urlsplit
 
 from ..errors import RthsInputError
-from .lanes import _record_seconds, lane_capable, lane_preflight, run_tasks_lanes
+from .lanepool import _record_seconds, lane_capable, lane_preflight, run_tasks_lanes
 from .local import _QUEUE_PER_WORKER
 from .study import Task
 from .tasks import error_rows, run_task
@@ -139,7 +139,7 @@ def dask_batches(tasks: list[Task], lanes: int, slots: int) -> list[Batch]:
     """How ``tasks`` go to a Dask cluster of ``slots`` worker threads.
 
     On the ``fmu`` engine with ``lanes`` L > 1, the lane tasks
-    (:func:`rths.batch.lanes.lane_capable`) of each dt make batches for a lane
+    (:func:`rths.batch.lanepool.lane_capable`) of each dt make batches for a lane
     pool of P = min(L, ⌈n / slots⌉) lanes: at least min(slots, n) batches (a
     small study keeps every worker busy), each of at most
     :data:`_BATCH_POOLS` × P tasks (memory and the work a killed worker loses
@@ -179,7 +179,7 @@ def run_batch(batch: Batch, outbox: str | None = None, tag: str = "") -> list[li
     """In a Dask worker: the rows of each task of ``batch``, in its order.
 
     Lane batches run through this process's lane pool (cached by
-    :func:`rths.fmi.lanes.get_lane_system`, built at its first use), exactly
+    :func:`rths.fmi.lanemaster.get_lane_system`, built at its first use), exactly
     as a local lane worker runs them. With ``outbox`` (the name of a
     ``distributed.Queue``), each task's rows are also sent there as it ends
     (:func:`_send`), so that the study commits them before the batch ends.

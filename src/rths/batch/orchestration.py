@@ -48,9 +48,9 @@ Execution
   handshake included, has a deadline (:data:`DASK_CONNECT_TIMEOUT_S`;
   :mod:`rths.batch.cluster`).
 * ``engine = "fmu"`` with lanes L > 1 (no ``scheduler``): the tasks' runs go
-  through lane pools (:mod:`rths.batch.lanes`): one in this process with
+  through lane pools (:mod:`rths.batch.lanepool`): one in this process with
   ``workers == 1`` or tasks that fit in one pool, else one in each of up to
-  ``workers`` spawn processes (:func:`~rths.batch.lanes.lane_plan`), fed tasks
+  ``workers`` spawn processes (:func:`~rths.batch.lanepool.lane_plan`), fed tasks
   longest record first as they finish theirs (at most L + 2 each in flight).
   A lane worker that dies gives its tasks in flight error rows; the others
   run on the processes left (an error if none is left).
@@ -100,7 +100,7 @@ from .cluster import (
     dask_batches,
     dask_preflight,
 )
-from .lanes import lane_capable, lane_plan, lane_preflight, resolve_lanes, run_tasks_lanes
+from .lanepool import lane_capable, lane_plan, lane_preflight, resolve_lanes, run_tasks_lanes
 from .local import _pool, _serial
 from .schema import results_schema
 from .store import (
@@ -220,11 +220,11 @@ def run_study(
         :data:`DASK_CONNECT_TIMEOUT_S`).
     lanes : int, optional
         Systems per lane FMU call on the ``fmu`` engine (overrides the study's
-        ``lanes``; :func:`rths.batch.lanes.resolve_lanes`). With L > 1 and no
-        ``scheduler``, the tasks run through lane pools (:mod:`rths.batch.lanes`):
+        ``lanes``; :func:`rths.batch.lanepool.resolve_lanes`). With L > 1 and no
+        ``scheduler``, the tasks run through lane pools (:mod:`rths.batch.lanepool`):
         one in this process with ``workers == 1`` or tasks that fit in one pool,
         else one in each of up to ``workers`` processes
-        (:func:`rths.batch.lanes.lane_plan`);
+        (:func:`rths.batch.lanepool.lane_plan`);
         1 runs them one by one on the single-system FMUs. With ``scheduler``,
         the lane tasks go to the Dask workers in batches, each run through its
         worker's lane pool (:func:`rths.batch.cluster.dask_batches`).

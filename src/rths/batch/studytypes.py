@@ -457,7 +457,7 @@ class Study:
     mass: float = DEFAULT_MASS
     fmus: tuple[UserFmu, ...] = ()
     #: systems per lane FMU call on the fmu engine (None: the default,
-    #: :func:`rths.batch.lanes.resolve_lanes`); 1 = the single-system FMUs
+    #: :func:`rths.batch.lanepool.resolve_lanes`); 1 = the single-system FMUs
     lanes: int | None = None
     #: whether the file says ``engine`` (else :attr:`engine` is the API's default,
     #: native, and ``rths study`` chooses its own: :data:`rths.cli.study.DEFAULT_ENGINE`)

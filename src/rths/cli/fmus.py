@@ -104,7 +104,7 @@ def run_build(args: argparse.Namespace) -> int:
     lanes = require_count("--lanes", args.lanes, MAX_LANES, LANES_WHY)
     build_set = build_fmus
     if lanes != 1:
-        from ..fmi.lanes_build import build_lane_fmus, lanes_source_hash
+        from ..fmi.lanefmus import build_lane_fmus, lanes_source_hash
 
         source_hash = lanes_source_hash  # noqa: F811 - the lane FMUs' own digest
 

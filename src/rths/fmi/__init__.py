@@ -12,4 +12,8 @@
     the co-simulation master: the step loop, Jacobi / Gauss-Seidel coupling.
 ``engine``
     the FMU engine behind ``engine="fmu"``: System -> FMU parameters.
+``lanefmus``
+    building (and caching) the lane FMUs: L systems per FMU instance.
+``lanemaster``
+    the lane master: ``LaneCosim`` (jobs, restarts) and ``LaneEngine``.
 """

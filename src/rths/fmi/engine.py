@@ -17,8 +17,8 @@ import numpy as np
 
 from ..errors import DEFAULT_FMU_LANES, LANES_WHY, MAX_LANES, RthsInputError, require_count
 from ..physics.actuators import Actuator
-from ..simulation.engine import HISTORY_ROWS, SUMMARY_FIELDS, RawRun
 from ..simulation.jobs import Job, drain, run_one_by_one
+from ..simulation.native import HISTORY_ROWS, SUMMARY_FIELDS, RawRun
 from ..simulation.system import System
 from . import build
 from .master import GAUSS_SEIDEL, CosimSystem, coupling_name
@@ -142,7 +142,7 @@ def get_system(
 
 
 class FmuEngine:
-    """The co-simulation engine: same interface and meaning as :class:`rths.simulation.engine.NativeEngine`.
+    """The co-simulation engine: same interface and meaning as :class:`rths.simulation.native.NativeEngine`.
 
     Parameters
     ----------
@@ -231,7 +231,7 @@ class FmuEngine:
         """A pool of :meth:`pool_lanes` lanes over ``next_job()``'s jobs; yields ``outbox``.
 
         With lane FMUs (:meth:`lane_capable`, even for ``lanes`` = 1): the lane
-        FMUs' pool (:meth:`rths.fmi.lanes.LaneCosim.iter_jobs`: a lane restarts
+        FMUs' pool (:meth:`rths.fmi.lanemaster.LaneCosim.iter_jobs`: a lane restarts
         with the next job as soon as its run ends; summaries bit for bit the
         native engine's, the servo-hydraulic plant's too). Without:
         :meth:`run` of each job in turn.
@@ -239,7 +239,7 @@ class FmuEngine:
         n = self.pool_lanes(lanes)
         if not self.lane_capable():
             return run_one_by_one(self, next_job, outbox)
-        from .lanes import get_lane_system  # lazy: the lane FMUs only for a pool
+        from .lanemaster import get_lane_system  # lazy: the lane FMUs only for a pool
 
         return get_lane_system(n).iter_jobs(next_job, outbox)
 
@@ -254,7 +254,7 @@ class FmuEngine:
         record: bool = False,
         limit: float = math.inf,
     ) -> RawRun:
-        """Run one system (see :meth:`rths.simulation.engine.NativeEngine.run`)."""
+        """Run one system (see :meth:`rths.simulation.native.NativeEngine.run`)."""
         ag = system.ground_acceleration
         if ag is None:
             raise RthsInputError("the system has no ground motion to run")

@@ -19,7 +19,7 @@ Coupling
     a_g,{i+1} from the motion array (or GroundMotion.fmu)
 
 This is the native engine's step order: with zero actuator delay the
-co-simulation is the monolithic solution and equals :class:`rths.simulation.engine.NativeEngine`
+co-simulation is the monolithic solution and equals :class:`rths.simulation.native.NativeEngine`
 to round-off; the only delay in the loop is the actuator's.
 
 An actuator FMU with an input ``restoring_force`` (the servo-hydraulic plant)

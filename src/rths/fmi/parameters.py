@@ -1,7 +1,7 @@
 """The one place a :class:`~rths.simulation.system.System` becomes FMU parameters.
 
 Shared by the single-system FMU engine (:mod:`rths.fmi.engine`), the lane
-master (:mod:`rths.fmi.lanes`) and the SSP export (:mod:`rths.fmi.ssp`);
+master (:mod:`rths.fmi.lanemaster`) and the SSP export (:mod:`rths.fmi.ssp`);
 a module of its own so that the lane master and the engine, which runs its
 lane pools, do not import each other.
 """
@@ -17,7 +17,7 @@ def fmu_parameters(system: System) -> dict[str, dict[str, float | str]]:
     """FMU parameters, by component, of one :class:`~rths.simulation.system.System`.
 
     The one place a system becomes FMU parameters. Every value is the very
-    value the native engine packs (:func:`rths.simulation.engine.pack`), and each FMU
+    value the native engine packs (:func:`rths.simulation.native.pack`), and each FMU
     packs its parameters with the same ``pack`` function, so the FMUs run
     with the native engine's coefficients bit for bit: the Structure FMU gets
     f, zeta, m, the integrator and dt; the Actuator FMU the actuator and dt;

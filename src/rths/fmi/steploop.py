@@ -2,8 +2,8 @@
 
 Every master of rths steps its FMUs here: :class:`rths.fmi.master.CosimSystem`
 (one system, Gauss-Seidel or Jacobi, :func:`run_system`) and
-:class:`rths.fmi.lanes.LaneCosim` (L systems per lane FMU, a lane pool,
-:func:`run_lanes`). The native kernel (:mod:`rths.simulation.engine`) stays
+:class:`rths.fmi.lanemaster.LaneCosim` (L systems per lane FMU, a lane pool,
+:func:`run_lanes`). The native kernel (:mod:`rths.simulation.native`) stays
 the physics reference the FMU runs equal bit for bit.
 
 One source, two ways to run it

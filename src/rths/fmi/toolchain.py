@@ -2,7 +2,7 @@
 
 :func:`cache_root` is the FMU cache, :func:`find_c_compiler` the C compiler
 and :func:`fmi2_headers` fmpy's FMI 2.0 headers, shared by the FMU builds
-(:mod:`rths.fmi.build`, :mod:`rths.fmi.lanes_build`) and the FMI export layer
+(:mod:`rths.fmi.build`, :mod:`rths.fmi.lanefmus`) and the FMI export layer
 (:mod:`rths.fmi.bridge`), which therefore do not import each other both ways.
 """
 

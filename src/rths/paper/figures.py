@@ -39,7 +39,7 @@ def fig1(
 
     On the ``fmu`` engine the ranking runs go through one lane pool of
     ``lanes`` lanes (:func:`rths.simulation.run.simulate_many`; default
-    :data:`rths.batch.lanes.DEFAULT_FMU_LANES`, 1: the single-system FMUs);
+    :data:`rths.batch.lanepool.DEFAULT_FMU_LANES`, 1: the single-system FMUs);
     the two drawn runs, which need every history column, through the
     single-system FMUs. ``fig1.json`` is the same on every engine.
     """

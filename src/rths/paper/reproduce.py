@@ -229,7 +229,7 @@ def reproduce(
         Local worker processes per study (default ``os.cpu_count()``).
     lanes : int, optional
         Systems per lane FMU call for the studies and Fig. 1's runs on the ``fmu``
-        engine (default :data:`rths.batch.lanes.DEFAULT_FMU_LANES`; 1: the single-system
+        engine (default :data:`rths.batch.lanepool.DEFAULT_FMU_LANES`; 1: the single-system
         FMUs; :func:`rths.batch.orchestration.run_study`).
     studies : str or Path, optional
         Directory of the ``paper-*.toml`` files (default :func:`studies_dir`).
@@ -250,7 +250,7 @@ def reproduce(
     """
     check_engine(engine, "--engine")
     if lanes is not None:
-        from ..batch.lanes import resolve_lanes
+        from ..batch.lanepool import resolve_lanes
 
         resolve_lanes(None, lanes, engine)  # a bad --lanes before hours of studies
     if workers is not None:

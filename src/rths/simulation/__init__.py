@@ -6,7 +6,7 @@
 ``run``
     :func:`~rths.simulation.run.prepare`, :func:`~rths.simulation.run.simulate`,
     ``PreparedRun``, ``RunSummary``: the user API of one run.
-``engine``
+``native``
     the native (numba) engine.
 ``engines``
     the one registry of engine names (``native``, ``fmu``).

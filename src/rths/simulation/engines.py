@@ -13,16 +13,16 @@ from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING, Protocol
 
 from ..errors import RthsInputError
-from .engine import NativeEngine  # lazy: numba compiles the kernels on first use
+from .native import NativeEngine  # lazy: numba compiles the kernels on first use
 
 if TYPE_CHECKING:
     import numpy as np
 
-    from .engine import RawRun
     from .jobs import Job
+    from .native import RawRun
     from .system import System
 
-#: The numba-compiled kernels in one loop (:class:`rths.simulation.engine.NativeEngine`).
+#: The numba-compiled kernels in one loop (:class:`rths.simulation.native.NativeEngine`).
 NATIVE = "native"
 #: The FMI co-simulation of the three FMUs (:class:`rths.fmi.engine.FmuEngine`).
 FMU = "fmu"

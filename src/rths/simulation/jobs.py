@@ -4,11 +4,11 @@ A *job* is one run (a :class:`~rths.simulation.system.System` with its
 reference and divergence limit) and what to call when it ends. Callers that
 make many runs (:func:`rths.simulation.run.simulate_many`, the critical-delay
 searches of :func:`rths.simulation.criticaldelay.find_critical_delays_many`,
-a study's tasks in :mod:`rths.batch.lanes`) hand their runs to an engine as
+a study's tasks in :mod:`rths.batch.lanepool`) hand their runs to an engine as
 jobs through ``next_job()``: the native engine (and any engine without lanes)
 runs them one after another (:func:`run_one_by_one`), the FMU engine through
 a lane pool of rths's lane FMUs, where a lane whose run ended takes the next
-job at once (:mod:`rths.fmi.lanes`). :class:`JobQueue` is the queue they
+job at once (:mod:`rths.fmi.lanemaster`). :class:`JobQueue` is the queue they
 share: the most work left first.
 """
 
@@ -38,11 +38,11 @@ class Job(NamedTuple):
         |x| [m] beyond which the run is unstable and stopped.
     done : callable
         ``done(summary)`` when the run ends (the summary holds at least the
-        fields of :data:`rths.simulation.engine.SUMMARY_FIELDS`), or
+        fields of :data:`rths.simulation.native.SUMMARY_FIELDS`), or
         ``done(summary, history)`` when ``record``: ``history[0]`` the
         displacement x_0 ... x_{n-1} [m], ``history[1]`` the measured
         displacement [m] (the first two rows of
-        :data:`rths.simulation.engine.HISTORY_ROWS`). It may queue more jobs.
+        :data:`rths.simulation.native.HISTORY_ROWS`). It may queue more jobs.
     record : bool
         Hand the x and x_m histories to ``done``.
     """
@@ -94,7 +94,7 @@ def run_one_by_one(engine, next_job: Callable[[], Job | None], outbox: list) -> 
     """A pool of one run at a time: ``engine.run`` of every job ``next_job()`` gives.
 
     A generator: after each job's ``done``, it yields what ``done`` put in
-    ``outbox`` (the protocol of :meth:`rths.fmi.lanes.LaneCosim.iter_jobs`).
+    ``outbox`` (the protocol of :meth:`rths.fmi.lanemaster.LaneCosim.iter_jobs`).
     """
     while (job := next_job()) is not None:
         raw = engine.run(job.system, x_exact=job.x_exact, record=job.record, limit=job.limit)

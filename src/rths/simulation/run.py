@@ -26,9 +26,9 @@ from ..errors import RthsInputError, require_positive
 from ..motions import MAX_PGA_G, G
 from ..physics import boucwen, integrators
 from ..physics.actuators import Actuator
-from .engine import SUMMARY_FIELDS, NativeEngine, RawRun
 from .engines import Engine, get_engine
 from .jobs import Job, JobQueue
+from .native import SUMMARY_FIELDS, NativeEngine, RawRun
 from .system import ResolvedSpecimen, Structure, System
 
 #: A run whose displacement exceeds this multiple of max(exact peak, u_y) is

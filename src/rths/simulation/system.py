@@ -8,7 +8,7 @@ strength ratio has been turned into u_y by an elastic run), the actuator,
 the integrator, the time step and the ground motion. Both engines take it:
 
 * the native engine packs it into the flat tuples its compiled kernels read,
-  in one place (:func:`rths.simulation.engine.pack`);
+  in one place (:func:`rths.simulation.native.pack`);
 * the FMU engine maps it forward to FMU parameters, in one place
   (:func:`rths.fmi.engine.fmu_parameters`); each FMU's own ``pack`` of those
   parameters gives the very tuples of the native engine, bit for bit (the

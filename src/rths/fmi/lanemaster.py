@@ -1,7 +1,7 @@
 """Lane co-simulation: L independent RTHS systems through one set of lane FMUs.
 
 The lane FMUs (``Structure-L<L>.fmu``, ``Actuator-L<L>.fmu``,
-``Specimen-L<L>.fmu``, :mod:`rths.fmi.lanes_build`) each carry L
+``Specimen-L<L>.fmu``, :mod:`rths.fmi.lanefmus`) each carry L
 independent substructures; one FMI call moves the values of every lane. The
 master :class:`LaneCosim` runs L :class:`~rths.simulation.system.System` s
 (different motions, record lengths, structures, specimens, actuators) in
@@ -44,12 +44,12 @@ import numpy as np
 
 from ..errors import RthsInputError
 from ..physics import _kernel
-from ..simulation.engine import SUMMARY_FIELDS, RawRun
 from ..simulation.jobs import Job, JobQueue, drain
+from ..simulation.native import SUMMARY_FIELDS, RawRun
 from ..simulation.system import System
 from . import steploop
 from .instance import CosimError, FmuInstance
-from .lanes_build import ensure_lane_fmus, require_lanes
+from .lanefmus import ensure_lane_fmus, require_lanes
 from .parameters import fmu_parameters
 
 _F64 = ctypes.c_double
@@ -175,7 +175,7 @@ class LaneCosim:
         -------
         list of dict
             Per lane, the native engine's summary fields
-            (:data:`rths.simulation.engine.SUMMARY_FIELDS`): peaks [m], [N],
+            (:data:`rths.simulation.native.SUMMARY_FIELDS`): peaks [m], [N],
             error sums [m], [m2]; ``peak_hysteretic`` and ``energy_state`` in
             the kernels' model units, read as such from the lane Specimen
             (``hysteretic_state_l``, ``energy_state_l``), so no unit round trip
@@ -517,7 +517,7 @@ class _Blocks:
 
     def history(self, lane: int, i: int, steps: int):
         """Lane ``lane``'s recorded rows x, x_m of steps 0 … steps-1 at global step ``i``
-        (the first two of :data:`rths.simulation.engine.HISTORY_ROWS`), or None."""
+        (the first two of :data:`rths.simulation.native.HISTORY_ROWS`), or None."""
         history = self.records[lane]
         if history is None:
             return None

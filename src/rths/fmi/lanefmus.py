@@ -1,6 +1,6 @@
 """Build the lane FMUs: ``Structure-L<L>.fmu``, ``Actuator-L<L>.fmu``, ``Specimen-L<L>.fmu``.
 
-A lane FMU carries L independent systems (see :mod:`rths.fmi.lanes`). Its
+A lane FMU carries L independent systems (see :mod:`rths.fmi.lanemaster`). Its
 slave script is a copy of ``slaves/rths_lanes_<name>_fmu.py`` named
 ``rths_lanes_<name>_l<L>_fmu.py`` and its kernels are the package
 ``rths_lanes_<name>_l<L>_physics``: every (model, L) has globally unique

@@ -2,7 +2,7 @@
 
 With ``engine = "fmu"`` and ``lanes = L > 1`` (the study file, or ``--lanes``
 of ``rths study`` / ``rths reproduce``), a study's tasks run through one set
-of lane FMUs (:class:`rths.fmi.lanes.LaneCosim`) as a *lane pool*: every run
+of lane FMUs (:class:`rths.fmi.lanemaster.LaneCosim`) as a *lane pool*: every run
 a task makes (its exact run, the critical-delay search's runs, the probes) is
 a job for the pool, and a lane whose run ended restarts at once with the next
 job of any task (``restart_<l>``), so the L lanes stay busy whatever the
@@ -53,8 +53,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import DEFAULT_FMU_LANES, LANES_WHY, MAX_LANES, RthsInputError, require_count
-from ..simulation.engine import SUMMARY_FIELDS, RawRun
 from ..simulation.jobs import Job, JobQueue, drain, run_one_by_one
+from ..simulation.native import SUMMARY_FIELDS, RawRun
 from . import tasks as _tasks
 from .study import Task
 
@@ -94,7 +94,7 @@ def lane_preflight(lanes: int, run: bool = True) -> None:
         The lane FMUs cannot be built, loaded or run.
     """
     from ..fmi.engine import FmuEngine  # lazy: the FMI master only with FMUs
-    from ..fmi.lanes_build import ensure_lane_fmus
+    from ..fmi.lanefmus import ensure_lane_fmus
     from ..physics.actuators import Actuator
     from ..simulation.run import Specimen, Structure, prepare
 
