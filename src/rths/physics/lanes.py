@@ -1,6 +1,6 @@
 """Lane loops: L independent systems advanced by the very same per-step kernels.
 
-A lane FMU (``Structure-L64.fmu``, ...; :mod:`rths.fmi.lanes`) carries L
+A lane FMU (``Structure-L64.fmu``, ...; :mod:`rths.fmi.lanemaster`) carries L
 independent substructures. Its ``doStep`` calls one of the loops below, which
 run the single-system kernels (:func:`~rths.physics.integrators.structure_predict`,
 :func:`~rths.physics.actuators.actuator_step`,

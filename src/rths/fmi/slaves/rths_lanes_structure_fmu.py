@@ -10,7 +10,7 @@ becomes non-finite stops (its ``displacement`` is NaN, its ``acceleration``
 shows the culprit); the other lanes go on and the step succeeds.
 
 Built as ``rths_lanes_structure_l<L>_fmu.py`` next to the package
-``rths_lanes_structure_l<L>_physics`` (:func:`rths.fmi.lanes_build.build_lane_fmus`).
+``rths_lanes_structure_l<L>_physics`` (:func:`rths.fmi.lanefmus.build_lane_fmus`).
 """
 
 from __future__ import annotations
