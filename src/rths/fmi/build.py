@@ -167,18 +167,29 @@ def _slave_sources() -> dict[str, bytes]:
     return files
 
 
-def source_hash() -> str:
-    """Digest of the FMUs' sources and build environment (16 hex digits)."""
+def sources_digest(tag: str, files: Mapping[str, bytes]) -> str:
+    """Digest of an FMU set's ``files`` and build environment (16 hex digits).
+
+    The one cache key of rths's FMU sets (:func:`source_hash`, the lane FMUs'
+    :func:`rths.fmi.lanefmus.lanes_source_hash`): ``tag`` (the set's build
+    format), pythonfmu's and Python's versions, every file's name and content,
+    and the export layer, so that a bridged and a stock set never share a
+    directory.
+    """
     import pythonfmu  # lazy: pythonfmu (~20 ms) only to hash or build
 
     digest = hashlib.sha256()
-    digest.update(f"format={BUILD_FORMAT};pythonfmu={pythonfmu.__version__};".encode())
+    digest.update(f"{tag};pythonfmu={pythonfmu.__version__};".encode())
     digest.update(f"python={sys.version_info[0]}.{sys.version_info[1]};".encode())
-    for name, content in sorted(_slave_sources().items()):
+    for name, content in sorted(files.items()):
         digest.update(name.encode() + b"\0" + hashlib.sha256(content).digest())
-    # a bridged and a stock set never share a directory
     digest.update(f"bridge={bridge_key()};".encode())
     return digest.hexdigest()[:16]
+
+
+def source_hash() -> str:
+    """Digest of the FMUs' sources and build environment (16 hex digits)."""
+    return sources_digest(f"format={BUILD_FORMAT}", _slave_sources())
 
 
 def bridge_wanted() -> bool:

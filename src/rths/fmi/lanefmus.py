@@ -15,10 +15,8 @@ single FMUs' rules (atomic, keyed by the sources and the build environment).
 
 from __future__ import annotations
 
-import hashlib
 import os
 import shutil
-import sys
 import tempfile
 from pathlib import Path
 
@@ -73,16 +71,7 @@ def _sources() -> dict[str, bytes]:
 
 def lanes_source_hash() -> str:
     """Digest of the lane FMUs' sources and build environment (16 hex digits)."""
-    import pythonfmu
-
-    digest = hashlib.sha256()
-    digest.update(f"lanes={LANES_BUILD_FORMAT};pythonfmu={pythonfmu.__version__};".encode())
-    digest.update(f"python={sys.version_info[0]}.{sys.version_info[1]};".encode())
-    for name, content in sorted(_sources().items()):
-        digest.update(name.encode() + b"\0" + hashlib.sha256(content).digest())
-    # a bridged and a stock set never share a directory
-    digest.update(f"bridge={build.bridge_key()};".encode())
-    return digest.hexdigest()[:16]
+    return build.sources_digest(f"lanes={LANES_BUILD_FORMAT}", _sources())
 
 
 def _build_lane_fmu(model: str, lanes: int, out: Path) -> Path:
