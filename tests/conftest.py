@@ -14,6 +14,7 @@ from __future__ import annotations
 import multiprocessing.process
 import os
 import subprocess
+import sys
 import zipfile
 from pathlib import Path
 
@@ -185,6 +186,20 @@ def edit_fmu(src: Path, dst: Path, edit) -> Path:
                 data = edit(data.decode("utf-8")).encode("utf-8")
             zo.writestr(item, data)
     return dst
+
+
+def script_output(
+    path: Path, source: str, *args: str, env: dict | None = None, timeout: float = 600
+) -> str:
+    """Write ``source`` to ``path``, run it in a fresh interpreter with ``args`` (and
+    ``env``, default this process's), assert it exits 0, and return its last stdout line."""
+    path.write_text(source, encoding="utf-8")
+    done = subprocess.run(
+        [sys.executable, str(path), *args], env=env, capture_output=True, text=True,
+        timeout=timeout,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    return done.stdout.strip().splitlines()[-1]
 
 
 def refused_in_one_line(capsys, argv: list[str], *parts: str) -> str:

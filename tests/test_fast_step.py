@@ -14,12 +14,11 @@ import ctypes
 import importlib
 import math
 import os
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
-from conftest import synthetic_motion
+from conftest import script_output, synthetic_motion
 from test_bridge import build_pythonfmu
 from test_lanes import DT, mixed_systems, native_runs, restart_systems, system
 
@@ -279,37 +278,18 @@ print(got == t.native_runs(systems, lim), slave.fmi_fast_step())
 
 
 def test_pure_python_lanes_have_no_fast_step_and_still_work(lane_cache, tmp_path):
-    script = tmp_path / "pure.py"
-    script.write_text(_PURE, encoding="utf-8")
     env = dict(os.environ, RTHS_PURE_PYTHON="1")
-    done = subprocess.run(
-        [sys.executable, str(script), os.path.dirname(__file__)],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert done.returncode == 0, done.stderr[-2000:]
-    assert done.stdout.strip().splitlines()[-1] == "True None"
+    last = script_output(tmp_path / "pure.py", _PURE, os.path.dirname(__file__), env=env)
+    assert last == "True None"
 
 
 def test_lanes_on_pythonfmus_binary_run_with_numba(lane_cache, tmp_path):
     """Lane FMUs with pythonfmu's own binary (what a machine without a C compiler gets):
     they instantiate (pythonfmu runs a slave script's source a second time, where a
     numba function cached on disk cannot be made) and equal the native engine."""
-    script = tmp_path / "stock.py"
-    script.write_text(_PURE, encoding="utf-8")
     env = dict(os.environ, RTHS_FMI_BRIDGE="0")
     env.pop("RTHS_PURE_PYTHON", None)
-    done = subprocess.run(
-        [sys.executable, str(script), os.path.dirname(__file__)],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert done.returncode == 0, done.stderr[-2000:]
-    last = done.stdout.strip().splitlines()[-1]
+    last = script_output(tmp_path / "stock.py", _PURE, os.path.dirname(__file__), env=env)
     assert last.startswith("True (")  # the slaves offer a fast step; nothing asks for it
 
 
@@ -390,15 +370,9 @@ def test_bridge_trusts_only_statuses_0_and_1(tmp_path, handler):
     source = PROBE.format(extra=FAILED if handler else "")
     stock = build_pythonfmu(tmp_path / "rths_test_fast_probe.py", source, "FastProbe")
     fmu = bridge.with_bridge(stock, tmp_path / "b" / "FastProbe.fmu", library)
-    driver = tmp_path / "driver.py"
-    driver.write_text(DRIVER, encoding="utf-8")
-    done = subprocess.run(
-        [sys.executable, str(driver), str(fmu)], capture_output=True, text=True, timeout=120
-    )
-    assert done.returncode == 0, done.stderr[-3000:]
     import json
 
-    got = json.loads(done.stdout.strip().splitlines()[-1])
+    got = json.loads(script_output(tmp_path / "driver.py", DRIVER, str(fmu), timeout=120))
     # [status the function returns, fmi2DoStep's status, fast calls, Python do_step calls]
     head = [
         [0, 0, 1.0, 0.0],

@@ -18,12 +18,11 @@ import dataclasses
 import importlib
 import math
 import os
-import subprocess
 import sys
 
 import numpy as np
 import pytest
-from conftest import synthetic_motion
+from conftest import script_output, synthetic_motion
 
 from rths.fmi import bridge
 from rths.fmi.engine import FmuEngine
@@ -257,18 +256,9 @@ print(all(same), type(slave._store).__name__, slave.fmi_fast_step())
 
 
 def test_pure_python_single_fmus_have_no_fast_step_and_still_work(fast_paths, tmp_path):
-    script = tmp_path / "pure.py"
-    script.write_text(_PURE, encoding="utf-8")
     env = dict(os.environ, RTHS_PURE_PYTHON="1")
-    done = subprocess.run(
-        [sys.executable, str(script), os.path.dirname(__file__)],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert done.returncode == 0, done.stderr[-2000:]
-    assert done.stdout.strip().splitlines()[-1] == "True list None"
+    last = script_output(tmp_path / "pure.py", _PURE, os.path.dirname(__file__), env=env)
+    assert last == "True list None"
 
 
 # ----------------------------------------------------------------------------- lanes
